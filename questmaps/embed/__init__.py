@@ -1,0 +1,1 @@
+"""Text (and, later, image) embedders behind one interface."""

@@ -1,0 +1,1 @@
+"""Readers and writers: point clouds, scene folders, Parquet tables, atomic outputs."""

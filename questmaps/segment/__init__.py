@@ -1,0 +1,1 @@
+"""Room and transition instance segmentation from the multi-channel raster."""

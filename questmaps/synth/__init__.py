@@ -1,0 +1,1 @@
+"""Procedural scanned houses: layout, furnishing, mesh, scan simulation (ray casting), ground truth."""

@@ -1,0 +1,112 @@
+"""The one place that talks to MLflow: params (flattened), metrics, small artefacts, tags.
+
+The tracking URI comes from ``MLFLOW_TRACKING_URI``; unset, it is a sqlite file ``mlflow.db`` in
+the current directory (MLflow 3 refuses a bare file store unless told otherwise). Nothing here is
+required for the library to work: with ``enabled=False`` every call is a no-op.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+
+def tracking_uri() -> str:
+    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd() / 'mlflow.db'}"
+
+
+def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested dict -> {"a.b.c": value}; lists become strings (MLflow params are flat strings)."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten(v, key + "."))
+        elif isinstance(v, (list, tuple)):
+            out[key] = ",".join(str(x) for x in v)
+        else:
+            out[key] = v
+    return out
+
+
+class Run:
+    """A thin handle over an active MLflow run (or a no-op when tracking is disabled)."""
+
+    def __init__(self, active: bool):
+        self.active = active
+
+    def log_params(self, params: Mapping[str, Any]) -> None:
+        if self.active:
+            import mlflow
+
+            flat = {k: str(v)[:500] for k, v in flatten(params).items()}
+            mlflow.log_params(flat)
+
+    def log_metrics(self, metrics: Mapping[str, Any], step: int | None = None) -> None:
+        if not self.active:
+            return
+        import mlflow
+
+        flat = {
+            k: float(v)
+            for k, v in flatten(metrics).items()
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v))
+        }
+        if flat:
+            mlflow.log_metrics(flat, step=step)
+
+    def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
+        if self.active and Path(path).exists():
+            import mlflow
+
+            mlflow.log_artifact(str(path), artifact_path=artifact_path)
+
+    def set_tags(self, tags: Mapping[str, Any]) -> None:
+        if self.active:
+            import mlflow
+
+            mlflow.set_tags({k: str(v) for k, v in tags.items()})
+
+
+@contextlib.contextmanager
+def start_run(
+    *,
+    experiment: str,
+    run_name: str,
+    tags: Mapping[str, Any] | None = None,
+    nested: bool = False,
+    enabled: bool = True,
+) -> Iterator[Run]:
+    """Open an MLflow run in ``experiment`` (created if missing); yields a :class:`Run`."""
+    if not enabled or os.environ.get("QUESTMAPS_MLFLOW", "1") == "0":
+        yield Run(False)
+        return
+    import mlflow
+
+    os.environ.setdefault("MLFLOW_ALLOW_FILE_STORE", "true")
+    mlflow.set_tracking_uri(tracking_uri())
+    mlflow.set_experiment(experiment)
+    with mlflow.start_run(run_name=run_name, nested=nested, tags=dict(tags or {})):
+        yield Run(True)
+
+
+def log_run(
+    *,
+    experiment: str,
+    run_name: str,
+    params: Mapping[str, Any] | None = None,
+    metrics: Mapping[str, Any] | None = None,
+    artifacts: list[str | Path] | None = None,
+    tags: Mapping[str, Any] | None = None,
+    enabled: bool = True,
+) -> None:
+    """Log one finished result as a single MLflow run (what evaluate stages call)."""
+    with start_run(experiment=experiment, run_name=run_name, tags=tags, enabled=enabled) as run:
+        run.log_params(params or {})
+        run.log_metrics(metrics or {})
+        for a in artifacts or []:
+            run.log_artifact(a)

@@ -37,55 +37,51 @@ def polygon_to_mask(polygon: Polygon, grid: GridSpec) -> np.ndarray:
 def mask_to_polygon(mask: np.ndarray, grid: GridSpec, *, simplify_m: float | None = None) -> Polygon:
     """The largest connected region of ``mask`` as a simplified polygon in world XY metres.
 
-    Cell edges become polygon edges (``simplify_m`` defaults to half a cell). Returns an empty
-    Polygon for an empty mask.
+    Cell edges become polygon edges; holes in the region are kept. ``simplify_m`` defaults to
+    half a cell. Returns an empty Polygon for an empty mask.
     """
     if not mask.any():
         return Polygon()
-    m = np.ascontiguousarray(mask.astype(np.uint8))
-    # Upsample x2 so contours trace cell borders rather than cell centres.
-    m2 = np.kron(m, np.ones((2, 2), np.uint8))
-    contours, hierarchy = cv2.findContours(m2, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if not contours:
-        return Polygon()
-    hierarchy = hierarchy[0]
-    polys: list[Polygon] = []
-    for i, c in enumerate(contours):
-        if hierarchy[i][3] != -1 or len(c) < 3:
-            continue  # holes are collected with their parent below
-        holes = [
-            _from_cv(contours[j], grid)
-            for j in range(len(contours))
-            if hierarchy[j][3] == i and len(contours[j]) >= 3
-        ]
-        p = Polygon(_from_cv(c, grid), holes)
-        if not p.is_valid:
-            p = make_valid(p)
-            if isinstance(p, MultiPolygon):
-                p = max(p.geoms, key=lambda g: g.area)
-            elif not isinstance(p, Polygon):
-                polys_in = [g for g in getattr(p, "geoms", []) if isinstance(g, Polygon)]
-                if not polys_in:
-                    continue
-                p = max(polys_in, key=lambda g: g.area)
-        polys.append(p)
+    labels, n = ndimage.label(mask)
+    if n > 1:
+        sizes = ndimage.sum_labels(mask, labels, index=np.arange(1, n + 1))
+        region = labels == (int(np.argmax(sizes)) + 1)
+    else:
+        region = labels == 1
+    filled = ndimage.binary_fill_holes(region)
+    poly = _trace_exterior(filled, grid)
+    holes = filled & ~region
+    if holes.any():
+        hole_labels, n_holes = ndimage.label(holes)
+        cut = [_trace_exterior(hole_labels == k, grid) for k in range(1, n_holes + 1)]
+        poly = poly.difference(shapely.union_all([c for c in cut if not c.is_empty]))
+        if isinstance(poly, MultiPolygon):
+            poly = max(poly.geoms, key=lambda g: g.area)
+    tol = grid.cell * 0.5 if simplify_m is None else simplify_m
+    out = poly.simplify(tol, preserve_topology=True) if tol > 0 else poly
+    return out if isinstance(out, Polygon) and not out.is_empty else poly
+
+
+def _trace_exterior(region: np.ndarray, grid: GridSpec) -> Polygon:
+    """Outline of one 4/8-connected region without holes, along cell borders."""
+    # Upsample x2 so one-cell-wide parts still have an area after tracing; the contour then runs
+    # through the centres of the x2 border pixels, a quarter cell inside the true border, so the
+    # polygon is grown back by that quarter cell with mitred corners.
+    m2 = np.kron(region.astype(np.uint8), np.ones((2, 2), np.uint8))
+    contours, _ = cv2.findContours(m2, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    polys = []
+    for c in contours:
+        if len(c) < 3:
+            continue
+        cr = (c.reshape(-1, 2).astype(np.float64) + 0.5) / 2.0
+        p = make_valid(Polygon(grid.pixel_to_world(cr)))
+        polys.extend(g for g in getattr(p, "geoms", [p]) if isinstance(g, Polygon))
     if not polys:
         return Polygon()
-    # Contours run through the centres of the border cells of the x2 mask, a quarter cell inside
-    # the true cell border: grow back by that quarter cell with mitred corners.
-    best = max(polys, key=lambda g: g.area).buffer(grid.cell * 0.25, join_style="mitre")
-    if not isinstance(best, Polygon):
-        best = max(best.geoms, key=lambda g: g.area)
-    tol = grid.cell * 0.5 if simplify_m is None else simplify_m
-    out = best.simplify(tol, preserve_topology=True) if tol > 0 else best
-    return out if isinstance(out, Polygon) else best
-
-
-def _from_cv(contour: np.ndarray, grid: GridSpec) -> np.ndarray:
-    # Contour points on the x2 grid are pixel centres of the upsampled mask; (p + 0.5) / 2 maps
-    # them to continuous pixel coordinates of the original grid.
-    cr = (contour.reshape(-1, 2).astype(np.float64) + 0.5) / 2.0
-    return grid.pixel_to_world(cr)
+    grown = shapely.union_all(polys).buffer(grid.cell * 0.25, join_style="mitre")
+    if isinstance(grown, MultiPolygon):
+        grown = max(grown.geoms, key=lambda g: g.area)
+    return grown if isinstance(grown, Polygon) else Polygon()
 
 
 def resolve_overlaps(masks: list[np.ndarray], scores: list[float]) -> list[np.ndarray]:

@@ -1,0 +1,68 @@
+import json
+
+import pytest
+
+from questmaps.errors import InputError
+from questmaps.io.atomic import atomic_dir, atomic_path
+from questmaps.params import load_params, load_section
+from questmaps.tracking import flatten, log_run
+
+
+def test_atomic_path_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "out.json"
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("boom")
+    assert not target.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_atomic_dir_replaces_whole_folder(tmp_path):
+    target = tmp_path / "bundle"
+    target.mkdir()
+    (target / "old.txt").write_text("old")
+    with atomic_dir(target) as tmp:
+        (tmp / "new.txt").write_text("new")
+    assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
+    with pytest.raises(ValueError):
+        with atomic_dir(target) as tmp:
+            (tmp / "partial.txt").write_text("x")
+            raise ValueError
+    assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bundle"]
+
+
+def test_params_errors_name_the_file(tmp_path):
+    bad = tmp_path / "p.yaml"
+    bad.write_text("a: [1, 2\n")
+    with pytest.raises(InputError, match="p.yaml"):
+        load_params(bad)
+    with pytest.raises(InputError, match="not found"):
+        load_params(tmp_path / "missing.yaml")
+    bad.write_text("- 1\n- 2\n")
+    with pytest.raises(InputError, match="mapping"):
+        load_params(bad)
+    good = tmp_path / "g.yaml"
+    good.write_text("raster:\n  cell: 0.05\n")
+    assert load_section(good, "raster") == {"cell": 0.05}
+    assert load_section(good, "missing") == {}
+
+
+def test_flatten_and_mlflow_sqlite_run(tmp_path, monkeypatch):
+    assert flatten({"a": {"b": 1, "c": [1, 2]}, "d": "x"}) == {"a.b": 1, "a.c": "1,2", "d": "x"}
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'm.db'}")
+    monkeypatch.chdir(tmp_path)
+    art = tmp_path / "a.json"
+    art.write_text(json.dumps({"x": 1}))
+    log_run(
+        experiment="test", run_name="r", params={"p": {"q": 2}}, metrics={"m": 0.5, "nan": float("nan")},
+        artifacts=[art], tags={"ablation": "x"},
+    )
+    import mlflow
+
+    runs = mlflow.search_runs(experiment_names=["test"])
+    assert len(runs) == 1
+    assert runs.iloc[0]["metrics.m"] == 0.5
+    assert runs.iloc[0]["params.p.q"] == "2"
+    assert runs.iloc[0]["tags.ablation"] == "x"

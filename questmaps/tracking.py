@@ -110,3 +110,45 @@ def log_run(
         run.log_metrics(metrics or {})
         for a in artifacts or []:
             run.log_artifact(a)
+
+
+def register_checkpoint(
+    *,
+    name: str,
+    checkpoint: str | Path,
+    metric: str,
+    value: float,
+    higher_is_better: bool = True,
+    alias: str = "champion",
+) -> tuple[int, bool]:
+    """Register ``checkpoint`` as a new version of model ``name`` inside the active run.
+
+    The checkpoint file travels as an artefact of a pyfunc model (the library loads it with its
+    own loader; the pyfunc wrapper only carries it). The version gets the ``alias`` when its
+    ``metric`` beats the current alias holder's (or there is none). Returns (version, promoted).
+    """
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
+    class _CheckpointCarrier(mlflow.pyfunc.PythonModel):
+        def predict(self, context, model_input):  # pragma: no cover - not served
+            raise NotImplementedError("load the checkpoint with questmaps instead")
+
+    info = mlflow.pyfunc.log_model(
+        name=name,
+        python_model=_CheckpointCarrier(),
+        artifacts={"checkpoint": str(checkpoint)},
+        registered_model_name=name,
+    )
+    version = int(info.registered_model_version)
+    client = MlflowClient()
+    client.set_model_version_tag(name, str(version), metric, str(value))
+    try:
+        current = client.get_model_version_by_alias(name, alias)
+        best = float(current.tags.get(metric, "nan"))
+    except Exception:  # no alias holder yet
+        best = float("nan")
+    better = math.isnan(best) or (value > best if higher_is_better else value < best)
+    if better:
+        client.set_registered_model_alias(name, alias, str(version))
+    return version, better

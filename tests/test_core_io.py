@@ -66,3 +66,20 @@ def test_flatten_and_mlflow_sqlite_run(tmp_path, monkeypatch):
     assert runs.iloc[0]["metrics.m"] == 0.5
     assert runs.iloc[0]["params.p.q"] == "2"
     assert runs.iloc[0]["tags.ablation"] == "x"
+
+
+def test_register_checkpoint_promotes_only_better_versions(tmp_path, monkeypatch):
+    from questmaps.tracking import register_checkpoint, start_run
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'm.db'}")
+    monkeypatch.chdir(tmp_path)
+    ck = tmp_path / "model.pt"
+    ck.write_bytes(b"weights")
+    results = []
+    for value in (0.5, 0.4, 0.7):
+        with start_run(experiment="reg", run_name=f"v{value}"):
+            results.append(register_checkpoint(name="seg", checkpoint=ck, metric="ap", value=value))
+    assert [r[1] for r in results] == [True, False, True]
+    from mlflow.tracking import MlflowClient
+
+    assert str(MlflowClient().get_model_version_by_alias("seg", "champion").version) == "3"

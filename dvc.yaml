@@ -1,0 +1,90 @@
+# The benchmark DAG. Each stage runs one Prefect flow and lists the params.yaml keys it reads.
+stages:
+  synth:
+    cmd: python -m flows.synth --out data/scenes
+    deps:
+      - flows/synth.py
+      - questmaps/synth
+      - questmaps/data
+    params:
+      - synth
+    outs:
+      - data/scenes
+
+  rasterize:
+    cmd: python -m flows.rasterize --scenes data/scenes --out data/rasters
+    deps:
+      - flows/rasterize.py
+      - data/scenes
+      - questmaps/raster.py
+      - questmaps/levels.py
+      - questmaps/rasterize_scenes.py
+    params:
+      - raster
+    outs:
+      - data/rasters
+
+  train_segmenter:
+    matrix:
+      mode: [multi, single]
+    cmd: python -m flows.train_segmenter --scenes data/scenes --mode ${item.mode} --out models/segmenter-compact-${item.mode}.pt
+    deps:
+      - flows/train_segmenter.py
+      - data/scenes
+      - questmaps/segment
+      - questmaps/raster.py
+    params:
+      - raster
+      - segmenter
+    outs:
+      - models/segmenter-compact-${item.mode}.pt:
+          cache: false
+
+  evaluate_segmenter:
+    matrix:
+      segmenter: [multi, single, geometric]
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter ${item.segmenter} --out metrics/segmenter-${item.segmenter}.json --plots plots/segmenter-${item.segmenter}
+    deps:
+      - flows/evaluate_segmenter.py
+      - data/scenes
+      - questmaps/segment
+      - questmaps/metrics
+      - models
+    params:
+      - raster
+      - segmenter
+    metrics:
+      - metrics/segmenter-${item.segmenter}.json:
+          cache: false
+    outs:
+      - plots/segmenter-${item.segmenter}
+
+  train_labeler:
+    matrix:
+      variant: [contrastive, logits, averaged, statistical, embedding, gnn]
+    cmd: python -m flows.train_labeler --scenes data/scenes --variant ${item.variant} --out models/trained/labeler-${item.variant}.pt
+    deps:
+      - flows/train_labeler.py
+      - data/scenes
+      - questmaps/label
+      - questmaps/embed
+    params:
+      - labeler
+    outs:
+      - models/trained/labeler-${item.variant}.pt
+
+  evaluate_labeler:
+    cmd: python -m flows.evaluate_labeler --scenes data/scenes --models models/trained --out metrics/labeler.json --plots plots/labeler
+    deps:
+      - flows/evaluate_labeler.py
+      - data/scenes
+      - models/trained
+      - questmaps/label
+      - questmaps/metrics
+    params:
+      - labeler
+    metrics:
+      - metrics/labeler.json:
+          cache: false
+    outs:
+      - plots/labeler

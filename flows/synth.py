@@ -1,0 +1,99 @@
+"""DVC stage ``synth``: the synthetic scanned-house benchmark, one Prefect task per house.
+
+    python -m flows.synth --out data/scenes [--params params.yaml]
+
+Reads params.yaml ``synth`` (all keys). Each house is generated into the work cache
+(``work/cache/synth/<settings key>/``), keyed by everything that determines it, then linked into
+``--out``; a rerun reuses every house whose settings did not change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from flows.common import WORK_CACHE, configure_environment, link_tree, stage_args
+
+configure_environment()
+
+from prefect import flow, task  # noqa: E402
+from prefect.cache_policies import INPUTS, TASK_SOURCE  # noqa: E402
+from prefect.task_runners import ThreadPoolTaskRunner  # noqa: E402
+
+from questmaps.io.atomic import atomic_path  # noqa: E402
+from questmaps.params import load_section  # noqa: E402
+from questmaps.synth.generate import dataset_plan, make_scene_folder, write_scenes_table  # noqa: E402
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """params.yaml ``synth``."""
+
+    scenes: int = 60
+    seed: int = 0
+    splits: dict = field(default_factory=lambda: {"train": 0.7, "val": 0.1, "test": 0.2})
+    heldout_styles: tuple = ("curved_walls",)
+    heldout_share: float = 0.5
+    min_rooms: int = 3
+    max_rooms: int = 15
+    two_storey_share: float = 0.15
+    difficulty: dict = field(default_factory=dict)
+    threads: int = 1
+    workers: int = 2
+
+    @classmethod
+    def from_params(cls, path: Path | None) -> SynthConfig:
+        sec = load_section(path, "synth")
+        sec.pop("out", None)
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(sec) - known)
+        if unknown:
+            from questmaps.errors import InputError
+
+            raise InputError(f"unknown synth keys {unknown}", path)
+        if "heldout_styles" in sec:
+            sec["heldout_styles"] = tuple(sec["heldout_styles"])
+        return cls(**sec)
+
+
+@task(cache_policy=INPUTS + TASK_SOURCE, persist_result=True, retries=1)
+def make_scene(item: dict, cache_dir: str, threads: int) -> dict:
+    """Generate one house into ``cache_dir`` (a folder outside the DVC outputs); its table row."""
+    return make_scene_folder(item, Path(cache_dir), threads=threads)
+
+
+@flow(name="synth", task_runner=ThreadPoolTaskRunner(max_workers=2))
+def synth_flow(out: Path, cfg: SynthConfig) -> int:
+    plan, run_settings = dataset_plan(
+        n_scenes=cfg.scenes, seed=cfg.seed, splits=cfg.splits,
+        heldout_styles=list(cfg.heldout_styles), heldout_share=cfg.heldout_share,
+        min_rooms=cfg.min_rooms, max_rooms=cfg.max_rooms,
+        two_storey_share=cfg.two_storey_share, difficulty=cfg.difficulty or None,
+    )
+    cache = WORK_CACHE / "synth"
+    futures = [make_scene.submit(item, str(cache / item["key"]), cfg.threads) for item in plan]
+    rows = [f.result() for f in futures]
+    out.mkdir(parents=True, exist_ok=True)
+    for item, row in zip(plan, rows):
+        src = cache / item["key"] / item["scene_id"]
+        if not (src / "scene.json").is_file():  # cache entry without its folder: make it again
+            row = make_scene.with_options(refresh_cache=True)(item, str(cache / item["key"]), cfg.threads)
+        link_tree(src, out / item["scene_id"])
+    write_scenes_table(rows, out)
+    import json
+
+    with atomic_path(out / "synth_params.json") as tmp:
+        tmp.write_text(json.dumps(run_settings | {"config": asdict(cfg)}, indent=2, sort_keys=True, default=list))
+    return len(rows)
+
+
+def main() -> None:
+    p = stage_args(__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args()
+    n = synth_flow(args.out, SynthConfig.from_params(args.params))
+    print(f"synth: {n} scenes in {args.out}")
+
+
+if __name__ == "__main__":
+    main()

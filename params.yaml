@@ -10,15 +10,27 @@ synth:
   min_rooms: 3
   max_rooms: 15
   two_storey_share: 0.15
-  # Generator styles kept out of training (held-out test on them): see questmaps.synth docs.
+  # Generator styles kept out of training: tokens of questmaps.synth.style (curved_walls,
+  # U_footprint, rotated, ...). Only the test split has them, in heldout_share of its scenes.
   heldout_styles: [curved_walls]
+  heldout_share: 0.5
+  threads: 0            # open3d ray-casting threads (0 = all cores)
+  # Scan difficulty (questmaps.synth.generate.DEFAULT_DIFFICULTY): a number is fixed, a
+  # [lo, hi] pair is drawn uniformly per scene (integers if both ends are integers).
   difficulty:
-    points_target: 2000000      # approximate points per house
-    noise_sigma: [0.003, 0.015] # m, range sampled per house
-    outlier_share: [0.0, 0.01]
-    unscanned_room_share: 0.1   # share of scenes with one room never scanned
-    ceiling_hole_share: 0.15    # share of scenes with holes in the ceiling
-    scanners_per_room: [1, 2]
+    points_target: 2000000          # rays per house (~ points returned)
+    noise_sigma: [0.003, 0.015]     # m, range noise std (grows 10 %/m with range)
+    outlier_share: [0.0, 0.01]      # points at a wrong range (a fifth float anywhere)
+    mixed_pixel_share: [0.1, 0.6]   # depth-edge pixels interpolated between surfaces
+    registration_sigma_m: [0.0, 0.01]    # m, per-station misalignment
+    registration_sigma_deg: [0.0, 0.15]  # deg, per-station yaw misalignment
+    window_return_share: [0.05, 0.4]     # rays that window glass returns
+    max_range: [8.0, 20.0]          # m, scanner range (depth cameras ~8 m, lidars 20 m+)
+    unscanned_room_share: 0.1       # probability that one room has no station
+    ceiling_hole_share: 0.15        # probability of holes in the ceiling
+    ceiling_holes: [1, 4]           # how many holes, when there are
+    ceiling_hole_radius: [0.3, 1.2] # m, hole radius range
+    scanners_per_room: [1, 2]       # stations per room (+1 in rooms over 40 m2)
 
 raster:
   cell: 0.05            # m per cell
@@ -27,28 +39,81 @@ raster:
   ceiling_slice: [0.7, 0.9]
   floor_slice: [0.1, 0.3]
   default_height: 2.6   # used when a level has no ceiling
+  image_size: 256       # segmenter input size, recorded in raster metadata (rasters keep the native cell)
+  level_tilt: true      # level tilted scans (correct_tilt) when a scene has no given levels
 
 segmenter:
   name: maskrcnn        # maskrcnn | geometric
-  profile: compact      # compact | paper
-  mode: multi           # multi | single
-  image_size: 256
-  epochs: 30
+  profile: compact      # compact | paper (architectures below)
+  mode: multi           # multi {D, O_ceiling, O_floor} | single (D only: the paper's ablation)
+  image_size: 256       # px, square model input
+  max_cell_m: 0.1       # coarsest model cell: larger rasters are tiled rather than shrunk further
+  epochs: 15
   batch_size: 2
-  lr: 0.0002
+  lr: 0.001             # AdamW; the paper's 2e-4 learns too slowly from scratch on the CPU budget
+  warmup_steps: 100
   seed: 0
+  augment: true
+  time_limit_s: 1800    # stop after the epoch that crosses this wall-clock budget (null: none)
   score_threshold: 0.5
-  nms: 0.5
+  # Architectures (questmaps.segment.maskrcnn.PROFILES holds the same values as defaults; every
+  # checkpoint stores its resolved architecture). One anchor-size tuple per FPN level.
+  profiles:
+    paper:
+      backbone: resnet50
+      returned_layers: [1, 2, 3, 4]
+      fpn_channels: 256
+      anchor_sizes: [[32], [64], [128], [256]]
+      aspect_ratios: [0.5, 1.0, 2.0]
+      box_head_dim: 1024
+      mask_head_layers: [256, 256, 256, 256]
+      box_nms_thresh: 0.5
+    compact:
+      backbone: narrow_resnet
+      widths: [32, 48, 96, 128]
+      returned_layers: [1, 2, 3, 4]
+      fpn_channels: 64
+      anchor_sizes: [[8, 16], [32, 48], [64, 96], [128, 224]]
+      aspect_ratios: [0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0]
+      box_head_dim: 256
+      mask_head_layers: [64, 64]
+      box_nms_thresh: 0.5
+  # The training-free segmenter (questmaps.segment.geometric); lengths in m, areas in m2.
+  geometric:
+    wall_gap_m: 0.4           # thickest wall: faces closer than this are one wall band
+    line_m: 0.3               # slice occupancy counts on straight runs this long ...
+    line_fill: 0.75           # ... and this full (drops scattered stray points)
+    observed_window_m: 0.45   # window whose point count decides which cells were scanned
+    neck_ratio: 0.7           # split at a neck narrower than this x the smaller room's inscribed radius
+    max_opening_m: 2.5        # ... and no wider than this
+    min_room_area_m2: 1.0
+    door_width_m: [0.5, 2.5]  # length of a doorway with a lintel along its wall
+    grow_m: 0.05              # rooms grow over the wall-face cells (GT rooms end at the face)
 
 labeler:
-  variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn | llm
-  profile: compact      # compact | paper
-  embedder: minilm      # minilm | clip (needs a weights file)
-  epochs: 60
-  lr: 0.0003
-  temperature: 0.5
-  seed: 0
-  max_objects: 64
+  variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)
+  variants: [contrastive, logits, averaged, statistical, embedding, gnn]  # the train_labeler matrix
+  profile: compact      # compact (2 layers, trains on CPU) | paper (8 layers, 400 epochs, lr 1e-5)
+  embedder: minilm      # minilm (bundled, 384-d) | clip (open_clip text tower, needs --clip-weights)
+  clip_model: ViT-H-14
+  epochs: null          # null: the profile's (compact 30, paper 400) / each baseline's own
+  lr: null              # null: the profile's (compact 3e-4, paper 1e-5) / each baseline's own
+  temperature: 0.5      # tau of the contrastive loss (paper)
+  seed: 0               # data (tagger, furnished rooms) and model seed
+  max_objects: 64       # more objects in a room are pooled (k-means) into this many tokens
+  extra_rooms: 4000     # furnished training rooms added to the train-split scene rooms
+  phrase_wording: auto  # auto (best averaged-baseline accuracy on val) | bare | article | photo | purpose
+  furnished_test_rooms: 2000  # extra held-out furnished rooms (natural label frequencies) in evaluation
+  tagger:               # questmaps.label.tagger: what the synthetic open-vocabulary tagger gets wrong
+    miss_rate: 0.15
+    wrong_rate: 0.07
+    near_miss_rate: 0.15
+    spurious_rate: 0.2
+    duplicate_rate: 0.05
+    attribute_rate: 0.35
 
 map:
-  segmenter: maskrcnn
+  segmenter: maskrcnn   # maskrcnn (models/segmenter-compact-multi.pt) | geometric | gt (scene GT rooms)
+  voxel_m: 0.05         # voxel size (m) of the cloud copy stored in the bundle (pictures, PLY)
+  tagger_seed: 0        # synthetic scene folders: seed of the tagger that captions GT objects
+  demo_seed: 7          # the house `questmaps demo` builds

@@ -60,6 +60,236 @@ def rasterize(
         _fail(exc)
 
 
+@app.command("train-segmenter")
+def train_segmenter(
+    scenes: Path = typer.Option(..., "--scenes", help="Folder of scene folders (+ scenes.parquet with a split column)"),
+    out: Path = typer.Option(..., "--out", help="Checkpoint file to write, e.g. models/segmenter-compact-multi.pt"),
+    profile: Optional[str] = typer.Option(None, "--profile", help="compact | paper (default: params.yaml)"),
+    mode: Optional[str] = typer.Option(None, "--mode", help="multi | single (default: params.yaml)"),
+    epochs: Optional[int] = typer.Option(None, "--epochs", min=1),
+    batch_size: Optional[int] = typer.Option(None, "--batch-size", min=1),
+    lr: Optional[float] = typer.Option(None, "--lr"),
+    seed: Optional[int] = typer.Option(None, "--seed"),
+    image_size: Optional[int] = typer.Option(None, "--image-size", min=32),
+    time_limit: Optional[float] = typer.Option(None, "--time-limit", help="Stop after the epoch past this many seconds"),
+    threads: Optional[int] = typer.Option(None, "--threads", min=1, help="torch CPU threads"),
+    max_scenes: Optional[int] = typer.Option(None, "--max-scenes", min=1, help="Use only the first N training scenes"),
+    weights: Optional[Path] = typer.Option(None, "--weights", help="Detector weights to start from"),
+    backbone_weights: Optional[Path] = typer.Option(None, "--backbone-weights", help="Backbone state dict (e.g. ResNet-50)"),
+    resume: bool = typer.Option(True, help="Resume from OUT.state.pt when it exists"),
+    mlflow: bool = typer.Option(True, help="Log the run to MLflow"),
+    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (segmenter + raster sections)"),
+) -> None:
+    """Train the Mask R-CNN room/transition segmenter and write its checkpoint."""
+    from questmaps.segment.train import train_from_params
+
+    try:
+        path = train_from_params(
+            scenes_dir=scenes, out=out, segmenter=_params(params, "segmenter"), raster=_params(params, "raster"),
+            profile=profile, mode=mode, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
+            image_size=image_size, time_limit_s=time_limit, num_threads=threads, max_scenes=max_scenes,
+            weights=weights, backbone_weights=backbone_weights, resume=resume, mlflow_run=mlflow,
+        )
+        typer.echo(f"wrote {path}")
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+@app.command("evaluate-segmenter")
+def evaluate_segmenter(
+    scenes_dir: Path = typer.Argument(..., help="Dataset folder (scene folders + scenes.parquet), or one scene"),
+    segmenter: str = typer.Option("geometric", "--segmenter", help="geometric | maskrcnn"),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Mask R-CNN checkpoint (maskrcnn only)"),
+    out: Path = typer.Option(..., "--out", help="Metrics JSON to write, e.g. metrics/segmenter_geometric.json"),
+    pictures: Optional[Path] = typer.Option(None, "--pictures", help="Folder for per-scene PNGs and per_scene.csv"),
+    split: str = typer.Option("test", "--split", help="Split of scenes.parquet to use ('all': every scene)"),
+    max_scenes: Optional[int] = typer.Option(None, "--max-scenes", min=1, help="Only the first N scenes"),
+    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (segmenter.geometric + raster)"),
+) -> None:
+    """Score a segmenter (AP@0.5, P/R/F1 for rooms and transitions) on a split of generated scenes."""
+    from questmaps.segment.evaluate import evaluate_segmenter as run_evaluation
+    from questmaps.segment.registry import build_segmenter
+
+    try:
+        if segmenter == "geometric":
+            from questmaps.segment.geometric import GeometricSegmenter
+
+            seg = GeometricSegmenter.from_params(dict(_params(params, "segmenter").get("geometric") or {}))
+        else:
+            seg = build_segmenter(segmenter, checkpoint=checkpoint)
+        res = run_evaluation(
+            segmenter=seg, scenes_dir=scenes_dir, out_metrics=out, out_dir=pictures,
+            split=None if split == "all" else split, raster_params=_params(params, "raster"),
+            max_scenes=max_scenes, name=segmenter,
+        )
+        keys = ("room_ap50", "transition_ap50", "room_f1", "transition_f1")
+        typer.echo(f"wrote {out}: " + ", ".join(f"{k} {res[k]}" for k in keys) + f" ({res['n_scenes']} scenes)")
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+@app.command("train-labeler")
+def train_labeler(
+    out: Path = typer.Option(..., "--out", help="Checkpoint to write, e.g. models/labeler-compact-contrastive.pt"),
+    scenes: Optional[Path] = typer.Option(None, "--scenes", help="Dataset folder (scene folders + scenes.parquet)"),
+    variant: Optional[str] = typer.Option(None, "--variant", help="contrastive | logits | averaged | statistical | embedding | gnn"),
+    profile: Optional[str] = typer.Option(None, "--profile", help="compact | paper (default: params.yaml)"),
+    epochs: Optional[int] = typer.Option(None, "--epochs", min=1),
+    lr: Optional[float] = typer.Option(None, "--lr"),
+    extra_rooms: Optional[int] = typer.Option(None, "--extra-rooms", min=0, help="Furnished training rooms added"),
+    seed: Optional[int] = typer.Option(None, "--seed"),
+    clip_weights: Optional[Path] = typer.Option(None, "--clip-weights", help="open_clip weights (embedder: clip)"),
+    threads: int = typer.Option(1, "--threads", min=1, help="torch CPU threads"),
+    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (labeler section)"),
+) -> None:
+    """Train one room-labeler variant (or baseline) on tagged synthetic rooms and write its checkpoint."""
+    import torch
+
+    from questmaps.label.train import train_from_params
+
+    try:
+        torch.set_num_threads(threads)
+        cli = {"variant": variant, "profile": profile, "epochs": epochs, "lr": lr, "extra_rooms": extra_rooms,
+               "seed": seed}
+        path = train_from_params(_params(params, "labeler"), scenes_dir=scenes, out=out, clip_weights=clip_weights,
+                                 overrides={k: v for k, v in cli.items() if v is not None})
+        typer.echo(f"wrote {path}")
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+@app.command("evaluate-labeler")
+def evaluate_labeler(
+    checkpoints: list[Path] = typer.Argument(..., help="Labeler checkpoints (one per variant)"),
+    scenes: Optional[Path] = typer.Option(None, "--scenes", help="Dataset folder (scene folders + scenes.parquet)"),
+    out: Path = typer.Option(..., "--out", help="Metrics JSON to write, e.g. metrics/labeler.json"),
+    report_dir: Path = typer.Option(Path("metrics/labeler"), "--report-dir", help="Per-class tables, confusion PNGs"),
+    split: str = typer.Option("test", "--split"),
+    furnished_test_rooms: Optional[int] = typer.Option(None, "--furnished-test-rooms", min=0),
+    llm_path: Optional[Path] = typer.Option(None, "--llm-path", help="Local causal LM folder (zero-shot baseline)"),
+    clip_weights: Optional[Path] = typer.Option(None, "--clip-weights", help="open_clip weights (clip checkpoints)"),
+    mlflow: bool = typer.Option(True, help="Log the results to MLflow"),
+    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (labeler section)"),
+) -> None:
+    """Score labeler checkpoints (P/R/F1, mAP, rare classes) on the test rooms, as in Table II."""
+    from questmaps.label.evaluate import evaluate_labeler as run_evaluation
+
+    try:
+        cfg = _params(params, "labeler")
+        n_extra = furnished_test_rooms if furnished_test_rooms is not None else int(cfg.get("furnished_test_rooms", 0))
+        res = run_evaluation(checkpoints=checkpoints, scenes_dir=scenes, out_metrics=out, out_dir=report_dir,
+                             split=split, seed=int(cfg.get("seed", 0)), furnished_test_rooms=n_extra,
+                             llm_path=llm_path, clip_weights=clip_weights, tagger=cfg.get("tagger"), track=mlflow)
+        for v in res["variants"]:
+            s = res[v]
+            shown = s.get("status") or " ".join(f"{k} {s[k]:.3f}" for k in ("precision", "recall", "f1", "map"))
+            typer.echo(f"{v:12s} {shown}")
+        typer.echo(f"wrote {out}")
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+def _quiet_model_loading() -> None:
+    # transformers prints a per-tensor progress bar when the sentence encoder loads; the map and
+    # query commands show their own progress instead.
+    import os
+
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from transformers.utils import logging as hf_logging
+
+    hf_logging.disable_progress_bar()
+
+
+@app.command("map")
+def map_(
+    input_path: Path = typer.Argument(..., metavar="INPUT", help="A point-cloud file or a scene folder"),
+    out: Path = typer.Option(..., "--out", help="Folder for the map bundle"),
+    objects: Optional[Path] = typer.Option(None, "--objects", help="Objects table (Parquet: centroid, caption[, embedding])"),
+    segmenter: Optional[str] = typer.Option(None, "--segmenter", help="maskrcnn | geometric | gt (default: params map.segmenter)"),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Segmenter checkpoint (maskrcnn)"),
+    labeler: Optional[Path] = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
+    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (map and raster sections)"),
+    pictures: bool = typer.Option(True, help="Write overview.png and rooms.ply into the bundle"),
+) -> None:
+    """Map one scene: levels, raster, rooms and doorways, objects, labels -> a queryable bundle."""
+    from rich.console import Console
+
+    from questmaps.mapping import map_scene, summary_table
+
+    try:
+        _quiet_model_loading()
+        cfg = _params(params, "map")
+        summary = map_scene(
+            input_path, out=out, segmenter=segmenter or cfg.get("segmenter", "maskrcnn"), checkpoint=checkpoint,
+            labeler_checkpoint=labeler, objects=objects, raster_params=_params(params, "raster"),
+            tagger_seed=int(cfg.get("tagger_seed", 0)), voxel_m=float(cfg.get("voxel_m", 0.05)), pictures=pictures,
+        )
+        Console().print(summary_table(summary))
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+@app.command()
+def query(
+    bundle: Path = typer.Argument(..., help="A map bundle folder (from `questmaps map`)"),
+    text: str = typer.Argument(..., help='What to look for, e.g. "a place to cook"'),
+    top_k: int = typer.Option(5, "--top-k", min=1, help="Number of rooms to list"),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON for programs"),
+    from_room: Optional[str] = typer.Option(None, "--from", help="Room id or label to route from"),
+    heatmap: Optional[Path] = typer.Option(None, "--heatmap", help="Write the similarity heatmap PNG here"),
+    ply: Optional[Path] = typer.Option(None, "--ply", help="Write the cloud coloured by similarity here"),
+) -> None:
+    """Rank the rooms of a map by similarity to a text query; optionally route there."""
+    import json
+
+    from rich.console import Console
+
+    from questmaps.topomap import TopoMap, answer, answer_table
+
+    try:
+        _quiet_model_loading()
+        tm = TopoMap.load(bundle)
+        result = answer(tm, text, top_k=top_k, from_room=from_room)
+        if heatmap is not None or ply is not None:
+            scores = tm.room_scores(text)
+            if heatmap is not None:
+                from questmaps.viz.heatmap import plot_heatmap
+
+                result["heatmap"] = str(plot_heatmap(tm.bundle, scores, heatmap, query=text))
+            if ply is not None:
+                from questmaps.viz.ply import write_query_ply
+
+                result["ply"] = str(write_query_ply(tm.bundle, scores, ply))
+        if as_json:
+            typer.echo(json.dumps(result, indent=2))
+        else:
+            Console().print(answer_table(result))
+            for key in ("heatmap", "ply"):
+                if key in result:
+                    typer.echo(f"{key}: {result[key]}")
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("out/demo"), "--out", help="Folder for the scene, bundle and pictures"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="House seed (default: params map.demo_seed)"),
+    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (map section)"),
+) -> None:
+    """Build a synthetic house, map it, run three queries and write the pictures."""
+    from questmaps.demo import run_demo
+
+    try:
+        _quiet_model_loading()
+        cfg = _params(params, "map")
+        heldout = tuple(_params(params, "synth").get("heldout_styles", []))  # the demo shows a seen style
+        run_demo(out, seed=int(seed if seed is not None else cfg.get("demo_seed", 7)), heldout_styles=heldout)
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+
 def main() -> None:  # pragma: no cover - entry point
     try:
         app()

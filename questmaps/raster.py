@@ -61,16 +61,26 @@ class GridSpec:
 
 
 def fit_grid(xy: np.ndarray, *, cell: float, padding_m: float) -> GridSpec:
-    """The grid that covers the XY bounding box of ``xy`` padded by ``padding_m`` on each side."""
+    """The grid that covers the XY bounding box of ``xy`` (float (N, 2) metres) padded by
+    ``padding_m`` (m) on each side, with square cells of ``cell`` (m).
+
+    The origin is snapped to a multiple of ``cell`` so grids of one scene line up; the grid keeps
+    the aspect ratio of the bounding box (no per-axis scaling, unlike RoomFormer's 256 x 256).
+    """
+    xy = np.asarray(xy)
     if len(xy) == 0:
         raise InputError("no points to rasterise")
-    lo = xy.min(axis=0) - padding_m
-    hi = xy.max(axis=0) + padding_m
-    # Snap the origin to a multiple of the cell so grids of one scene line up across levels.
+    if not cell > 0 or padding_m < 0:
+        raise InputError(f"need cell > 0 and padding_m >= 0, got cell={cell}, padding_m={padding_m}")
+    lo = xy.min(axis=0).astype(np.float64) - padding_m
+    hi = xy.max(axis=0).astype(np.float64) + padding_m
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        raise InputError("points contain NaN/inf coordinates")
     lo = np.floor(lo / cell) * cell
-    w = int(np.ceil((hi[0] - lo[0]) / cell))
-    h = int(np.ceil((hi[1] - lo[1]) / cell))
-    return GridSpec(float(lo[0]), float(lo[1]), float(cell), max(w, 1), max(h, 1))
+    # floor + 1 (not ceil) so a point exactly on the upper bound still falls inside
+    w = int(np.floor((hi[0] - lo[0]) / cell)) + 1
+    h = int(np.floor((hi[1] - lo[1]) / cell)) + 1
+    return GridSpec(float(lo[0]), float(lo[1]), float(cell), w, h)
 
 
 @dataclass
@@ -82,6 +92,12 @@ class Raster:
     o_floor: bool (H, W), cells with >= min_count points in the floor slice.
     level: storey index; floor_z / ceiling_z (m) as used for the slices; height_assumed is True when
     the level had no ceiling and a default height was used.
+    image_size: the segmenter's input size (pixels) this raster is meant for, or None. The raster
+        keeps its native cell size; the segmenter resizes (and records that in its notes).
+    n_points: number of points that fell on the grid.
+    rotation: float64 (3, 3) or None. When the scan was levelled first, ``grid`` lives in the
+        levelled frame ``p_levelled = rotation @ p_world``; world XY -> pixel then goes through
+        ``levelled_xy``. None means the grid is in the world frame.
     """
 
     density: np.ndarray
@@ -92,6 +108,17 @@ class Raster:
     floor_z: float
     ceiling_z: float
     height_assumed: bool = False
+    image_size: int | None = None
+    rotation: np.ndarray | None = None
+    n_points: int = 0
+
+    def levelled_xy(self, xy: np.ndarray, z: float | None = None) -> np.ndarray:
+        """World XY (n, 2) metres at height ``z`` (default: the floor) -> grid-frame XY (n, 2)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if self.rotation is None:
+            return xy
+        zz = np.full((len(xy), 1), self.floor_z if z is None else z)
+        return (np.hstack([xy, zz]) @ self.rotation.T)[:, :2]
 
     def channels(self, mode: str = "multi") -> np.ndarray:
         """float32 (C, H, W): ``multi`` -> {D, O_ceiling, O_floor}; ``single`` -> D only."""
@@ -114,7 +141,83 @@ class Raster:
             "height_assumed": self.height_assumed,
             "row_axis": "world +y",
             "col_axis": "world +x",
+            "image_size": self.image_size,
+            "n_points": self.n_points,
+            "rotation": None if self.rotation is None else np.asarray(self.rotation).tolist(),
         }
+
+
+# Binning runs over chunks of points small enough to stay in the CPU cache (float32 coordinates,
+# int32 codes, uint8 slice bits, all in reused buffers). Codes are counted with np.bincount per
+# block of points in one reused buffer: a single code array for all points would be a fresh
+# allocation whose every 4 KiB page faults on first write, on every call.
+_CHUNK = 1 << 15
+_BLOCK = 1 << 20
+
+
+def _cell_codes(
+    points: np.ndarray,
+    grid: GridSpec,
+    *,
+    floor_z: float,
+    h: float,
+    ceiling_slice: tuple[float, float],
+    floor_slice: tuple[float, float],
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """int64 (N,) code per point: 4 * flat cell index + (in ceiling slice) + 2 * (in floor slice).
+
+    flat cell index = row * W + col. Points outside the grid (or not finite) get the code
+    4 * W * H: one extra bin that the caller drops.
+    """
+    n = len(points)
+    w, hgt = grid.width, grid.height
+    trash = 4 * w * hgt
+    out = np.empty(n, np.int64) if out is None else out[:n]
+    full = [np.empty(min(n, _CHUNK), np.float32) for _ in range(3)]
+    bfull = [np.empty(min(n, _CHUNK), np.uint8) for _ in range(3)]
+    ifull = [np.empty(min(n, _CHUNK), np.int32) for _ in range(2)]
+    ox, oy = np.float32(grid.origin_x), np.float32(grid.origin_y)
+    inv = np.float32(1.0 / grid.cell)
+    # slice bounds as world heights, so z is compared as it is (no per-point arithmetic)
+    c0, c1 = (np.float32(floor_z + f * h) for f in ceiling_slice)
+    f0, f1 = (np.float32(floor_z + f * h) for f in floor_slice)
+    row_mult = np.int32(4 * w)
+    sub, mul, ge, le, band = np.subtract, np.multiply, np.greater_equal, np.less_equal, np.bitwise_and
+    vmin, vmax = np.minimum.reduce, np.maximum.reduce
+    with np.errstate(invalid="ignore"):  # NaN/inf casts are masked to the trash bin below
+        for s in range(0, n, _CHUNK):
+            e = min(n, s + _CHUNK)
+            m = e - s
+            p = points[s:e]
+            c, r, z = (a[:m] for a in full) if m < _CHUNK else full
+            bb1, bb2, code = (a[:m] for a in bfull) if m < _CHUNK else bfull
+            # continuous (col, row); z copied out of the strided rows once
+            mul(sub(p[:, 0], ox, out=c), inv, out=c)
+            mul(sub(p[:, 1], oy, out=r), inv, out=r)
+            np.copyto(z, p[:, 2], casting="same_kind")
+            inside = vmin(c) >= 0 and vmax(c) < w and vmin(r) >= 0 and vmax(r) < hgt
+            mask = None if inside else ~((c >= 0) & (c < w) & (r >= 0) & (r < hgt))
+            # slice bits in uint8 (bool outputs viewed as 0/1 bytes)
+            ge(z, c0, out=bb1.view(bool))
+            le(z, c1, out=bb2.view(bool))
+            band(bb1, bb2, out=code)
+            ge(z, f0, out=bb1.view(bool))
+            le(z, f1, out=bb2.view(bool))
+            band(bb1, bb2, out=bb1)
+            bb1 += bb1
+            code |= bb1
+            icol, irow = (a[:m] for a in ifull) if m < _CHUNK else ifull
+            np.copyto(icol, c, casting="unsafe")
+            np.copyto(irow, r, casting="unsafe")
+            irow *= row_mult
+            np.left_shift(icol, 2, out=icol)
+            irow += icol
+            np.add(irow, code, out=irow, casting="unsafe")
+            if mask is not None:
+                irow[mask] = trash
+            out[s:e] = irow
+    return out
 
 
 def rasterize(
@@ -130,56 +233,70 @@ def rasterize(
     floor_slice: tuple[float, float] = (0.1, 0.3),
     min_count: int = 1,
     default_height: float = 2.6,
+    image_size: int | None = None,
+    rotation: np.ndarray | None = None,
 ) -> Raster:
     """Rasterise one level's points into {D, O_ceiling, O_floor}.
 
-    points: float32 (N, 3) metres of this level (other levels already removed).
-    Slices are fractions of h = ceiling_z - floor_z above the floor (paper: ceiling [0.7, 0.9]·h,
-    floor [0.1, 0.3]·h). Without a ceiling, h = ``default_height`` and ``height_assumed`` is set.
+    points: float32 (N, 3) metres of this level (other levels already removed), finite, in a
+        levelled frame (z up). float64 works too (read as float32).
+    grid: the grid to use (shared by the levels of one scene); points outside it are ignored.
+        When None, ``fit_grid(points, cell=cell, padding_m=padding_m)``.
+    Slices are fractions of h = ceiling_z - floor_z above the floor, bounds inclusive (paper:
+    ceiling [0.7, 0.9]·h, floor [0.1, 0.3]·h). Without a ceiling, h = ``default_height`` and
+    ``height_assumed`` is set.
+    image_size / rotation: recorded in the raster (see ``Raster``); they do not change the binning.
 
     The paper's Eq. 1 writes ``sum(...) >= 0``, which would mark every cell occupied; a cell is
     occupied here when it holds at least ``min_count`` slice points (default 1).
+
+    Vectorised: one pass of float32 arithmetic per chunk of points and a single ``np.bincount``.
     """
+    points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3:
         raise InputError(f"points must be (N, 3), got {points.shape}")
+    if min_count < 1:
+        raise InputError(f"min_count must be >= 1, got {min_count}")
+    for name, (lo, hi) in (("ceiling_slice", ceiling_slice), ("floor_slice", floor_slice)):
+        if not 0 <= lo < hi:
+            raise InputError(f"{name} must be 0 <= lo < hi, got {(lo, hi)}")
     height_assumed = ceiling_z is None
     h = default_height if ceiling_z is None else float(ceiling_z - floor_z)
-    if h <= 0:
+    if not h > 0:
         raise InputError(f"ceiling {ceiling_z} is not above floor {floor_z}")
     if grid is None:
         grid = fit_grid(points[:, :2], cell=cell, padding_m=padding_m)
-
-    inv = 1.0 / grid.cell
-    col = ((points[:, 0] - grid.origin_x) * inv).astype(np.int64)
-    row = ((points[:, 1] - grid.origin_y) * inv).astype(np.int64)
-    inside = (col >= 0) & (col < grid.width) & (row >= 0) & (row < grid.height)
-    if not inside.all():
-        col, row, pts_z = col[inside], row[inside], points[inside, 2]
-    else:
-        pts_z = points[:, 2]
-    flat = row * grid.width + col
     n_cells = grid.width * grid.height
+    if 4 * n_cells + 1 >= 2**31:
+        raise InputError(f"grid of {grid.width} x {grid.height} cells is too large; use a bigger cell")
 
-    counts = np.bincount(flat, minlength=n_cells)
-    peak = counts.max() if counts.size else 0
-    density = (counts / peak if peak > 0 else counts).astype(np.float32).reshape(grid.shape)
-
-    rel = pts_z - floor_z
-
-    def occupancy(lo_frac: float, hi_frac: float) -> np.ndarray:
-        sel = (rel >= lo_frac * h) & (rel <= hi_frac * h)
-        c = np.bincount(flat[sel], minlength=n_cells)
-        return (c >= min_count).reshape(grid.shape)
-
+    n_codes = 4 * n_cells + 1
+    counts = np.zeros(n_codes, np.int64)
+    buf = np.empty(min(len(points), _BLOCK), np.int64)
+    for s in range(0, len(points), _BLOCK):
+        codes = _cell_codes(
+            points[s : s + _BLOCK], grid, floor_z=float(floor_z), h=h,
+            ceiling_slice=tuple(ceiling_slice), floor_slice=tuple(floor_slice), out=buf,
+        )
+        counts += np.bincount(codes, minlength=n_codes)
+    n_on_grid = int(len(points) - counts[-1])
+    counts = counts[: 4 * n_cells].reshape(grid.height, grid.width, 4)
+    total = counts.sum(axis=2)
+    peak = int(total.max()) if total.size else 0
+    density = (total / peak if peak > 0 else total).astype(np.float32)
+    # code bit 0: ceiling slice, bit 1: floor slice (both bits when the slices overlap)
     return Raster(
         density=density,
-        o_ceiling=occupancy(*ceiling_slice),
-        o_floor=occupancy(*floor_slice),
+        o_ceiling=(counts[..., 1] + counts[..., 3]) >= min_count,
+        o_floor=(counts[..., 2] + counts[..., 3]) >= min_count,
         grid=grid,
         level=level,
         floor_z=float(floor_z),
         ceiling_z=float(floor_z + h),
         height_assumed=height_assumed,
+        image_size=image_size,
+        n_points=n_on_grid,
+        rotation=None if rotation is None else np.asarray(rotation, np.float64).reshape(3, 3),
     )
 
 
@@ -188,35 +305,64 @@ def save_raster(raster: Raster, path: str | Path) -> Path:
     path = Path(path)
     if path.suffix != ".npz":
         path = path.with_suffix(".npz")
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(
-                fh,
-                density=raster.density,
-                o_ceiling=raster.o_ceiling,
-                o_floor=raster.o_floor,
-            )
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(
+            fh, density=raster.density, o_ceiling=raster.o_ceiling, o_floor=raster.o_floor
+        )
     with atomic_path(path.with_suffix(".json")) as tmp:
         tmp.write_text(json.dumps(raster.metadata(), indent=2))
     return path
 
 
 def load_raster(path: str | Path) -> Raster:
+    """Read a raster written by ``save_raster`` (``<path>.npz`` + ``<path>.json``).
+
+    Raises ``InputError`` naming the file when either is missing, unreadable, of another major
+    schema version, or when the channels do not match the grid.
+    """
     path = Path(path)
+    if path.suffix != ".npz":
+        path = path.with_suffix(".npz")
     meta_path = path.with_suffix(".json")
-    if not path.is_file() or not meta_path.is_file():
-        raise InputError("raster needs both the .npz and its .json metadata", path)
-    meta = json.loads(meta_path.read_text())
+    for p in (path, meta_path):
+        if not p.is_file():
+            raise InputError("raster needs both the .npz and its .json metadata; missing", p)
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno})", meta_path) from None
+    if not isinstance(meta, dict):
+        raise InputError("raster metadata must be a JSON object", meta_path)
     if str(meta.get("schema_version", "")).split(".")[0] != RASTER_SCHEMA_VERSION.split(".")[0]:
-        raise InputError(f"raster schema {meta.get('schema_version')!r} not supported", meta_path)
-    with np.load(path) as z:
-        return Raster(
-            density=z["density"],
-            o_ceiling=z["o_ceiling"],
-            o_floor=z["o_floor"],
-            grid=GridSpec(**meta["grid"]),
-            level=int(meta["level"]),
-            floor_z=float(meta["floor_z"]),
-            ceiling_z=float(meta["ceiling_z"]),
-            height_assumed=bool(meta.get("height_assumed", False)),
+        raise InputError(
+            f"raster schema {meta.get('schema_version')!r} not supported (this questmaps reads "
+            f"{RASTER_SCHEMA_VERSION})",
+            meta_path,
         )
+    try:
+        grid = GridSpec(**meta["grid"])
+        level, floor_z, ceiling_z = int(meta["level"]), float(meta["floor_z"]), float(meta["ceiling_z"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"incomplete raster metadata ({exc.__class__.__name__}: {exc})", meta_path) from None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            channels = {k: z[k] for k in ("density", "o_ceiling", "o_floor")}
+    except (KeyError, ValueError, OSError, EOFError) as exc:
+        raise InputError(f"unreadable raster ({exc.__class__.__name__}: {exc})", path) from None
+    for k, v in channels.items():
+        if v.shape != grid.shape:
+            raise InputError(f"channel {k} has shape {v.shape}, grid says {grid.shape}", path)
+    rotation = meta.get("rotation")
+    return Raster(
+        density=channels["density"].astype(np.float32, copy=False),
+        o_ceiling=channels["o_ceiling"].astype(bool, copy=False),
+        o_floor=channels["o_floor"].astype(bool, copy=False),
+        grid=grid,
+        level=level,
+        floor_z=floor_z,
+        ceiling_z=ceiling_z,
+        height_assumed=bool(meta.get("height_assumed", False)),
+        image_size=meta.get("image_size"),
+        n_points=int(meta.get("n_points", 0)),
+        rotation=None if rotation is None else np.asarray(rotation, np.float64).reshape(3, 3),
+    )

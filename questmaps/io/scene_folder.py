@@ -20,6 +20,7 @@ written under a temporary name and renamed.
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -137,6 +138,34 @@ def _poly(text: str, where: Path) -> Polygon:
     return geom
 
 
+def _read_points_npz(pts_path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    if not pts_path.is_file():
+        raise InputError("missing points.npz", pts_path.parent)
+    try:
+        with np.load(pts_path, allow_pickle=False) as z:
+            points = z["points"].astype(np.float32, copy=False)
+            colors = z["colors"] if "colors" in z.files else None
+    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputError(f"unreadable points ({exc.__class__.__name__}: {exc})", pts_path) from None
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"points must be (N, 3), got {points.shape}", pts_path)
+    if colors is not None and colors.shape != points.shape:
+        raise InputError(f"colors {colors.shape} do not match points {points.shape}", pts_path)
+    return points, colors
+
+
+def _read_table(path: Path, schema: pa.Schema) -> pa.Table:
+    """A GT table, checked for the columns of ``schema``."""
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise InputError(f"unreadable Parquet ({exc.__class__.__name__})", path) from None
+    missing = [n for n in schema.names if n not in table.column_names]
+    if missing:
+        raise InputError(f"missing columns {missing}", path)
+    return table
+
+
 def write_scene(scene: Scene, path: str | Path) -> Path:
     """Write ``scene`` as a scene folder at ``path`` (atomically). Returns ``path``."""
     path = Path(path)
@@ -178,6 +207,8 @@ def read_scene(path: str | Path, *, load_points: bool = True) -> Scene:
         doc = json.loads(meta_path.read_text())
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno})", meta_path) from None
+    if not isinstance(doc, dict):
+        raise InputError("scene.json must hold a JSON object", meta_path)
     major = str(doc.get("schema_version", "?")).split(".")[0]
     if major != SCENE_SCHEMA_VERSION.split(".")[0]:
         raise InputError(
@@ -185,14 +216,18 @@ def read_scene(path: str | Path, *, load_points: bool = True) -> Scene:
             f"(this questmaps reads {SCENE_SCHEMA_VERSION})",
             meta_path,
         )
-    levels = [Level(int(d["index"]), float(d["floor_z"]), d.get("ceiling_z")) for d in doc["levels"]]
+    if "scene_id" not in doc:
+        raise InputError("no scene_id", meta_path)
+    try:
+        levels = [
+            Level(int(d["index"]), float(d["floor_z"]), None if d.get("ceiling_z") is None
+                  else float(d["ceiling_z"]))
+            for d in doc.get("levels", [])
+        ]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"bad levels entry ({exc.__class__.__name__}: {exc})", meta_path) from None
     if load_points:
-        pts_path = path / "points.npz"
-        if not pts_path.is_file():
-            raise InputError("missing points.npz", path)
-        with np.load(pts_path) as z:
-            points = z["points"].astype(np.float32, copy=False)
-            colors = z["colors"] if "colors" in z.files else None
+        points, colors = _read_points_npz(path / "points.npz")
     else:
         points, colors = np.zeros((0, 3), np.float32), None
 
@@ -201,11 +236,11 @@ def read_scene(path: str | Path, *, load_points: bool = True) -> Scene:
     objects: list[ObjectGT] = []
     rp = path / "rooms.parquet"
     if rp.is_file():
-        t = pq.read_table(rp).to_pylist()
+        t = _read_table(rp, ROOMS_SCHEMA).to_pylist()
         rooms = [RoomGT(r["room_id"], r["level"], r["label"], _poly(r["polygon_wkt"], rp)) for r in t]
     tp = path / "transitions.parquet"
     if tp.is_file():
-        t = pq.read_table(tp).to_pylist()
+        t = _read_table(tp, TRANSITIONS_SCHEMA).to_pylist()
         transitions = [
             TransitionGT(
                 r["transition_id"], r["level"], _poly(r["polygon_wkt"], tp), r["room_a"],
@@ -215,7 +250,7 @@ def read_scene(path: str | Path, *, load_points: bool = True) -> Scene:
         ]
     op = path / "objects.parquet"
     if op.is_file():
-        t = pq.read_table(op)
+        t = _read_table(op, OBJECTS_SCHEMA)
         centers = fixed_list_to_numpy(t["center"], 3)
         rots = fixed_list_to_numpy(t["rotation"], 9).reshape(-1, 3, 3)
         halves = fixed_list_to_numpy(t["half_extents"], 3)

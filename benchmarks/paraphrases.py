@@ -1,0 +1,140 @@
+"""Paraphrased queries -> the right room: top-1 accuracy of `TopoMap.query` on synthetic houses.
+
+    python benchmarks/paraphrases.py [--houses 8] [--first-seed 500] [--out out/paraphrases.json]
+
+The queries are ``questmaps/data/paraphrases.csv`` (query, expected room type), written by hand
+without looking at any model output. Two numbers:
+
+* text only: the paraphrase's nearest of the 23 room phrases (``questmaps.embed.room_phrases``),
+  which bounds what any room embedding aligned with those phrases can reach;
+* maps: each house is mapped with its ground-truth rooms (``--segmenter gt``, so segmentation
+  errors do not blur the language question) and the shipped labeler (or the untrained averaged one
+  when it is missing; the report names it). A paraphrase counts for a house when the house has a
+  room of the expected type; it is a hit when the top-ranked room is of that type (ground truth).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import tempfile
+import time
+from collections import defaultdict
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+
+def paraphrases() -> list[tuple[str, str]]:
+    text = resources.files("questmaps.data").joinpath("paraphrases.csv").read_text()
+    return [(r["query"], r["expected_label"]) for r in csv.DictReader(text.splitlines())]
+
+
+def text_only_accuracy(embedder, pairs) -> dict:
+    from questmaps.embed import room_phrase_embeddings
+    from questmaps.labels import ROOM_LABELS
+
+    phrases = room_phrase_embeddings(embedder)
+    q = embedder.encode([p for p, _ in pairs])
+    best = np.argmax(q @ phrases.T, axis=1)
+    hits = [ROOM_LABELS[b] == lab for b, (_, lab) in zip(best, pairs)]
+    return {"top1": float(np.mean(hits)), "n": len(pairs)}
+
+
+def map_accuracy(pairs, *, houses: int, first_seed: int, points: int, work: Path) -> dict:
+    from questmaps.io.scene_folder import write_scene
+    from questmaps.mapping import map_scene
+    from questmaps.synth.generate import generate_scene
+    from questmaps.topomap import TopoMap
+
+    per_label = defaultdict(lambda: [0, 0])
+    labeler, embedder = "", None
+    for k in range(houses):
+        seed = first_seed + k
+        scene = generate_scene(
+            seed, min_rooms=5, max_rooms=12, difficulty={"points_target": points}
+        )
+        folder = write_scene(scene, work / f"scene_{seed}")
+        summary = map_scene(
+            folder, out=work / f"bundle_{seed}", segmenter="gt", progress=False, pictures=False
+        )
+        labeler = summary.labeler
+        gt = {r.room_id: r.label for r in scene.rooms}
+        tm = TopoMap.load(work / f"bundle_{seed}", embedder=embedder)
+        embedder = tm.embedder  # loaded once, reused for every house
+        present = set(gt.values())
+        for query, label in pairs:
+            if label not in present:
+                continue
+            top = tm.query(query, top_k=1)[0]
+            per_label[label][0] += int(gt[top.room_id] == label)
+            per_label[label][1] += 1
+    hits = sum(h for h, _ in per_label.values())
+    n = sum(c for _, c in per_label.values())
+    return {
+        "top1": hits / n if n else float("nan"),
+        "n": n,
+        "labeler": labeler,
+        "per_label": {k: {"hits": h, "n": c} for k, (h, c) in sorted(per_label.items())},
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--houses", type=int, default=8)
+    ap.add_argument("--first-seed", type=int, default=500)
+    ap.add_argument(
+        "--points", type=int, default=300_000, help="scan size per house (GT rooms: small is fine)"
+    )
+    ap.add_argument("--out", type=Path, default=Path("out/paraphrases.json"))
+    args = ap.parse_args()
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    import torch
+
+    torch.set_num_threads(1)
+    from transformers.utils import logging as hf_logging
+
+    hf_logging.disable_progress_bar()  # one line per model load otherwise
+    from questmaps.embed import build_text_embedder
+    from questmaps.io.atomic import atomic_path
+
+    t0 = time.perf_counter()
+    pairs = paraphrases()
+    report = {
+        "paraphrases": len(pairs),
+        "text_only": text_only_accuracy(build_text_embedder("minilm"), pairs),
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        report["maps"] = map_accuracy(
+            pairs,
+            houses=args.houses,
+            first_seed=args.first_seed,
+            points=args.points,
+            work=Path(tmp),
+        )
+    report["houses"], report["first_seed"], report["seconds"] = (
+        args.houses,
+        args.first_seed,
+        round(time.perf_counter() - t0, 1),
+    )
+    with atomic_path(args.out) as p:
+        p.write_text(json.dumps(report, indent=2))
+    print(
+        f"text only: top-1 {report['text_only']['top1']:.3f} "
+        f"over {report['text_only']['n']} paraphrases"
+    )
+    m = report["maps"]
+    print(
+        f"maps ({args.houses} houses, labeler: {m['labeler']}): "
+        f"top-1 {m['top1']:.3f} over {m['n']} (query, house) pairs"
+    )
+    for lab, v in m["per_label"].items():
+        print(f"  {lab:<16} {v['hits']:>3}/{v['n']}")
+    print(f"written to {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,461 @@
+"""The map bundle: what ``questmaps map`` writes and ``questmaps query`` reads (schema ``1.0``).
+
+::
+
+    <bundle>/
+      bundle.json          schema_version, scene_id, units "m", up "z", levels, embedder {name,
+                           dim},
+                           segmenter, labeler, counts, timings_s, notes, source
+      rooms.parquet        room_id int32, level int16, label string, label_score float32 (NaN: no
+                           label), area_m2 float32, polygon_wkt string (world XY metres),
+                           seg_score float32, num_objects int32,
+                           embedding fixed_size_list<float32>[D] (null: no objects, no embedding)
+      transitions.parquet  transition_id int32, level int16, polygon_wkt string, room_a int32 (null:
+                           none), room_b int32 (null: none), score float32
+      objects.parquet      the objects table of ``questmaps.objects.table`` (object_id, room_id,
+                           level, centroid, caption, embedding [D]) with each object's room
+      graph.json           networkx node-link graph: levels > rooms > objects, rooms <-> rooms
+                           through transitions (see ``questmaps.topomap.build_graph``)
+      rooms.geojson        rooms and transitions as GeoJSON polygons (world XY metres, no CRS)
+      raster/level_<k>.npz + .json   the level's {D, O_ceiling, O_floor} and grid metadata
+      points.npz           a voxel-downsampled copy of the cloud: points float32 (M, 3) metres,
+                           room_id int32 (M,) (-1 outside rooms), colors uint8 (M, 3) optional
+      overview.png, rooms.ply   pictures (written by the caller through ``figures``)
+
+The embedding dimension D and embedding space are recorded in bundle.json (``embedder.dim`` 0 and
+name "" when no embedder ran, e.g. a point cloud mapped without objects). A reader refuses another
+major schema version with ``BundleError``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from shapely import wkt
+from shapely.errors import ShapelyError
+from shapely.geometry import Polygon, mapping
+
+from questmaps.errors import BundleError, InputError
+from questmaps.io.atomic import atomic_dir
+from questmaps.io.scene_folder import fixed_list_to_numpy
+from questmaps.objects.table import ObjectsTable, read_objects_table, write_objects_table
+from questmaps.raster import Raster, load_raster, save_raster
+from questmaps.scene import Level
+
+BUNDLE_SCHEMA_VERSION = "1.0"
+
+TRANSITIONS_SCHEMA = pa.schema(
+    [
+        ("transition_id", pa.int32()),
+        ("level", pa.int16()),
+        ("polygon_wkt", pa.string()),
+        ("room_a", pa.int32()),
+        ("room_b", pa.int32()),
+        ("score", pa.float32()),
+    ]
+)
+
+
+def rooms_schema(dim: int) -> pa.Schema:
+    """The rooms.parquet schema for embeddings of width ``dim`` (0: a null list column)."""
+    emb = pa.list_(pa.float32(), dim) if dim > 0 else pa.list_(pa.float32())
+    return pa.schema(
+        [
+            ("room_id", pa.int32()),
+            ("level", pa.int16()),
+            ("label", pa.string()),
+            ("label_score", pa.float32()),
+            ("area_m2", pa.float32()),
+            ("polygon_wkt", pa.string()),
+            ("seg_score", pa.float32()),
+            ("num_objects", pa.int32()),
+            ("embedding", emb),
+        ]
+    )
+
+
+@dataclass
+class MapRoom:
+    """One room of the map.
+
+    polygon: floor outline, world XY metres. label: a ``ROOM_LABELS`` name or "unlabeled".
+    label_score: the labeler's confidence in [0, 1], NaN when unlabeled.
+    embedding: float32 (D,) unit-norm room embedding, or None when the room holds no objects.
+    seg_score: the segmenter's confidence in [0, 1].
+    """
+
+    room_id: int
+    level: int
+    polygon: Polygon
+    label: str = "unlabeled"
+    label_score: float = float("nan")
+    embedding: np.ndarray | None = None
+    seg_score: float = 1.0
+    num_objects: int = 0
+
+    @property
+    def area_m2(self) -> float:
+        return float(self.polygon.area)
+
+
+@dataclass
+class MapTransition:
+    """A doorway between ``room_a`` and ``room_b`` (None where fewer than two rooms touch it)."""
+
+    transition_id: int
+    level: int
+    polygon: Polygon
+    room_a: int | None
+    room_b: int | None
+    score: float = 1.0
+
+
+@dataclass
+class MapBundle:
+    """A queryable map in memory (see the module docstring for the folder layout).
+
+    objects: the objects table, ``frame.room_id`` filled with the assigned room.
+    rasters: one per level. points / point_rooms / point_colors: the downsampled cloud (float32
+    (M, 3) metres, int32 (M,), uint8 (M, 3) or None); points may be None (not stored).
+    embedder / embedding_dim: the embedding space of room and object embeddings ("" / 0: none).
+    meta: segmenter, labeler, timings_s, notes, source and other JSON-serialisable facts.
+    """
+
+    scene_id: str
+    levels: list[Level]
+    rooms: list[MapRoom]
+    transitions: list[MapTransition]
+    objects: ObjectsTable
+    rasters: list[Raster] = field(default_factory=list)
+    embedder: str = ""
+    embedding_dim: int = 0
+    points: np.ndarray | None = None
+    point_rooms: np.ndarray | None = None
+    point_colors: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+    def room(self, room_id: int) -> MapRoom:
+        for r in self.rooms:
+            if r.room_id == room_id:
+                return r
+        raise KeyError(room_id)
+
+
+def empty_objects(dim: int = 0, embedder: str = "") -> ObjectsTable:
+    """An objects table with no rows (embedding width ``max(dim, 1)``)."""
+    frame = pd.DataFrame(
+        {
+            "object_id": pd.Series([], dtype="int32"),
+            "room_id": pd.Series([], dtype="int32"),
+            "level": pd.Series([], dtype="int16"),
+            "caption": pd.Series([], dtype="object"),
+        }
+    )
+    return ObjectsTable(
+        frame, np.zeros((0, 3), np.float32), np.zeros((0, max(dim, 1)), np.float32), embedder
+    )
+
+
+def _rooms_table(rooms: list[MapRoom], dim: int) -> pa.Table:
+    n = len(rooms)
+    if dim > 0:
+        has = np.array([r.embedding is not None for r in rooms], bool)
+        emb = np.zeros((n, dim), np.float32)
+        for i, r in enumerate(rooms):
+            if r.embedding is not None:
+                if np.shape(r.embedding) != (dim,):
+                    raise ValueError(
+                        f"room {r.room_id} embedding has shape {np.shape(r.embedding)}, "
+                        f"expected ({dim},)"
+                    )
+                emb[i] = r.embedding
+        emb_col = pa.FixedSizeListArray.from_arrays(
+            pa.array(emb.reshape(-1), pa.float32()), dim, mask=pa.array(~has, pa.bool_())
+        )
+    else:
+        emb_col = pa.array([None] * n, pa.list_(pa.float32()))
+    return pa.table(
+        {
+            "room_id": pa.array([r.room_id for r in rooms], pa.int32()),
+            "level": pa.array([r.level for r in rooms], pa.int16()),
+            "label": pa.array([r.label for r in rooms], pa.string()),
+            "label_score": pa.array([r.label_score for r in rooms], pa.float32()),
+            "area_m2": pa.array([r.area_m2 for r in rooms], pa.float32()),
+            "polygon_wkt": pa.array([r.polygon.wkt for r in rooms], pa.string()),
+            "seg_score": pa.array([r.seg_score for r in rooms], pa.float32()),
+            "num_objects": pa.array([r.num_objects for r in rooms], pa.int32()),
+            "embedding": emb_col,
+        },
+        schema=rooms_schema(dim),
+    )
+
+
+def _transitions_table(transitions: list[MapTransition]) -> pa.Table:
+    t = transitions
+    return pa.table(
+        {
+            "transition_id": pa.array([x.transition_id for x in t], pa.int32()),
+            "level": pa.array([x.level for x in t], pa.int16()),
+            "polygon_wkt": pa.array([x.polygon.wkt for x in t], pa.string()),
+            "room_a": pa.array([x.room_a for x in t], pa.int32()),
+            "room_b": pa.array([x.room_b for x in t], pa.int32()),
+            "score": pa.array([x.score for x in t], pa.float32()),
+        },
+        schema=TRANSITIONS_SCHEMA,
+    )
+
+
+def geojson(bundle: MapBundle) -> dict:
+    """Rooms and transitions as a GeoJSON FeatureCollection (coordinates in world XY metres)."""
+    feats = [
+        {
+            "type": "Feature",
+            "geometry": mapping(r.polygon),
+            "properties": {
+                "feature_type": "room",
+                "room_id": r.room_id,
+                "level": r.level,
+                "label": r.label,
+                "label_score": None if np.isnan(r.label_score) else r.label_score,
+                "area_m2": round(r.area_m2, 3),
+                "num_objects": r.num_objects,
+            },
+        }
+        for r in bundle.rooms
+    ]
+    feats += [
+        {
+            "type": "Feature",
+            "geometry": mapping(t.polygon),
+            "properties": {
+                "feature_type": "transition",
+                "transition_id": t.transition_id,
+                "level": t.level,
+                "room_a": t.room_a,
+                "room_b": t.room_b,
+            },
+        }
+        for t in bundle.transitions
+    ]
+    return {"type": "FeatureCollection", "name": bundle.scene_id, "features": feats}
+
+
+def write_bundle(
+    bundle: MapBundle, path: str | Path, *, figures: Callable[[MapBundle, Path], None] | None = None
+) -> Path:
+    """Write ``bundle`` as a bundle folder at ``path``, atomically (the folder appears at once).
+
+    figures: called with the bundle and the temporary folder to add pictures before the rename.
+    """
+    from questmaps.topomap import build_graph  # the graph is the topomap's concept
+
+    path = Path(path)
+    dim = bundle.embedding_dim
+    with atomic_dir(path) as tmp:
+        pq.write_table(_rooms_table(bundle.rooms, dim), tmp / "rooms.parquet")
+        pq.write_table(_transitions_table(bundle.transitions), tmp / "transitions.parquet")
+        obj = bundle.objects
+        write_objects_table(
+            tmp / "objects.parquet",
+            object_ids=obj.frame["object_id"].to_numpy(),
+            room_ids=obj.frame["room_id"].to_numpy(),
+            levels=obj.frame["level"].to_numpy(),
+            centroids=obj.centroids,
+            captions=[str(c) for c in obj.frame["caption"]],
+            embeddings=obj.embeddings,
+            embedder=obj.embedder,
+        )
+        graph = build_graph(bundle)
+        import networkx as nx
+
+        (tmp / "graph.json").write_text(
+            json.dumps(nx.node_link_data(graph, edges="edges"), indent=1)
+        )
+        (tmp / "rooms.geojson").write_text(json.dumps(geojson(bundle)))
+        for r in bundle.rasters:
+            save_raster(r, tmp / "raster" / f"level_{r.level}.npz")
+        if bundle.points is not None:
+            arrays = {
+                "points": np.asarray(bundle.points, np.float32),
+                "room_id": np.asarray(bundle.point_rooms, np.int32),
+            }
+            if bundle.point_colors is not None:
+                arrays["colors"] = np.asarray(bundle.point_colors, np.uint8)
+            np.savez_compressed(tmp / "points.npz", **arrays)
+        doc = {
+            "schema_version": BUNDLE_SCHEMA_VERSION,
+            "scene_id": bundle.scene_id,
+            "units": "m",
+            "up": "z",
+            "levels": [
+                {"index": lv.index, "floor_z": lv.floor_z, "ceiling_z": lv.ceiling_z}
+                for lv in bundle.levels
+            ],
+            "embedder": {"name": bundle.embedder, "dim": dim},
+            "counts": {
+                "rooms": len(bundle.rooms),
+                "transitions": len(bundle.transitions),
+                "objects": len(bundle.objects),
+                "rooms_with_embedding": sum(r.embedding is not None for r in bundle.rooms),
+            },
+            "rasters": [f"raster/level_{r.level}.npz" for r in bundle.rasters],
+            **bundle.meta,
+        }
+        (tmp / "bundle.json").write_text(json.dumps(doc, indent=2, default=_json_default))
+        if figures is not None:
+            figures(bundle, tmp)
+    return path
+
+
+def _json_default(value):
+    if isinstance(value, (np.integer, np.floating)):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+def read_bundle_meta(path: str | Path) -> dict:
+    """bundle.json of the bundle at ``path``, after the schema check (``BundleError`` otherwise)."""
+    path = Path(path)
+    if not path.is_dir():
+        raise BundleError("no map bundle here (run `questmaps map` first)", path)
+    meta_path = path / "bundle.json"
+    if not meta_path.is_file():
+        raise BundleError("not a map bundle (no bundle.json)", path)
+    try:
+        doc = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise BundleError(f"invalid JSON ({exc.msg} at line {exc.lineno})", meta_path) from None
+    if not isinstance(doc, dict):
+        raise BundleError("bundle.json must hold an object", meta_path)
+    version = str(doc.get("schema_version", "?"))
+    if version.split(".")[0] != BUNDLE_SCHEMA_VERSION.split(".")[0]:
+        raise BundleError(
+            f"bundle schema version {version!r} is not supported (this questmaps reads "
+            f"{BUNDLE_SCHEMA_VERSION}); rebuild it with `questmaps map`",
+            meta_path,
+        )
+    for key in ("scene_id", "levels", "embedder"):
+        if key not in doc:
+            raise BundleError(f"bundle.json lacks {key!r}", meta_path)
+    return doc
+
+
+def _table(path: Path, columns: list[str]) -> pa.Table:
+    if not path.is_file():
+        raise BundleError("missing from the bundle", path)
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise BundleError(f"not a readable Parquet file ({str(exc)[:120]})", path) from None
+    missing = [c for c in columns if c not in table.column_names]
+    if missing:
+        raise BundleError(f"lacks column(s) {', '.join(missing)}", path)
+    return table
+
+
+def _poly(text: str, where: Path) -> Polygon:
+    try:
+        geom = wkt.loads(text)
+    except (ShapelyError, ValueError, TypeError) as exc:  # what shapely raises for bad WKT
+        raise BundleError(f"bad polygon WKT ({str(exc)[:80]})", where) from None
+    if not isinstance(geom, Polygon):
+        raise BundleError(f"expected a POLYGON, got {geom.geom_type}", where)
+    return geom
+
+
+def read_bundle(
+    path: str | Path, *, load_rasters: bool = True, load_points: bool = True
+) -> MapBundle:
+    """Read and check the bundle at ``path``; ``BundleError`` naming the file on any problem."""
+    path = Path(path)
+    doc = read_bundle_meta(path)
+    dim = int(doc["embedder"].get("dim", 0) or 0)
+    name = str(doc["embedder"].get("name", "") or "")
+    rp = path / "rooms.parquet"
+    rt = _table(rp, [f.name for f in rooms_schema(max(dim, 1))])
+    etype = rt.schema.field("embedding").type
+    if dim > 0 and not (pa.types.is_fixed_size_list(etype) and etype.list_size == dim):
+        raise BundleError(f"room embeddings are {etype}, bundle.json says dimension {dim}", rp)
+    emb = fixed_list_to_numpy(rt["embedding"].fill_null([0.0] * dim), dim) if dim > 0 else None
+    has = (
+        rt["embedding"].is_valid().to_numpy(zero_copy_only=False)
+        if dim > 0
+        else np.zeros(len(rt), bool)
+    )
+    rooms = [
+        MapRoom(
+            room_id=int(r["room_id"]),
+            level=int(r["level"]),
+            polygon=_poly(r["polygon_wkt"], rp),
+            label=str(r["label"]),
+            label_score=float("nan") if r["label_score"] is None else float(r["label_score"]),
+            embedding=emb[i].copy() if has[i] else None,
+            seg_score=float(r["seg_score"]),
+            num_objects=int(r["num_objects"]),
+        )
+        for i, r in enumerate(rt.drop_columns(["embedding"]).to_pylist())
+    ]
+    if len({r.room_id for r in rooms}) != len(rooms):
+        raise BundleError("room_id values are not unique", rp)
+    tp = path / "transitions.parquet"
+    tt = _table(tp, [f.name for f in TRANSITIONS_SCHEMA])
+    transitions = [
+        MapTransition(
+            int(t["transition_id"]),
+            int(t["level"]),
+            _poly(t["polygon_wkt"], tp),
+            t["room_a"],
+            t["room_b"],
+            float(t["score"]),
+        )
+        for t in tt.to_pylist()
+    ]
+    try:
+        objects = read_objects_table(path / "objects.parquet")
+    except InputError as exc:
+        raise BundleError(str(exc)) from None
+    if len(objects) and dim > 0 and objects.dim != dim:
+        raise BundleError(
+            f"object embeddings have dimension {objects.dim}, bundle says {dim}",
+            path / "objects.parquet",
+        )
+    rasters = []
+    if load_rasters:
+        for rel in doc.get("rasters", []):
+            try:
+                rasters.append(load_raster(path / rel))
+            except InputError as exc:
+                raise BundleError(str(exc)) from None
+    points = point_rooms = point_colors = None
+    pp = path / "points.npz"
+    if load_points and pp.is_file():
+        with np.load(pp) as z:
+            points, point_rooms = z["points"], z["room_id"]
+            point_colors = z["colors"] if "colors" in z.files else None
+    levels = [
+        Level(int(d["index"]), float(d["floor_z"]), d.get("ceiling_z")) for d in doc["levels"]
+    ]
+    skip = {"schema_version", "scene_id", "units", "up", "levels", "embedder", "counts", "rasters"}
+    return MapBundle(
+        scene_id=str(doc["scene_id"]),
+        levels=levels,
+        rooms=rooms,
+        transitions=transitions,
+        objects=objects,
+        rasters=rasters,
+        embedder=name,
+        embedding_dim=dim,
+        points=points,
+        point_rooms=point_rooms,
+        point_colors=point_colors,
+        meta={k: v for k, v in doc.items() if k not in skip},
+    )

@@ -1,0 +1,1 @@
+"""Readers of public datasets into questmaps records (Matterport3D ``.house`` files)."""

@@ -1,0 +1,337 @@
+"""Storeys of a scan: tilt correction, floor/ceiling heights, and the split of a cloud into levels.
+
+All functions take float32 (N, 3) points in metres (world frame, z up). The cloud is first reduced
+to voxels (``voxel_m``) with open3d, which evens out the scanner's point density; surface normals
+(16 nearest voxels) separate horizontal surfaces (floors, ceilings, furniture tops) from walls.
+
+* ``correct_tilt``: the mean orientation of near-horizontal normals, refined by a least-squares
+  plane through the largest floor band, gives the rotation that makes the floor level.
+* ``estimate_levels``: horizontal-surface voxels per height band; bands whose XY footprint is
+  large are floor or ceiling candidates. A band is a floor when the walls run *up* from it and a
+  ceiling when they run *down* to it. Storeys then follow the floor-ceiling-floor-ceiling...
+  order, which also sets furniture tops aside; a level without a ceiling gets
+  ``ceiling_z=None`` and a logged warning.
+* ``split_levels``: the point indices of each level, cut halfway between one level's ceiling and
+  the next level's floor.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from itertools import pairwise
+
+import numpy as np
+
+from questmaps.errors import InputError
+from questmaps.scene import Level
+
+log = logging.getLogger(__name__)
+
+# A voxel whose normal is within this angle of vertical is part of a horizontal surface; one
+# within VERTICAL_DEG of horizontal is part of a wall (or a furniture side).
+HORIZONTAL_DEG = 20.0
+VERTICAL_DEG = 30.0
+# A height band becomes a floor/ceiling candidate with this share of the fullest band's voxels.
+CANDIDATE_SHARE = 0.02
+
+
+@dataclass(frozen=True)
+class _Peak:
+    z: float  # m, area-weighted mean height of the band
+    area: float  # m² of horizontal surface in the band
+    walls_above: float  # wall voxels just above the band (count)
+    walls_below: float
+
+    @property
+    def is_floor(self) -> bool:
+        return self.walls_above >= self.walls_below
+
+
+def _voxels_with_normals(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel centroids float64 (M, 3) and unit normals float64 (M, 3) (unoriented)."""
+    from questmaps.o3d import o3d
+
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
+    cloud = cloud.voxel_down_sample(voxel_m)
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=16))
+    return np.asarray(cloud.points), np.asarray(cloud.normals)
+
+
+def _check(points: np.ndarray) -> np.ndarray:
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"points must be (N, 3), got {points.shape}")
+    if len(points) < 10:
+        raise InputError(f"too few points to find levels ({len(points)})")
+    return points
+
+
+def _rotation_to_z(normal: np.ndarray) -> np.ndarray:
+    """The smallest rotation (3, 3) that maps unit ``normal`` onto +z."""
+    n = normal / np.linalg.norm(normal)
+    if n[2] < 0:
+        n = -n
+    axis = np.cross(n, [0.0, 0.0, 1.0])
+    s = np.linalg.norm(axis)
+    if s < 1e-12:
+        return np.eye(3)
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(axis / s * np.arctan2(s, n[2])).as_matrix()
+
+
+def correct_tilt(
+    points: np.ndarray,
+    *,
+    voxel_m: float = 0.05,
+    max_tilt_deg: float = 10.0,
+    min_tilt_deg: float = 0.1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Level a scan whose floor is tilted by up to ``max_tilt_deg``.
+
+    points: float32 (N, 3) metres. Returns ``(levelled, rotation)`` with rotation float64 (3, 3)
+    and ``levelled = points @ rotation.T`` (float32, a rotation about the world origin, so xy
+    moves by about tilt × |z| + tilt²/2 × |xy|: sub-centimetre for a few degrees near the origin).
+    A tilt below ``min_tilt_deg`` is treated as none: the identity and the input itself come back.
+
+    Step 1: the principal axis of the voxel normals that lie within ``max_tilt_deg`` + 10° of z
+    (floors, ceilings and table tops; the sign of a normal does not matter). Step 2: in the
+    levelled frame, a least-squares plane (SVD) through the voxels of the largest horizontal band
+    (the main floor or ceiling) refines the normal.
+    """
+    points = _check(points)
+    vox, normals = _voxels_with_normals(points, voxel_m)
+    cos_lim = np.cos(np.deg2rad(max_tilt_deg + HORIZONTAL_DEG / 2))
+    horiz = np.abs(normals[:, 2]) >= cos_lim
+    if horiz.sum() < 10:
+        log.warning("no horizontal surfaces found; the scan is left as it is")
+        return points, np.eye(3)
+    nh = normals[horiz]
+    _, vecs = np.linalg.eigh(nh.T @ nh)
+    rot = _rotation_to_z(vecs[:, -1])
+
+    # Refine on the strongest band (its voxels only): a plane fit is far more precise than
+    # averaged normals, which carry the noise of 16-neighbour fits.
+    hv = vox[horiz] @ rot.T
+    bin_m = max(voxel_m / 2, 0.01)
+    zb = np.floor((hv[:, 2] - hv[:, 2].min()) / bin_m).astype(np.int64)
+    counts = np.convolve(np.bincount(zb), np.ones(5), mode="same")
+    peak = int(np.argmax(counts))
+    band = vox[horiz][np.abs(zb - peak) <= 3]
+    if len(band) >= 10:
+        centred = band - band.mean(axis=0)
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        normal = vt[-1]
+        if np.degrees(np.arccos(min(1.0, abs(normal[2])))) <= max_tilt_deg + 1:
+            rot = _rotation_to_z(normal)
+
+    angle = np.degrees(np.arccos(np.clip(rot[2, 2], -1.0, 1.0)))
+    if angle > max_tilt_deg + 1:
+        log.warning("estimated tilt %.1f° exceeds %.1f°; the scan is left as it is", angle, max_tilt_deg)
+        return points, np.eye(3)
+    if angle < min_tilt_deg:
+        return points, np.eye(3)
+    return (points @ rot.T).astype(np.float32), rot
+
+
+def _find_peaks(
+    vox: np.ndarray,
+    normals: np.ndarray,
+    *,
+    bin_m: float,
+    band_m: float,
+    cover_cell_m: float,
+    wall_window: tuple[float, float],
+    min_area_share: float,
+    min_area_m2: float,
+) -> list[_Peak]:
+    """Horizontal bands with a large surface area, lowest first.
+
+    Candidates are the local maxima of the horizontal-voxel count per band; a candidate's area is
+    the XY footprint its voxels cover on a ``cover_cell_m`` grid, which does not depend on how
+    densely the scanner sampled it (a floor seen at grazing angles holds few points per m²).
+    """
+    z = vox[:, 2]
+    horiz = np.abs(normals[:, 2]) >= np.cos(np.deg2rad(HORIZONTAL_DEG))
+    wall = np.abs(normals[:, 2]) <= np.sin(np.deg2rad(VERTICAL_DEG))
+    if not horiz.any():
+        return []
+    z0 = float(z.min())
+    nb = int(np.ceil((float(z.max()) - z0) / bin_m)) + 1
+    hz = z[horiz]
+    per_bin = np.bincount(((hz - z0) / bin_m).astype(np.int64), minlength=nb).astype(np.float64)
+    half = max(1, round(band_m / bin_m))
+    profile = np.convolve(per_bin, np.ones(2 * half + 1), mode="same")
+    # Candidates: bins holding at least CANDIDATE_SHARE of the fullest band, thinned by
+    # non-maximum suppression over two band widths so a noisy floor yields one candidate.
+    cand = np.flatnonzero(profile >= CANDIDATE_SHARE * profile.max())
+    cand = cand[np.argsort(-profile[cand], kind="stable")]
+    taken = np.zeros(nb, bool)
+    centres = []
+    for b in cand:  # at most a few hundred bins, not a loop over points
+        if taken[max(0, b - 2 * half) : b + 2 * half + 1].any():
+            continue
+        taken[b] = True
+        centres.append(int(b))
+    cells = np.floor(vox[horiz, :2] / cover_cell_m).astype(np.int64)
+    cell_id = (cells[:, 0] - cells[:, 0].min()) * (int(np.ptp(cells[:, 1])) + 1) + (
+        cells[:, 1] - cells[:, 1].min()
+    )
+    bands = []
+    for b in sorted(centres):
+        sel = np.abs(hz - (z0 + (b + 0.5) * bin_m)) <= (half + 0.5) * bin_m
+        area = len(np.unique(cell_id[sel])) * cover_cell_m**2
+        bands.append((float(hz[sel].mean()), area))
+    if not bands:
+        return []
+    thresh = max(min_area_m2, min_area_share * max(a for _, a in bands))
+    bands = [(zc, a) for zc, a in bands if a >= thresh]
+    # Wall voxels inside a kept band are left out: where two bands are close (a thin slab), the
+    # other band's edge voxels get mixed normals and would count as walls.
+    centre_z = np.array([zc for zc, _ in bands])
+    wz = np.sort(z[wall])
+    if len(wz):
+        near_band = np.abs(wz[:, None] - centre_z[None, :]).min(axis=1) <= (half + 1) * bin_m
+        wz = wz[~near_band]
+    lo_w, hi_w = wall_window
+    peaks = []
+    for zc, area in bands:
+        above = np.searchsorted(wz, zc + hi_w) - np.searchsorted(wz, zc + lo_w)
+        below = np.searchsorted(wz, zc - lo_w) - np.searchsorted(wz, zc - hi_w)
+        peaks.append(_Peak(zc, area, float(above), float(below)))
+    return peaks
+
+
+def _storeys(
+    peaks: list[_Peak], *, strong_area: float, min_level_height: float, max_slab_m: float
+) -> list[tuple[_Peak, _Peak | None]]:
+    """(floor, ceiling or None) per storey, from the bands lowest first.
+
+    A storey starts at a floor band; its ceiling is the highest strong ceiling band at least
+    ``min_level_height`` above that floor; the next storey starts at the first floor band above
+    that ceiling. Without a ceiling, a floor band at least ``min_level_height`` higher starts the
+    next storey, unless a strong ceiling lies less than a storey above it (then it is furniture
+    under that ceiling, e.g. wardrobe tops).
+    """
+    ceilings = [p for p in peaks if not p.is_floor and p.area >= strong_area]
+    out: list[tuple[_Peak, _Peak | None]] = []
+    floor: _Peak | None = None
+    ceiling: _Peak | None = None
+    for i, p in enumerate(peaks):
+        if not p.is_floor:
+            if floor is not None and p in ceilings and p.z - floor.z >= min_level_height:
+                ceiling = p if ceiling is None or p.z > ceiling.z else ceiling
+            continue
+        if floor is None:
+            floor = p
+        elif ceiling is not None:
+            if p.z > ceiling.z:  # the first floor above this storey's ceiling
+                out.append((floor, ceiling))
+                floor, ceiling = p, None
+        elif p.z - floor.z >= min_level_height:
+            nxt = peaks[i + 1] if i + 1 < len(peaks) else None
+            if p.area >= strong_area and nxt is not None and nxt.is_floor and nxt.z - p.z <= max_slab_m:
+                ceiling = p  # the underside of a thin slab, with too little wall evidence
+                continue
+            above = next((c for c in ceilings if c.z > p.z), None)
+            if above is not None and above.z - p.z < min_level_height:
+                continue
+            out.append((floor, None))
+            floor = p
+    if floor is not None:
+        out.append((floor, ceiling))
+    return out
+
+
+def estimate_levels(
+    points: np.ndarray,
+    *,
+    bin_m: float = 0.02,
+    min_level_height: float = 1.8,
+    voxel_m: float = 0.05,
+    band_m: float = 0.04,
+    min_floor_share: float = 0.1,
+    min_ceiling_share: float = 0.3,
+    min_area_m2: float = 1.0,
+    cover_cell_m: float = 0.25,
+    wall_window: tuple[float, float] = (0.08, 0.4),
+    max_slab_m: float = 0.6,
+    max_points: int = 3_000_000,
+) -> list[Level]:
+    """Floor and ceiling heights of every storey, lowest first.
+
+    points: float32 (N, 3) metres of a levelled scan (see ``correct_tilt``; a tilt of about a
+        degree is tolerated as it is).
+    bin_m: height histogram bin (m). band_m: half-width (m) of the band summed around a bin,
+        which absorbs scan noise. min_level_height: the least floor-to-ceiling (and
+        floor-to-next-floor) distance (m) of a storey.
+    min_floor_share / min_ceiling_share / min_area_m2: a floor band covers at least
+        ``min_floor_share`` of the largest band's area, a ceiling band ``min_ceiling_share``, and
+        both at least ``min_area_m2``. Areas are XY footprints on a ``cover_cell_m`` grid, so a
+        sparsely scanned floor counts in full; floors still come out smaller than ceilings
+        (furniture hides them, tripod scanners see them at grazing angles), hence the lower share.
+        Furniture tops can pass the floor share; the storey logic sets them aside.
+    wall_window: (near, far) distances (m) above and below a band where wall voxels are counted to
+        tell a floor (walls rise from it) from a ceiling (walls hang down to it); the near end
+        skips the band itself, and the far end stays inside a floor slab's thickness scale so a
+        ceiling is not mistaken for the floor above it.
+    max_slab_m: a floor band this close above another band that is itself a storey above the
+        current floor makes the lower one a ceiling (the two faces of a slab), whatever the walls
+        say; thin slabs leave too little wall evidence.
+    max_points: larger clouds are subsampled with a fixed stride (deterministic).
+
+    Returns ``Level(index, floor_z, ceiling_z)``; ``ceiling_z`` is None (with a logged warning)
+    for a storey whose scan shows no ceiling. Raises ``InputError`` when no floor is found.
+    """
+    points = _check(points)
+    if len(points) > max_points:
+        points = points[:: int(np.ceil(len(points) / max_points))]
+    vox, normals = _voxels_with_normals(points, voxel_m)
+    peaks = _find_peaks(
+        vox, normals, bin_m=bin_m, band_m=band_m, cover_cell_m=cover_cell_m,
+        wall_window=wall_window, min_area_share=min_floor_share, min_area_m2=min_area_m2,
+    )
+    if not any(p.is_floor for p in peaks):
+        raise InputError("no floor found: the scan has no large horizontal surface with walls above it")
+    strong = max(min_area_m2, min_ceiling_share * max(p.area for p in peaks))
+    levels = []
+    for k, (f, c) in enumerate(
+        _storeys(peaks, strong_area=strong, min_level_height=min_level_height, max_slab_m=max_slab_m)
+    ):
+        if c is None:
+            log.warning(
+                "level %d (floor %.2f m): no ceiling found in the scan; its height is unknown", k, f.z
+            )
+        levels.append(Level(k, round(f.z, 4), None if c is None else round(c.z, 4)))
+    return levels
+
+
+def split_levels(points: np.ndarray, levels: list[Level], *, margin_m: float = 0.1) -> list[np.ndarray]:
+    """Indices (int64 (n_k,)) of the points of each level, in the order of ``levels``.
+
+    points: float (N, 3) metres in the frame the levels were estimated in. Level k spans from the
+    cut below it to the cut above it; a cut lies halfway between level k's ceiling and level
+    k+1's floor, or ``margin_m`` below level k+1's floor when level k has no ceiling. The lowest
+    level reaches down to -inf and the highest up to +inf, so every point belongs to one level.
+    """
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"points must be (N, 3), got {points.shape}")
+    if not levels:
+        raise InputError("no levels to split the points into")
+    order = sorted(range(len(levels)), key=lambda i: levels[i].floor_z)
+    cuts = []
+    for a, b in pairwise(order):
+        lo, hi = levels[a], levels[b]
+        cuts.append(
+            (lo.ceiling_z + hi.floor_z) / 2 if lo.ceiling_z is not None and lo.ceiling_z < hi.floor_z
+            else hi.floor_z - margin_m
+        )
+    which = np.searchsorted(np.asarray(cuts, np.float64), points[:, 2], side="right")
+    out: list[np.ndarray] = [np.zeros(0, np.int64)] * len(levels)
+    sorted_idx = np.argsort(which, kind="stable")
+    bounds = np.searchsorted(which[sorted_idx], np.arange(len(levels) + 1))
+    for rank, i in enumerate(order):
+        out[i] = sorted_idx[bounds[rank] : bounds[rank + 1]].astype(np.int64)
+    return out

@@ -1,0 +1,224 @@
+"""The inputs of ``questmaps.mapping.map_scene``: the scene, its rasters, the models, the objects.
+
+Each function turns what the user named (a path, a segmenter name, a checkpoint) into the typed
+thing the pipeline needs, or raises ``InputError`` / ``CheckpointError`` naming the file.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from questmaps.errors import CheckpointError, InputError
+from questmaps.io.scene_folder import fixed_list_to_numpy, is_scene_folder, read_scene
+from questmaps.objects.table import ObjectsTable, read_objects_table
+from questmaps.raster import Raster
+from questmaps.scene import Scene
+from questmaps.segment.polygons import link_transition
+from questmaps.segment.types import Segmentation
+
+
+def load_scene(path: Path) -> Scene:
+    """A scene folder (with its GT, if any) or a point-cloud file as a ``Scene`` without GT."""
+    if not path.exists():
+        raise InputError("input not found (expected a point-cloud file or a scene folder)", path)
+    if path.is_dir():
+        if not is_scene_folder(path):
+            raise InputError("folder is not a scene folder (no scene.json)", path)
+        scene = read_scene(path)
+    else:
+        from questmaps.io.pointcloud import read_points
+
+        points, colors = read_points(path)
+        scene = Scene(scene_id=path.stem, points=points, colors=colors)
+    if len(scene.points) == 0:
+        raise InputError("the scan holds no points", path)
+    scene.meta = {**scene.meta, "source": path.name}
+    return scene
+
+
+def rasterize_levels(scene: Scene, params: dict) -> list[Raster]:
+    """One raster per level of ``scene``, all on one grid (``params``: the raster section's keys,
+    see ``questmaps.rasterize_scenes.rasterize_scene``), as the segmenter's training data was
+    made."""
+    from questmaps.rasterize_scenes import rasterize_scene
+
+    return rasterize_scene(scene, **params)
+
+
+def build_segmenter_for(
+    name, *, checkpoint: str | Path | None, scene: Scene, default_checkpoint: Path
+):
+    """(segmenter, description) for ``name``: ``maskrcnn`` (a checkpoint), ``geometric`` or ``gt``.
+
+    ``name`` may also be an object with ``segment(raster)``, used as is.
+    """
+    if hasattr(name, "segment"):
+        return name, getattr(name, "name", type(name).__name__)
+    if name == "gt":
+        from questmaps.gt_segmenter import GTSegmenter
+
+        if not scene.rooms:
+            raise InputError(
+                "--segmenter gt needs a scene folder with ground-truth rooms",
+                scene.meta.get("source"),
+            )
+        return GTSegmenter(
+            rooms=scene.rooms, transitions=scene.transitions
+        ), "gt (ground-truth rooms)"
+    from questmaps.segment.registry import build_segmenter
+
+    if name == "geometric":
+        return build_segmenter("geometric"), "geometric (no model)"
+    if name == "maskrcnn":
+        path = Path(checkpoint) if checkpoint is not None else default_checkpoint
+        if not path.is_file():
+            hint = (
+                "" if checkpoint is not None else " (train one, or map with --segmenter geometric)"
+            )
+            raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
+        return build_segmenter("maskrcnn", checkpoint=path), f"maskrcnn ({path.name})"
+    raise InputError(f"unknown segmenter {name!r} (maskrcnn | geometric | gt)")
+
+
+def build_labeler(checkpoint: str | Path | None, *, default_checkpoint: Path):
+    """(labeler, embedder, description, notes): the room labeler and the text embedder of its space.
+
+    An explicit checkpoint must exist (``CheckpointError``); when the default one is missing, the
+    training-free ``averaged`` labeler (mean object embedding against the 23 room phrases, with
+    Matterport3D-like label frequencies as the prior of empty rooms) stands in and a note says so.
+    """
+    from questmaps.embed import build_text_embedder
+
+    path = Path(checkpoint) if checkpoint is not None else default_checkpoint
+    if path.is_file():
+        from questmaps.label.registry import load_labeler
+
+        labeler = load_labeler(path)
+        embedder = build_text_embedder(labeler.embedder_name)
+        labeler.check_embedder(embedder)
+        return labeler, embedder, f"{labeler.variant} ({path.name})", []
+    if checkpoint is not None:
+        raise CheckpointError("labeler checkpoint not found", path)
+    from questmaps.embed import room_phrase_embeddings
+    from questmaps.label.labeler import RoomLabeler
+    from questmaps.labels import room_types
+
+    embedder = build_text_embedder("minilm")
+    prior = np.array([t.frequency for t in room_types()], np.float64)
+    labeler = RoomLabeler(
+        variant="averaged",
+        embedder_name=embedder.name,
+        dim=embedder.dim,
+        phrase_embeddings=room_phrase_embeddings(embedder),
+        phrase_wording="article",
+        label_prior=prior / prior.sum(),
+    )
+    return (
+        labeler,
+        embedder,
+        "averaged object embeddings (untrained)",
+        [
+            (
+                f"models/{path.name} not found: rooms labeled by averaging object embeddings "
+                "(untrained baseline)"
+            )
+        ],
+    )
+
+
+def segment_rooms(segmenter, raster: Raster) -> Segmentation:
+    """``segmenter.segment(raster)``, with doorways the segmenter left unlinked joined to the two
+    rooms with most cells next to them (``questmaps.segment.polygons.link_transition``)."""
+    seg = segmenter.segment(raster)
+    masks = [r.mask for r in seg.rooms]
+    ids = [r.room_id for r in seg.rooms]
+    for t in seg.transitions:
+        if t.room_a is None and t.room_b is None:
+            t.room_a, t.room_b = link_transition(t.mask, masks, ids)
+    return seg
+
+
+def _check_space(table: ObjectsTable, labeler, path: Path) -> None:
+    if labeler is None:
+        return
+    if table.dim != labeler.dim or (table.embedder and table.embedder != labeler.embedder_name):
+        raise InputError(
+            f"object embeddings come from {table.embedder or 'an unnamed embedder'} "
+            f"(dim {table.dim}); "
+            f"the labeler expects {labeler.embedder_name} (dim {labeler.dim})",
+            path,
+        )
+
+
+def load_objects(path: Path, *, labeler, embedder) -> ObjectsTable:
+    """An objects table from ``path``: Parquet with ``centroid`` (3 floats, m) and ``caption``, and
+    optionally ``embedding`` (else the captions are embedded with the labeler's embedder)."""
+    if not path.is_file():
+        raise InputError("objects table not found", path)
+    try:
+        schema = pq.read_schema(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise InputError(f"not a readable Parquet file ({str(exc)[:120]})", path) from None
+    if "embedding" in schema.names:
+        table = read_objects_table(path)
+        _check_space(table, labeler, path)
+        return table
+    missing = [c for c in ("centroid", "caption") if c not in schema.names]
+    if missing:
+        raise InputError(f"objects table lacks column(s) {', '.join(missing)}", path)
+    raw = pq.read_table(path)
+    ctype = raw.schema.field("centroid").type
+    if not (pa.types.is_fixed_size_list(ctype) and ctype.list_size == 3):
+        raise InputError(
+            f"column 'centroid' must be fixed_size_list<float32>[3], got {ctype}", path
+        )
+    centroids = fixed_list_to_numpy(raw["centroid"], 3)
+    if not np.isfinite(centroids).all():
+        raise InputError("NaN/inf in column 'centroid'", path)
+    captions = [str(c) for c in raw["caption"].to_pylist()]
+    n = len(captions)
+    ids = raw["object_id"].to_numpy() if "object_id" in raw.column_names else np.arange(n)
+    emb = embedder.encode(captions) if n else np.zeros((0, embedder.dim), np.float32)
+    frame = pd.DataFrame(
+        {
+            "object_id": np.asarray(ids, np.int32),
+            "room_id": np.full(n, -1, np.int32),
+            "level": np.zeros(n, np.int16),
+            "caption": captions,
+        }
+    )
+    return ObjectsTable(frame, centroids, emb, embedder.name)
+
+
+def scene_objects(scene: Scene, *, embedder, seed: int) -> ObjectsTable:
+    """A synthetic scene's GT objects as the tagger would report them, embedded (see
+    ``questmaps.label.data.rooms_from_scene``); room ids are left for the assignment step."""
+    from questmaps.label.data import rooms_from_scene
+
+    rooms = rooms_from_scene(scene, embedder=embedder, seed=seed)
+    captions = [c for r in rooms for c in r.captions]
+    n = len(captions)
+    cents = (
+        np.concatenate([r.centroids for r in rooms]).astype(np.float32)
+        if rooms
+        else np.zeros((0, 3), np.float32)
+    )
+    emb = (
+        np.concatenate([r.embeddings for r in rooms]).astype(np.float32)
+        if n
+        else np.zeros((0, embedder.dim), np.float32)
+    )
+    frame = pd.DataFrame(
+        {
+            "object_id": np.arange(n, dtype=np.int32),
+            "room_id": np.full(n, -1, np.int32),
+            "level": np.zeros(n, np.int16),
+            "caption": captions,
+        }
+    )
+    return ObjectsTable(frame, cents.reshape(-1, 3), emb, embedder.name)

@@ -1,0 +1,193 @@
+"""Scenes -> {D, O_ceiling, O_floor} rasters, one per level, with metadata, previews and an index.
+
+Output layout of ``rasterize_dataset``::
+
+    <out>/
+      rasters.parquet          one row per (scene, level): see RASTER_INDEX_SCHEMA
+      raster_params.json       the parameters the rasters were made with
+      <scene_id>/
+        level_<k>.npz          density float32 (H, W), o_ceiling bool, o_floor bool
+        level_<k>.json         grid (origin, cell, shape), floor/ceiling heights, ... (raster.py)
+        preview.png            the three channels side by side per level, GT drawn over them
+
+``image_size`` (the segmenter's input size) is recorded in each raster's metadata, but the raster
+keeps its native cell size: resizing belongs to the segmenter, which knows whether it rescales,
+pads or tiles, and the native grid keeps world <-> pixel exact for every later stage.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from rich.progress import track
+
+from questmaps.errors import InputError
+from questmaps.io.atomic import atomic_dir, atomic_path
+from questmaps.io.scene_folder import is_scene_folder, read_scene
+from questmaps.levels import correct_tilt, estimate_levels, split_levels
+from questmaps.raster import Raster, fit_grid, rasterize, save_raster
+from questmaps.scene import Scene
+
+log = logging.getLogger(__name__)
+
+RASTER_INDEX_SCHEMA = pa.schema(
+    [
+        ("scene_id", pa.string()),
+        ("level", pa.int16()),
+        ("floor_z", pa.float32()),
+        ("ceiling_z", pa.float32()),
+        ("height_assumed", pa.bool_()),
+        ("levels_source", pa.string()),  # "scene" (given) or "estimated"
+        ("tilt_deg", pa.float32()),  # levelling rotation applied before rasterising
+        ("cell", pa.float32()),
+        ("origin_x", pa.float64()),
+        ("origin_y", pa.float64()),
+        ("width", pa.int32()),
+        ("height", pa.int32()),
+        ("n_points", pa.int64()),
+        ("raster_path", pa.string()),  # relative to the output folder, POSIX separators
+        ("preview_path", pa.string()),  # null without preview
+    ]
+)
+
+
+def rasterize_scene(
+    scene: Scene,
+    *,
+    cell: float = 0.05,
+    padding_m: float = 0.5,
+    min_count: int = 1,
+    ceiling_slice: tuple[float, float] = (0.7, 0.9),
+    floor_slice: tuple[float, float] = (0.1, 0.3),
+    default_height: float = 2.6,
+    image_size: int | None = None,
+    level_tilt: bool = True,
+) -> list[Raster]:
+    """One raster per level of ``scene``, lowest level first, all on one grid (so they align).
+
+    Levels: ``scene.levels`` when the scene has them (its frame is then taken as level);
+    otherwise the scan is levelled with ``correct_tilt`` (when ``level_tilt``) and its levels are
+    estimated with ``estimate_levels``; the rasters then record the levelling rotation.
+    cell / padding_m (m), min_count, ceiling_slice / floor_slice (fractions of h),
+    default_height (m, for levels without a ceiling): see ``questmaps.raster.rasterize``.
+    image_size: recorded in each raster's metadata only (see the module docstring).
+    """
+    if len(scene.points) == 0:
+        raise InputError(f"scene {scene.scene_id!r} has no points")
+    points, rotation = scene.points, None
+    levels = sorted(scene.levels, key=lambda lv: lv.floor_z)
+    if not levels:
+        if level_tilt:
+            points, rot = correct_tilt(points)
+            rotation = None if np.allclose(rot, np.eye(3)) else rot
+        levels = estimate_levels(points)
+    grid = fit_grid(points[:, :2], cell=cell, padding_m=padding_m)
+    rasters = []
+    for lv, idx in zip(levels, split_levels(points, levels), strict=True):
+        rasters.append(
+            rasterize(
+                points[idx], floor_z=lv.floor_z, ceiling_z=lv.ceiling_z, level=lv.index, grid=grid,
+                ceiling_slice=tuple(ceiling_slice), floor_slice=tuple(floor_slice),
+                min_count=min_count, default_height=default_height, image_size=image_size,
+                rotation=rotation,
+            )
+        )
+    return rasters
+
+
+def _scene_dirs(scenes_dir: Path) -> list[Path]:
+    if not scenes_dir.exists():
+        raise InputError("folder not found", scenes_dir)
+    if is_scene_folder(scenes_dir):
+        return [scenes_dir]
+    if not scenes_dir.is_dir():
+        raise InputError("not a folder", scenes_dir)
+    found = sorted(p for p in scenes_dir.iterdir() if p.is_dir() and is_scene_folder(p))
+    if not found:
+        raise InputError("no scene folders (folders with a scene.json) found", scenes_dir)
+    return found
+
+
+def _tilt_deg(raster: Raster) -> float:
+    if raster.rotation is None:
+        return 0.0
+    return float(np.degrees(np.arccos(np.clip(raster.rotation[2, 2], -1.0, 1.0))))
+
+
+def rasterize_dataset(
+    scenes_dir: str | Path,
+    *,
+    out: str | Path | None = None,
+    preview: bool = True,
+    cell: float = 0.05,
+    padding_m: float = 0.5,
+    min_count: int = 1,
+    ceiling_slice: tuple[float, float] = (0.7, 0.9),
+    floor_slice: tuple[float, float] = (0.1, 0.3),
+    default_height: float = 2.6,
+    image_size: int | None = None,
+    level_tilt: bool = True,
+) -> pd.DataFrame:
+    """Rasterise a scene folder, or every scene folder inside ``scenes_dir``.
+
+    out: output folder (default ``<scenes_dir>/rasters``); layout in the module docstring. Each
+    scene's folder is written atomically and replaced whole on a rerun. Returns the index table
+    (the rows of ``<out>/rasters.parquet``, RASTER_INDEX_SCHEMA). Other keywords: see
+    ``rasterize_scene``. Raises ``InputError`` naming the first unreadable scene folder.
+    """
+    scenes_dir = Path(scenes_dir)
+    dirs = _scene_dirs(scenes_dir)
+    out = Path(out) if out is not None else scenes_dir / "rasters"
+    params = {
+        "cell": cell, "padding_m": padding_m, "min_count": min_count,
+        "ceiling_slice": list(ceiling_slice), "floor_slice": list(floor_slice),
+        "default_height": default_height, "image_size": image_size, "level_tilt": level_tilt,
+    }
+    rows: list[dict] = []
+    seen: set[str] = set()
+    for scene_dir in track(dirs, description="rasterising scenes"):
+        scene = read_scene(scene_dir)
+        sid = scene.scene_id
+        if not sid or "/" in sid or "\\" in sid or sid in (".", ".."):
+            raise InputError(f"scene_id {sid!r} cannot name a folder", scene_dir / "scene.json")
+        if sid in seen:
+            raise InputError(f"duplicate scene_id {sid!r}", scene_dir / "scene.json")
+        seen.add(sid)
+        rasters = rasterize_scene(
+            scene, cell=cell, padding_m=padding_m, min_count=min_count,
+            ceiling_slice=ceiling_slice, floor_slice=floor_slice, default_height=default_height,
+            image_size=image_size, level_tilt=level_tilt,
+        )
+        source = "scene" if scene.levels else "estimated"
+        with atomic_dir(out / sid) as tmp:
+            for r in rasters:
+                save_raster(r, tmp / f"level_{r.level}.npz")
+            if preview:
+                from questmaps.viz.raster_preview import save_raster_preview
+
+                save_raster_preview(tmp / "preview.png", rasters, scene)
+        for r in rasters:
+            rows.append(
+                {
+                    "scene_id": sid, "level": r.level, "floor_z": r.floor_z,
+                    "ceiling_z": r.ceiling_z, "height_assumed": r.height_assumed,
+                    "levels_source": source, "tilt_deg": _tilt_deg(r), "cell": r.grid.cell,
+                    "origin_x": r.grid.origin_x, "origin_y": r.grid.origin_y,
+                    "width": r.grid.width, "height": r.grid.height, "n_points": r.n_points,
+                    "raster_path": f"{sid}/level_{r.level}.npz",
+                    "preview_path": f"{sid}/preview.png" if preview else None,
+                }
+            )
+    table = pa.Table.from_pylist(rows, schema=RASTER_INDEX_SCHEMA)
+    with atomic_path(out / "rasters.parquet") as tmp:
+        pq.write_table(table, tmp)
+    with atomic_path(out / "raster_params.json") as tmp:
+        tmp.write_text(json.dumps(params, indent=2, sort_keys=True))
+    log.info("rasterised %d scenes (%d levels) into %s", len(dirs), len(rows), out)
+    return table.to_pandas()

@@ -1,0 +1,256 @@
+"""Evaluate a segmenter on a folder of scenes: rasterise, segment, score, draw.
+
+For each scene of the chosen split: every level is rasterised (``questmaps.rasterize_scenes``), the
+segmenter runs on each level's raster, GT masks are drawn from the GT polygons on the same grid,
+and the predictions are scored with COCO AP@0.5 and RoomFormer-style P/R/F1
+(``questmaps.metrics.segmentation``). The metrics JSON holds the overall numbers, the same numbers
+per scene tag (wall style, footprint, open plan, closed doors, unscanned room, ceiling holes, ...),
+per held-out style, and the recall of GT transitions by kind (door open/closed, opening, stairs,
+with/without lintel). With ``out_dir``, a PNG per scene level and ``per_scene.csv`` are written.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from rich.progress import track
+
+from questmaps.errors import InputError
+from questmaps.io.atomic import atomic_path
+from questmaps.io.scene_folder import is_scene_folder, read_scene
+from questmaps.metrics.segmentation import (
+    SceneMasks,
+    gt_masks,
+    mask_iou,
+    match_greedy,
+    prf1,
+    segmentation_metrics,
+)
+from questmaps.raster import Raster
+from questmaps.scene import Scene
+from questmaps.segment.types import Segmentation
+
+SegmentFn = Callable[[Raster], Segmentation]
+
+
+def scene_tags(scene: Scene) -> list[str]:
+    """Tags that group scenes for the per-style metrics, from the generator's ``scene.meta``.
+
+    ``wall_style:<s>``, ``footprint:<f>``, ``building:<b>``, ``open_plan`` / ``no_open_plan``,
+    ``closed_doors`` (any closed door in the GT), ``rotated``, ``two_storey``, ``unscanned_room``,
+    ``ceiling_holes``. Scenes without generator metadata get only the GT-derived tags.
+    """
+    style = scene.meta.get("style", {}) or {}
+    tags = []
+    for key in ("wall_style", "footprint", "building"):
+        if key in style:
+            tags.append(f"{key}:{style[key]}")
+    if "open_plan" in style:
+        tags.append("open_plan" if float(style["open_plan"]) > 0 else "no_open_plan")
+    if "rotation_deg" in style:
+        rot = float(style["rotation_deg"]) % 90.0
+        if min(rot, 90.0 - rot) > 1e-6:
+            tags.append("rotated")
+    if len(scene.levels) > 1:
+        tags.append("two_storey")
+    if any(t.kind == "door_closed" for t in scene.transitions):
+        tags.append("closed_doors")
+    if scene.meta.get("unscanned_rooms"):
+        tags.append("unscanned_room")
+    if scene.meta.get("ceiling_hole_discs"):
+        tags.append("ceiling_holes")
+    return tags
+
+
+def _scene_list(scenes_dir: Path, split: str | None) -> tuple[list[Path], dict[str, dict]]:
+    """Scene folders to evaluate and, per scene id, its row of ``scenes.parquet`` (if any)."""
+    if not scenes_dir.is_dir():
+        raise InputError("scenes folder not found", scenes_dir)
+    if is_scene_folder(scenes_dir):
+        return [scenes_dir], {}
+    table = scenes_dir / "scenes.parquet"
+    if table.is_file():
+        df = pd.read_parquet(table)
+        if "scene_id" not in df.columns:
+            raise InputError("scenes table has no scene_id column", table)
+        if split is not None:
+            if "split" not in df.columns:
+                raise InputError(f"scenes table has no split column (asked for split {split!r})", table)
+            df = df[df["split"] == split]
+            if df.empty:
+                raise InputError(f"no scene in split {split!r}", table)
+        rows = {str(r["scene_id"]): r for r in df.to_dict("records")}
+        folders = [scenes_dir / sid for sid in rows]
+        missing = [f.name for f in folders if not is_scene_folder(f)]
+        if missing:
+            raise InputError(f"{len(missing)} scene folder(s) of the table are missing, e.g. {missing[0]}", table)
+        return folders, rows
+    folders = sorted(p for p in scenes_dir.iterdir() if is_scene_folder(p))
+    if not folders:
+        raise InputError("no scene folders (and no scenes.parquet) here", scenes_dir)
+    return folders, {}
+
+
+def _kind_recall(gts: list[SceneMasks], preds: list[Segmentation], kinds: list[list[str]], *, iou: float) -> dict:
+    """Share of GT transitions matched (IoU > iou, one-to-one), per transition kind tag."""
+    found: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+    for g, p, ks in zip(gts, preds, kinds):
+        pm = [t.mask for t in p.transitions if t.mask.any()]
+        matched = {gi for gi, _ in match_greedy(mask_iou(g.transitions, pm), threshold=iou)}
+        for i, tags in enumerate(ks):
+            for tag in tags.split(","):
+                found[tag][0] += int(i in matched)
+                found[tag][1] += 1
+    return {k: {"recall": v[0] / v[1], "n_gt": v[1]} for k, v in sorted(found.items())}
+
+
+def _round(d: object) -> object:
+    if isinstance(d, dict):
+        return {k: _round(v) for k, v in d.items()}
+    if isinstance(d, float):
+        return round(d, 5)
+    return d
+
+
+def evaluate_segmenter(
+    *,
+    scenes_dir: str | Path,
+    out_metrics: str | Path,
+    segmenter: object | None = None,
+    segment_fn: SegmentFn | None = None,
+    out_dir: str | Path | None = None,
+    split: str | None = "test",
+    raster_params: dict | None = None,
+    max_scenes: int | None = None,
+    iou: float = 0.5,
+    name: str = "",
+) -> dict:
+    """Score a segmenter on the scenes of ``split`` under ``scenes_dir``; write the metrics JSON.
+
+    scenes_dir: a dataset folder (scene folders + ``scenes.parquet`` with ``split`` and
+        ``heldout_style`` columns), a folder of scene folders (all used), or one scene folder.
+    segmenter / segment_fn: an object with ``segment(raster) -> Segmentation`` or the function itself.
+    out_metrics: the JSON file written (atomically). out_dir: PNGs + ``per_scene.csv`` (optional).
+    split: the split to evaluate (None: every scene of the table).
+    raster_params: keyword arguments of ``rasterize_scene`` (the ``raster`` section of params.yaml).
+    max_scenes: evaluate only the first n scenes (quick checks).
+
+    A level the segmenter refuses with ``InputError`` (e.g. nothing observed) counts as an empty
+    prediction and is listed under ``failures``. Returns the metrics dict that was written.
+    """
+    from questmaps.rasterize_scenes import rasterize_scene
+
+    if (segmenter is None) == (segment_fn is None):
+        raise ValueError("give exactly one of segmenter= or segment_fn=")
+    fn: SegmentFn = segment_fn if segment_fn is not None else segmenter.segment  # type: ignore[union-attr]
+    scenes_dir = Path(scenes_dir)
+    folders, rows = _scene_list(scenes_dir, split)
+    if max_scenes is not None:
+        folders = folders[:max_scenes]
+    out_dir = Path(out_dir) if out_dir is not None else None
+
+    gts: list[SceneMasks] = []
+    preds: list[Segmentation] = []
+    level_scene: list[int] = []
+    kinds: list[list[str]] = []
+    per_scene: list[dict] = []
+    failures: list[dict] = []
+    tags_of: list[list[str]] = []
+    heldout_of: list[str | None] = []
+    seconds: list[float] = []
+    for si, folder in enumerate(track(folders, description="evaluating segmenter")):
+        scene = read_scene(folder)
+        row = rows.get(scene.scene_id, {})
+        tags_of.append(scene_tags(scene))
+        held = bool(row.get("heldout_style", False))
+        heldout_of.append(str(row.get("heldout_style_name") or "heldout") if held else None)
+        rasters = rasterize_scene(scene, **(raster_params or {}))
+        for raster in rasters:
+            gt = gt_masks(scene.rooms, scene.transitions, raster.grid, level=raster.level, scene_id=scene.scene_id)
+            by_id = {t.transition_id: t for t in scene.transitions}
+            kinds.append(
+                [f"{by_id[i].kind},{'lintel' if by_id[i].has_lintel else 'no_lintel'}" for i in gt.transition_ids]
+            )
+            t0 = time.perf_counter()
+            try:
+                pred = fn(raster)
+            except InputError as exc:
+                pred = Segmentation(grid=raster.grid, level=raster.level, method=name, notes=[str(exc)])
+                failures.append({"scene_id": scene.scene_id, "level": raster.level, "error": str(exc)})
+            seconds.append(time.perf_counter() - t0)
+            if pred.grid.shape != raster.grid.shape:
+                raise InputError(
+                    f"{scene.scene_id} level {raster.level}: segmenter returned grid {pred.grid.shape}, "
+                    f"raster is {raster.grid.shape}"
+                )
+            gts.append(gt)
+            preds.append(pred)
+            level_scene.append(si)
+            one = prf1([gt], [pred], iou=iou)
+            per_scene.append(
+                {
+                    "scene_id": scene.scene_id,
+                    "level": raster.level,
+                    "tags": " ".join(tags_of[-1]),
+                    "heldout_style": heldout_of[-1] or "",
+                    "room_gt": len(gt.rooms),
+                    "room_pred": len(pred.rooms),
+                    "room_tp": one["room_tp"],
+                    "transition_gt": len(gt.transitions),
+                    "transition_pred": len(pred.transitions),
+                    "transition_tp": one["transition_tp"],
+                    "seconds": round(seconds[-1], 4),
+                    "notes": " | ".join(pred.notes),
+                }
+            )
+            if out_dir is not None:
+                from questmaps.viz.segmentation import plot_segmentation
+
+                title = (
+                    f"{scene.scene_id} level {raster.level}  rooms {one['room_tp']}/{len(gt.rooms)} found"
+                    f" ({len(pred.rooms)} predicted), transitions {one['transition_tp']}/{len(gt.transitions)}"
+                    f" ({len(pred.transitions)} predicted)  [{' '.join(tags_of[-1])}]"
+                )
+                plot_segmentation(raster, pred, out_dir / f"{scene.scene_id}_L{raster.level}.png", gt=gt, title=title)
+
+    def subset(keep: Callable[[int], bool]) -> dict:
+        idx = [i for i, s in enumerate(level_scene) if keep(s)]
+        res = segmentation_metrics([gts[i] for i in idx], [preds[i] for i in idx], iou=iou)
+        return {"n_scenes": len({level_scene[i] for i in idx}), **res}
+
+    metrics: dict = {
+        "segmenter": name or (preds[0].method if preds else ""),
+        "split": split,
+        "n_scenes": len(folders),
+        "n_levels": len(gts),
+        **segmentation_metrics(gts, preds, iou=iou),
+        "seconds_per_level": float(np.mean(seconds)) if seconds else None,
+        "n_failed_levels": len(failures),
+    }
+    micro = prf1(gts, preds, iou=iou, average="micro")
+    metrics.update({f"micro_{k}": v for k, v in micro.items() if not k.endswith("_tp")})
+    all_tags = sorted({t for ts in tags_of for t in ts})
+    metrics["per_style"] = {tag: subset(lambda s, tag=tag: tag in tags_of[s]) for tag in all_tags}
+    held_names = sorted({h for h in heldout_of if h})
+    if held_names:
+        metrics["heldout"] = {
+            "in_distribution": subset(lambda s: heldout_of[s] is None),
+            **{h: subset(lambda s, h=h: heldout_of[s] == h) for h in held_names},
+        }
+    metrics["transition_recall_by_kind"] = _kind_recall(gts, preds, kinds, iou=iou)
+    metrics["failures"] = failures
+    metrics = _round(metrics)
+
+    out_metrics = Path(out_metrics)
+    with atomic_path(out_metrics) as tmp:
+        tmp.write_text(json.dumps(metrics, indent=2))
+    if out_dir is not None:
+        with atomic_path(out_dir / "per_scene.csv") as tmp:
+            pd.DataFrame(per_scene).to_csv(tmp, index=False)
+    return metrics

@@ -1,0 +1,93 @@
+"""A Markdown model card for a segmenter checkpoint, written from the checkpoint's own meta.
+
+Everything on the card comes from the checkpoint (training data, seeds, parameters, validation
+metrics, date, command) plus the evaluation dicts the caller measured (e.g. test-split AP).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from questmaps.io.atomic import atomic_path
+from questmaps.segment.checkpoint import read_checkpoint
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4f}"
+    return "n/a" if v is None else str(v)
+
+
+def _metric_table(results: dict[str, dict]) -> list[str]:
+    keys = ["room_ap50", "transition_ap50", "room_f1", "transition_f1", "room_precision", "room_recall",
+            "transition_precision", "transition_recall", "n_images"]
+    lines = ["| split / model | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for name, m in results.items():
+        lines.append(f"| {name} | " + " | ".join(_fmt(m.get(k)) for k in keys) + " |")
+    return lines
+
+
+def write_model_card(checkpoint: Path, out: Path, *, evaluations: dict[str, dict] | None = None,
+                     notes: list[str] | None = None, reproduce: str | None = None) -> Path:
+    """Write ``out`` (Markdown) for ``checkpoint``.
+
+    evaluations: {"test (multi)": metrics dict, ...} from ``questmaps.metrics.segmentation``;
+    reproduce: the command line that rebuilds the checkpoint (default: the one stored in it).
+    """
+    _, meta = read_checkpoint(Path(checkpoint))
+    size_mb = Path(checkpoint).stat().st_size / 2**20
+    arch = meta["arch"]
+    p = meta.get("params", {})
+    lines = [
+        f"# {Path(checkpoint).name}",
+        "",
+        (f"Mask R-CNN (torchvision) room / transition segmenter, profile `{meta['profile']}`, "
+         f"`{meta['mode']}`-channel input ({meta['in_channels']} channel(s)), {meta['image_size']} px "
+         f"inputs, classes {meta.get('classes')}. File size {size_mb:.1f} MiB. Trained from scratch "
+         "(no pretrained weights)."),
+        "",
+        "## Use",
+        "",
+        "```python",
+        "from questmaps.segment.predict import load_segmenter",
+        f"seg = load_segmenter('models/{Path(checkpoint).name}')",
+        "segmentation = seg.segment(raster)  # questmaps.raster.Raster of one level",
+        "```",
+        "",
+        "## Training data and seeds",
+        "",
+        "```json",
+        json.dumps(meta.get("trained_on", {}), indent=2, sort_keys=True),
+        "```",
+        "",
+        (f"Training seed {p.get('seed')}; epochs run {meta.get('epochs_run')} of {p.get('epochs')}; "
+         f"date (UTC) {meta.get('date')}."),
+        "",
+        "## Parameters",
+        "",
+        "```json",
+        json.dumps({k: v for k, v in p.items() if k != "arch"}, indent=2, sort_keys=True),
+        "```",
+        "",
+        "Architecture:",
+        "",
+        "```json",
+        json.dumps(arch, indent=2, sort_keys=True),
+        "```",
+        "",
+        "## Metrics (measured)",
+        "",
+        "AP@0.5 is COCO mask AP at IoU 0.5 (pycocotools); P/R/F1 are RoomFormer-style greedy matches at IoU 0.5.",
+        "",
+        *_metric_table({"val (best epoch, during training)": meta.get("metrics", {}).get("val", {}),
+                        **(evaluations or {})}),
+        "",
+    ]
+    if notes:
+        lines += ["## Notes", "", *[f"- {n}" for n in notes], ""]
+    lines += ["## Reproduce", "", "```bash", reproduce or meta.get("command", ""), "```", ""]
+    with atomic_path(out) as tmp:
+        tmp.write_text("\n".join(lines))
+    return Path(out)

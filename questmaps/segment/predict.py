@@ -1,0 +1,291 @@
+"""Mask R-CNN inference: raster -> room and transition instances (``Segmentation``).
+
+Steps: channels of the checkpoint's mode -> scale (the rule of ``dataset.base_scale``) -> one window
+or overlapping tiles of ``image_size`` px -> detections -> each 28x28 mask probability map is
+resampled at the *raster* cells inside its box (bilinear, continuous box coordinates, so one-cell
+doorways are not lost in a rounded box) -> score threshold -> room overlaps resolved (each cell to
+the best-scoring room) -> masks to simplified polygons in world metres -> each transition linked to
+the two rooms it joins. ``Segmentation.notes`` says whether the raster went in as is, rescaled or tiled.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from scipy import ndimage
+from torchvision.models.detection import MaskRCNN
+
+from questmaps.errors import CheckpointError, InputError
+from questmaps.raster import GridSpec, Raster
+from questmaps.segment.checkpoint import model_from_checkpoint
+from questmaps.segment.dataset import MODES, base_scale, resize_channels
+from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
+from questmaps.segment.polygons import link_transition, mask_to_polygon, resolve_overlaps
+from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Detections:
+    """Raw detections of one raster, before thresholds and overlap resolution.
+
+    labels: int (N,) 1 room / 2 transition; scores: float (N,); probs: float32 (N, H, W) mask
+    probabilities on the raster grid; boxes: float (N, 4) x1 y1 x2 y2 in raster cells.
+    """
+
+    labels: np.ndarray
+    scores: np.ndarray
+    probs: np.ndarray
+    boxes: np.ndarray
+
+
+def paste_mask(prob: torch.Tensor, box: np.ndarray, shape: tuple[int, int], scale: tuple[float, float],
+               offset: tuple[float, float]) -> np.ndarray:
+    """Resample one M x M mask probability map at raster cell centres.
+
+    prob: float (M, M); box: x1 y1 x2 y2 in model px of the window; raster cell (r, c) has its centre
+    at model px ((c + 0.5) * sx - ox, (r + 0.5) * sy - oy) for the window at (ox, oy).
+    torchvision projects GT masks into boxes with ``roi_align(aligned=False)``, which puts pixel
+    centres at integer coordinates: the half-pixel shift below matches that.
+    """
+    h, w = shape
+    sx, sy = scale
+    ox, oy = offset
+    x0, y0, x1, y1 = (float(v) for v in box)
+    out = np.zeros(shape, np.float32)
+    c0 = max(0, math.floor((x0 + ox) / sx - 1))
+    c1 = min(w, math.ceil((x1 + ox) / sx + 1))
+    r0 = max(0, math.floor((y0 + oy) / sy - 1))
+    r1 = min(h, math.ceil((y1 + oy) / sy + 1))
+    if c1 <= c0 or r1 <= r0:
+        return out
+    xs = (np.arange(c0, c1) + 0.5) * sx - ox - 0.5
+    ys = (np.arange(r0, r1) + 0.5) * sy - oy - 0.5
+    u = 2 * (xs - x0) / max(x1 - x0, 1e-6) - 1
+    v = 2 * (ys - y0) / max(y1 - y0, 1e-6) - 1
+    gy, gx = np.meshgrid(v, u, indexing="ij")
+    grid = torch.from_numpy(np.stack([gx, gy], -1)[None].astype(np.float32))
+    # Only cells whose (shifted) centre lies in the box: the mask says nothing outside it.
+    inside = ((ys >= y0) & (ys < y1))[:, None] & ((xs >= x0) & (xs < x1))[None, :]
+    val = F.grid_sample(prob[None, None].float(), grid, mode="bilinear", padding_mode="border",
+                        align_corners=False)[0, 0]
+    out[r0:r1, c0:c1] = np.where(inside, val.numpy(), 0.0)
+    return out
+
+
+def _windows(length: int, size: int, overlap: float) -> list[int]:
+    if length <= size:
+        return [0]
+    step = max(1, int(size * (1 - overlap)))
+    starts = list(range(0, length - size, step)) + [length - size]
+    return sorted(set(starts))
+
+
+def _largest_component(mask: np.ndarray) -> np.ndarray:
+    lab, n = ndimage.label(mask)
+    if n <= 1:
+        return mask
+    sizes = ndimage.sum(mask, lab, index=np.arange(1, n + 1))
+    return lab == (int(np.argmax(sizes)) + 1)
+
+
+class MaskRCNNSegmenter:
+    """Segments rasters with a trained Mask R-CNN checkpoint.
+
+    score_threshold: minimum detection score kept (both classes); mask_threshold: on the mask
+    probability; min_room_m2 / min_transition_m2: smaller instances (after overlap resolution) are
+    dropped; tile_overlap: share of a tile shared with its neighbour when tiling.
+    A single-channel checkpoint reads only D from a Raster (the other channels are ignored);
+    an array with the wrong channel count is an InputError.
+    """
+
+    def __init__(self, model: MaskRCNN, *, meta: dict, score_threshold: float = 0.5, mask_threshold: float = 0.5,
+                 min_room_m2: float = 0.4, min_transition_m2: float = 0.01, tile_overlap: float = 0.5,
+                 max_cell_m: float | None = None):
+        self.model = model.eval()
+        self.meta = meta
+        self.mode = str(meta["mode"])
+        self.in_channels = int(meta["in_channels"])
+        self.image_size = int(meta["image_size"])
+        self.max_cell_m = float(max_cell_m if max_cell_m is not None else meta.get("max_cell_m", 0.1))
+        self.score_threshold = score_threshold
+        self.mask_threshold = mask_threshold
+        self.min_room_m2 = min_room_m2
+        self.min_transition_m2 = min_transition_m2
+        self.tile_overlap = tile_overlap
+
+    @property
+    def name(self) -> str:
+        return f"maskrcnn:{self.meta['profile']}:{self.mode}"
+
+    # -- detection ---------------------------------------------------------------------------
+    @torch.no_grad()
+    def _run(self, images: list[torch.Tensor]) -> list[dict[str, torch.Tensor]]:
+        m = self.model
+        batch, _ = m.transform(images)
+        feats = m.backbone(batch.tensors)
+        proposals, _ = m.rpn(batch, feats)
+        dets, _ = m.roi_heads(feats, proposals, batch.image_sizes)
+        return dets  # boxes in model px (the transform does not rescale), masks (N, 1, 28, 28)
+
+    def detect(self, channels: np.ndarray, *, cell: float) -> tuple[Detections, str]:
+        """Raw detections of float32 (C, H, W) channels in [0, 1] with cells of ``cell`` m.
+
+        Also returns a note on how the raster went in (as is, rescaled or tiled).
+        """
+        c, h, w = channels.shape
+        size = self.image_size
+        s = base_scale((h, w), cell=cell, image_size=size, max_cell_m=self.max_cell_m)
+        small, sx, sy = resize_channels(channels, s)
+        sh, sw = small.shape[1:]
+        xs, ys = _windows(sw, size, self.tile_overlap), _windows(sh, size, self.tile_overlap)
+        tiled = len(xs) * len(ys) > 1
+        if tiled:
+            note = (f"maskrcnn input: raster {w}x{h} cells rescaled x{s:.2f} to {sw}x{sh} and tiled into "
+                    f"{len(xs)}x{len(ys)} windows of {size} px (overlap {self.tile_overlap:.0%})")
+        elif s < 1:
+            note = f"maskrcnn input: raster {w}x{h} cells rescaled x{s:.2f} to {sw}x{sh} (fits {size} px)"
+        else:
+            note = f"maskrcnn input: raster {w}x{h} cells as is (fits {size} px, no rescale)"
+        windows = [(x, y) for y in ys for x in xs]
+        images = []
+        for x, y in windows:
+            img = np.zeros((c, size, size), np.float32)
+            crop = small[:, y:y + size, x:x + size]
+            img[:, :crop.shape[1], :crop.shape[2]] = crop
+            images.append(torch.from_numpy(img))
+        labels, scores, probs, boxes = [], [], [], []
+        for (x, y), det in zip(windows, self._run(images)):
+            for b, lab, sc, pm in zip(det["boxes"].numpy(), det["labels"].numpy(), det["scores"].numpy(),
+                                      det["masks"]):
+                # An instance cut by an inner tile edge is whole in the overlapping neighbour.
+                if tiled and ((b[0] < 1 and x > 0) or (b[1] < 1 and y > 0)
+                              or (b[2] > size - 1 and x + size < sw) or (b[3] > size - 1 and y + size < sh)):
+                    continue
+                if sc < self.score_threshold:
+                    continue  # pasting is the costly part: skip what post-processing drops anyway
+                probs.append(paste_mask(pm[0], b, (h, w), (sx, sy), (x, y)))
+                labels.append(int(lab))
+                scores.append(float(sc))
+                boxes.append([(b[0] + x) / sx, (b[1] + y) / sy, (b[2] + x) / sx, (b[3] + y) / sy])
+        d = Detections(np.asarray(labels, np.int64), np.asarray(scores, np.float32),
+                       np.stack(probs) if probs else np.zeros((0, h, w), np.float32),
+                       np.asarray(boxes, np.float32).reshape(-1, 4))
+        if tiled:
+            d = _merge_duplicates(d, self.mask_threshold)
+        return d, note
+
+    # -- post-processing -----------------------------------------------------------------------
+    def segment(self, raster: Raster) -> Segmentation:
+        """Rooms and transitions of one level's raster (see the module docstring)."""
+        return self.segment_channels(raster.channels(self.mode), grid=raster.grid, level=raster.level)
+
+    def segment_channels(self, channels: np.ndarray, *, grid: GridSpec, level: int = 0) -> Segmentation:
+        """As :meth:`segment` for float32 (C, H, W) channels on ``grid`` (C = the checkpoint's channels)."""
+        channels = np.asarray(channels, np.float32)
+        if channels.ndim != 3 or channels.shape[0] != self.in_channels:
+            raise InputError(
+                f"{self.name} expects {self.in_channels} channel(s) "
+                f"({'D, O_ceiling, O_floor' if self.in_channels == 3 else 'D'}), got array {channels.shape}")
+        if channels.shape[1:] != grid.shape:
+            raise InputError(f"channels {channels.shape[1:]} do not match the grid {grid.shape}")
+        seg = Segmentation(grid=grid, level=level, method=self.name)
+        if not np.isfinite(channels).all():
+            raise InputError("raster channels hold NaN or infinite values")
+        if channels[0].max() <= 0:
+            msg = f"level {level}: no observed floor (the raster holds no points): nothing to segment"
+            log.warning(msg)
+            seg.notes.append(msg)
+            return seg
+        det, note = self.detect(channels, cell=grid.cell)
+        seg.notes.append(note)
+        return postprocess(det, grid=grid, level=level, method=self.name, notes=seg.notes,
+                           score_threshold=self.score_threshold, mask_threshold=self.mask_threshold,
+                           min_room_m2=self.min_room_m2, min_transition_m2=self.min_transition_m2)
+
+
+def _merge_duplicates(d: Detections, thr: float, iou: float = 0.5) -> Detections:
+    """Greedy per-class de-duplication of tile detections by mask IoU (highest score first)."""
+    order = np.argsort(-d.scores)
+    keep: list[int] = []
+    binm = d.probs > thr
+    for i in order:
+        dup = False
+        for j in keep:
+            if d.labels[j] != d.labels[i]:
+                continue
+            inter = np.logical_and(binm[i], binm[j]).sum()
+            union = np.logical_or(binm[i], binm[j]).sum()
+            if union and inter / union > iou:
+                dup = True
+                break
+        if not dup:
+            keep.append(int(i))
+    k = np.asarray(keep, np.int64)
+    return Detections(d.labels[k], d.scores[k], d.probs[k], d.boxes[k])
+
+
+def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, notes: list[str] | None = None,
+                score_threshold: float = 0.5, mask_threshold: float = 0.5, min_room_m2: float = 0.4,
+                min_transition_m2: float = 0.01) -> Segmentation:
+    """Detections -> Segmentation: thresholds, disjoint rooms, polygons in metres, linked transitions."""
+    seg = Segmentation(grid=grid, level=level, method=method, notes=list(notes or []))
+    cell_area = grid.cell * grid.cell
+    keep = det.scores >= score_threshold
+    by_class = {}
+    for cls in (ROOM_CLASS, TRANSITION_CLASS):
+        idx = np.where(keep & (det.labels == cls))[0]
+        idx = idx[np.argsort(-det.scores[idx])]
+        masks = [det.probs[i] > mask_threshold for i in idx]
+        masks = resolve_overlaps(masks, [float(det.scores[i]) for i in idx])
+        by_class[cls] = [(m, float(det.scores[i])) for m, i in zip(masks, idx)]
+    rooms: list[RoomInstance] = []
+    for m, sc in by_class[ROOM_CLASS]:
+        m = _largest_component(m)
+        if m.sum() * cell_area < min_room_m2:
+            continue
+        rooms.append(RoomInstance(room_id=len(rooms), level=level, mask=m, polygon=mask_to_polygon(m, grid),
+                                  score=sc))
+    room_masks, room_ids = [r.mask for r in rooms], [r.room_id for r in rooms]
+    unlinked = 0
+    for m, sc in by_class[TRANSITION_CLASS]:
+        m = _largest_component(m)
+        if m.sum() * cell_area < min_transition_m2:
+            continue
+        a, b = link_transition(m, room_masks, room_ids)
+        unlinked += b is None
+        seg.transitions.append(TransitionInstance(
+            transition_id=len(seg.transitions), level=level, mask=m, polygon=mask_to_polygon(m, grid),
+            score=sc, room_a=a, room_b=b))
+    seg.rooms = rooms
+    if unlinked:
+        seg.notes.append(f"{unlinked} transition(s) touch fewer than two predicted rooms")
+    return seg
+
+
+def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold: float = 0.5,
+                   **kwargs) -> MaskRCNNSegmenter:
+    """A :class:`MaskRCNNSegmenter` from a checkpoint file.
+
+    mode: the channel mode the caller wants ("multi" | "single"); a checkpoint trained for the other
+    mode raises CheckpointError (None accepts the checkpoint's own). kwargs go to the segmenter.
+    """
+    path = Path(path)
+    if mode is not None and mode not in MODES:
+        raise InputError(f"unknown channel mode {mode!r} (multi|single)")
+    model, meta = model_from_checkpoint(path)
+    if int(meta["in_channels"]) != MODES.get(meta["mode"], -1):
+        raise CheckpointError(f"checkpoint mode {meta['mode']!r} disagrees with in_channels {meta['in_channels']}",
+                              path)
+    if mode is not None and mode != meta["mode"]:
+        raise CheckpointError(
+            f"checkpoint is a {meta['mode']}-channel model but {mode}-channel input was asked for; "
+            f"train one with `questmaps train-segmenter --mode {mode} ...`", path)
+    return MaskRCNNSegmenter(model, meta=meta, score_threshold=score_threshold, **kwargs)

@@ -1,0 +1,38 @@
+"""The segmenter extension point: a name from params.yaml -> an object with ``segment(raster)``.
+
+``maskrcnn`` needs ``checkpoint`` (a file from ``train_segmenter``; other kwargs go to
+``load_segmenter``); ``geometric`` takes ``GeometricSegmenter``'s parameters (no training).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol
+
+from questmaps.errors import InputError
+from questmaps.raster import Raster
+from questmaps.segment.types import Segmentation
+
+SEGMENTERS = ("maskrcnn", "geometric")
+
+
+class Segmenter(Protocol):
+    def segment(self, raster: Raster) -> Segmentation: ...
+
+
+def build_segmenter(name: str, **kwargs: Any) -> Segmenter:
+    """A segmenter by name: ``"maskrcnn"`` (``checkpoint=...``) or ``"geometric"``."""
+    if name == "maskrcnn":
+        from questmaps.segment.checkpoint import TRAIN_HINT
+        from questmaps.segment.predict import load_segmenter
+
+        checkpoint = kwargs.pop("checkpoint", None)
+        if checkpoint is None:
+            raise InputError("the maskrcnn segmenter needs checkpoint=<file>; "
+                             + TRAIN_HINT.format(path="models/segmenter-compact-multi.pt"))
+        return load_segmenter(Path(checkpoint), **kwargs)
+    if name == "geometric":
+        from questmaps.segment.geometric import GeometricSegmenter
+
+        return GeometricSegmenter(**kwargs)
+    raise InputError(f"unknown segmenter {name!r} (known: {', '.join(SEGMENTERS)})")

@@ -1,0 +1,1 @@
+"""Pictures of questmaps records (raster previews, ...)."""

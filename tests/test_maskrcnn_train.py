@@ -1,0 +1,74 @@
+"""train_segmenter on two tiny scanned scenes: a checkpoint with its meta, resume, bad inputs."""
+
+from __future__ import annotations
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import torch
+from synth_fixtures import two_room_scene
+
+from questmaps.errors import CheckpointError, InputError
+from questmaps.io.scene_folder import write_scene
+from questmaps.segment.checkpoint import read_checkpoint
+from questmaps.segment.predict import load_segmenter
+from questmaps.segment.train import state_path, train_from_params, train_segmenter
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("scenes")
+    rows = []
+    for k, split in enumerate(["train", "train", "val"]):
+        sc = two_room_scene(points_target=20_000, seed=k)
+        write_scene(sc, root / sc.scene_id)
+        rows.append({"scene_id": sc.scene_id, "split": split, "seed": k})
+    pq.write_table(pa.Table.from_pylist(rows), root / "scenes.parquet")
+    return root
+
+
+def _train(scenes, out, **kw):
+    args = {"scenes_dir": scenes, "out": out, "profile": "compact", "mode": "multi", "epochs": 1,
+            "batch_size": 2, "lr": 1e-3, "seed": 0, "image_size": 64, "mlflow_run": False, "warmup_steps": 1}
+    args.update(kw)
+    return train_segmenter(**args)
+
+
+def test_trains_writes_checkpoint_and_resumes(scenes, tmp_path):
+    out = tmp_path / "m.pt"
+    _train(scenes, out, epochs=1)
+    _, meta = read_checkpoint(out)
+    assert meta["mode"] == "multi" and meta["in_channels"] == 3 and meta["image_size"] == 64
+    assert meta["trained_on"]["n_scenes"] == 2 and meta["trained_on"]["n_val_scenes"] == 1
+    assert meta["epochs_run"] == 1 and "room_ap50" in meta["metrics"]["val"]
+    assert state_path(out).is_file()
+    _train(scenes, out, epochs=2)  # resumes: one more epoch, not two
+    _, meta2 = read_checkpoint(out)
+    assert [h["epoch"] for h in meta2["history"]] == [1, 2]
+    seg = load_segmenter(out)
+    assert seg.name == "maskrcnn:compact:multi"
+    with pytest.raises(CheckpointError, match="other settings"):
+        _train(scenes, out, epochs=3, lr=5e-4)
+
+
+def test_single_channel_run_from_params(scenes, tmp_path):
+    section = {"profile": "compact", "mode": "multi", "epochs": 1, "batch_size": 2, "lr": 1e-3, "seed": 0,
+               "image_size": 64, "warmup_steps": 1, "profiles": {"compact": {"fpn_channels": 32}}}
+    out = train_from_params(scenes_dir=scenes, out=tmp_path / "s.pt", segmenter=section, raster={},
+                            mode="single", mlflow_run=False)
+    _, meta = read_checkpoint(out)
+    assert meta["mode"] == "single" and meta["in_channels"] == 1 and meta["arch"]["fpn_channels"] == 32
+
+
+def test_bad_inputs(scenes, tmp_path):
+    with pytest.raises(InputError, match="scenes folder not found"):
+        _train(tmp_path / "nothing", tmp_path / "m.pt")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="no training scene"):
+        _train(tmp_path / "empty", tmp_path / "m.pt")
+    with pytest.raises(InputError, match="mode"):
+        _train(scenes, tmp_path / "m.pt", mode="rgb")
+    with pytest.raises(InputError, match="missing"):
+        train_from_params(scenes_dir=scenes, out=tmp_path / "m.pt", segmenter={}, raster={})

@@ -1,0 +1,125 @@
+import json
+
+import pandas as pd
+import pytest
+from synth_fixtures import two_room_house, two_room_scene
+from typer.testing import CliRunner
+
+from questmaps.cli import app
+from questmaps.errors import InputError
+from questmaps.gt_segmenter import GTSegmenter
+from questmaps.io.scene_folder import write_scene
+from questmaps.segment.evaluate import evaluate_segmenter, scene_tags
+from questmaps.segment.geometric import GeometricSegmenter
+from questmaps.segment.types import Segmentation
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """Three scanned two-room houses: two in the test split (one marked held-out), one in train."""
+    root = tmp_path_factory.mktemp("scenes")
+    rows = []
+    for seed, split, held in ((0, "test", False), (1, "test", True), (2, "train", False)):
+        scene = two_room_scene(points_target=60_000, seed=seed, threads=1)
+        write_scene(scene, root / scene.scene_id)
+        rows.append(
+            {"scene_id": scene.scene_id, "seed": seed, "split": split, "heldout_style": held,
+             "heldout_style_name": "curved_walls" if held else ""}
+        )
+    pd.DataFrame(rows).to_parquet(root / "scenes.parquet")
+    return root
+
+
+def _gt_fn():
+    """segment_fn answering with the GT: every fixture scene is the same two-room house."""
+    house = two_room_house()
+    return GTSegmenter(rooms=house.rooms, transitions=house.transitions).segment
+
+
+def test_ground_truth_segmenter_scores_perfectly(dataset, tmp_path):
+    out = tmp_path / "m.json"
+    res = evaluate_segmenter(segment_fn=_gt_fn(), scenes_dir=dataset, out_metrics=out, name="gt")
+    assert res["n_scenes"] == 2 and res["n_levels"] == 2  # the train scene is left out
+    assert res["room_ap50"] == pytest.approx(1.0) and res["transition_ap50"] == pytest.approx(1.0)
+    assert res["room_f1"] == pytest.approx(1.0)
+    assert json.loads(out.read_text())["room_ap50"] == pytest.approx(1.0)
+    assert set(res["heldout"]) == {"in_distribution", "curved_walls"}
+    assert res["heldout"]["curved_walls"]["n_scenes"] == 1
+    assert res["transition_recall_by_kind"]["lintel"]["recall"] == pytest.approx(1.0)
+
+
+def test_geometric_segmenter_on_scans_with_pictures(dataset, tmp_path):
+    pics = tmp_path / "pics"
+    res = evaluate_segmenter(
+        segmenter=GeometricSegmenter(), scenes_dir=dataset, out_metrics=tmp_path / "g.json",
+        out_dir=pics, split=None, name="geometric",
+    )
+    assert res["n_scenes"] == 3 and res["segmenter"] == "geometric"
+    assert res["room_ap50"] > 0.9 and res["room_f1"] > 0.9
+    assert sorted(p.name for p in pics.glob("*.png")) == [f"two_room_{i}_L0.png" for i in range(3)]
+    table = pd.read_csv(pics / "per_scene.csv")
+    assert list(table["room_gt"]) == [2, 2, 2]
+    assert res["seconds_per_level"] > 0
+
+
+def test_refused_levels_count_as_empty_predictions(dataset, tmp_path):
+    def refuse(raster):
+        raise InputError("nothing observed")
+
+    res = evaluate_segmenter(segment_fn=refuse, scenes_dir=dataset, out_metrics=tmp_path / "r.json")
+    assert res["room_ap50"] == 0.0 and res["n_failed_levels"] == 2
+    assert res["failures"][0]["error"] == "nothing observed"
+
+
+def test_wrong_grid_from_segmenter_is_an_error(dataset, tmp_path):
+    from questmaps.raster import GridSpec
+
+    def wrong(raster):
+        return Segmentation(grid=GridSpec(0, 0, 0.05, 3, 3), level=raster.level)
+
+    with pytest.raises(InputError, match="grid"):
+        evaluate_segmenter(segment_fn=wrong, scenes_dir=dataset, out_metrics=tmp_path / "w.json")
+    assert not (tmp_path / "w.json").exists()
+
+
+def test_bad_scene_folders(dataset, tmp_path):
+    seg = GeometricSegmenter()
+    with pytest.raises(InputError, match="not found"):
+        evaluate_segmenter(segmenter=seg, scenes_dir=tmp_path / "nope", out_metrics=tmp_path / "x.json")
+    with pytest.raises(InputError, match="no scene in split"):
+        evaluate_segmenter(segmenter=seg, scenes_dir=dataset, out_metrics=tmp_path / "x.json", split="val")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="no scene folders"):
+        evaluate_segmenter(segmenter=seg, scenes_dir=tmp_path / "empty", out_metrics=tmp_path / "x.json")
+    with pytest.raises(ValueError, match="exactly one"):
+        evaluate_segmenter(scenes_dir=dataset, out_metrics=tmp_path / "x.json")
+
+
+def test_scene_tags_from_generator_metadata():
+    scene = two_room_scene(points_target=2_000, seed=0, threads=1)
+    scene.meta = {
+        "style": {"wall_style": "curved", "footprint": "L", "building": "office", "open_plan": 0.3,
+                  "rotation_deg": 30.0},
+        "unscanned_rooms": [1],
+        "ceiling_hole_discs": [],
+    }
+    tags = scene_tags(scene)
+    assert {"wall_style:curved", "footprint:L", "building:office", "open_plan", "rotated",
+            "unscanned_room"} <= set(tags)
+    assert "ceiling_holes" not in tags and "closed_doors" not in tags
+
+
+def test_cli_evaluate_segmenter(dataset, tmp_path):
+    out = tmp_path / "metrics" / "geo.json"
+    runner = CliRunner()
+    res = runner.invoke(app, ["evaluate-segmenter", str(dataset), "--segmenter", "geometric", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["n_scenes"] == 2
+    bad = runner.invoke(app, ["evaluate-segmenter", str(tmp_path / "missing"), "--out", str(out)])
+    assert bad.exit_code == 2 and "not found" in bad.output
+    params = tmp_path / "p.yaml"
+    params.write_text("segmenter:\n  geometric:\n    wall_gap: 0.3\n")
+    typo = runner.invoke(
+        app, ["evaluate-segmenter", str(dataset), "--out", str(out), "--params", str(params)]
+    )
+    assert typo.exit_code == 2 and "unknown geometric segmenter parameter" in typo.output

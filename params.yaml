@@ -96,12 +96,12 @@ labeler:
   profile: compact      # compact (2 layers, trains on CPU) | paper (8 layers, 400 epochs, lr 1e-5)
   embedder: minilm      # minilm (bundled, 384-d) | clip (open_clip text tower, needs --clip-weights)
   clip_model: ViT-H-14
-  epochs: null          # null: the profile's (compact 30, paper 400) / each baseline's own
+  epochs: null          # null: the profile's (compact 15, paper 400) / each baseline's own
   lr: null              # null: the profile's (compact 3e-4, paper 1e-5) / each baseline's own
   temperature: 0.5      # tau of the contrastive loss (paper)
   seed: 0               # data (tagger, furnished rooms) and model seed
   max_objects: 64       # more objects in a room are pooled (k-means) into this many tokens
-  extra_rooms: 4000     # furnished training rooms added to the train-split scene rooms
+  extra_rooms: 3000     # furnished training rooms added to the train-split scene rooms
   phrase_wording: auto  # auto (best averaged-baseline accuracy on val) | bare | article | photo | purpose
   furnished_test_rooms: 2000  # extra held-out furnished rooms (natural label frequencies) in evaluation
   tagger:               # questmaps.label.tagger: what the synthetic open-vocabulary tagger gets wrong

@@ -34,6 +34,9 @@ HORIZONTAL_DEG = 20.0
 VERTICAL_DEG = 30.0
 # A height band becomes a floor/ceiling candidate with this share of the fullest band's voxels.
 CANDIDATE_SHARE = 0.02
+# A footprint cell counts towards a band's area with this many voxels in it: a sparse sprinkle of
+# stray returns (range errors below a floor) covers many cells with one voxel each.
+MIN_VOXELS_PER_CELL = 3
 
 
 @dataclass(frozen=True)
@@ -149,8 +152,9 @@ def _find_peaks(
     """Horizontal bands with a large surface area, lowest first.
 
     Candidates are the local maxima of the horizontal-voxel count per band; a candidate's area is
-    the XY footprint its voxels cover on a ``cover_cell_m`` grid, which does not depend on how
-    densely the scanner sampled it (a floor seen at grazing angles holds few points per m²).
+    the XY footprint its voxels cover on a ``cover_cell_m`` grid (cells with at least
+    MIN_VOXELS_PER_CELL voxels), which hardly depends on how densely the scanner sampled it (a
+    floor seen at grazing angles holds few points per m²).
     """
     z = vox[:, 2]
     horiz = np.abs(normals[:, 2]) >= np.cos(np.deg2rad(HORIZONTAL_DEG))
@@ -181,7 +185,8 @@ def _find_peaks(
     bands = []
     for b in sorted(centres):
         sel = np.abs(hz - (z0 + (b + 0.5) * bin_m)) <= (half + 0.5) * bin_m
-        area = len(np.unique(cell_id[sel])) * cover_cell_m**2
+        _, per_cell = np.unique(cell_id[sel], return_counts=True)
+        area = int((per_cell >= MIN_VOXELS_PER_CELL).sum()) * cover_cell_m**2
         bands.append((float(hz[sel].mean()), area))
     if not bands:
         return []
@@ -203,8 +208,20 @@ def _find_peaks(
     return peaks
 
 
+def _main_floor(peaks: list[_Peak], i: int, merge_m: float) -> _Peak:
+    """The largest floor band from ``peaks[i]`` up to ``merge_m`` above it: a storey's floor
+    among a sunken area, a raised platform or stray returns just below the floor."""
+    near = [p for p in peaks[i:] if p.is_floor and p.z - peaks[i].z <= merge_m]
+    return max(near, key=lambda p: p.area)
+
+
 def _storeys(
-    peaks: list[_Peak], *, strong_area: float, min_level_height: float, max_slab_m: float
+    peaks: list[_Peak],
+    *,
+    strong_area: float,
+    min_level_height: float,
+    max_slab_m: float,
+    floor_merge_m: float,
 ) -> list[tuple[_Peak, _Peak | None]]:
     """(floor, ceiling or None) per storey, from the bands lowest first.
 
@@ -212,7 +229,8 @@ def _storeys(
     ``min_level_height`` above that floor; the next storey starts at the first floor band above
     that ceiling. Without a ceiling, a floor band at least ``min_level_height`` higher starts the
     next storey, unless a strong ceiling lies less than a storey above it (then it is furniture
-    under that ceiling, e.g. wardrobe tops).
+    under that ceiling, e.g. wardrobe tops). Each storey floor is the largest floor band within
+    ``floor_merge_m`` above the band that starts it.
     """
     ceilings = [p for p in peaks if not p.is_floor and p.area >= strong_area]
     out: list[tuple[_Peak, _Peak | None]] = []
@@ -224,11 +242,11 @@ def _storeys(
                 ceiling = p if ceiling is None or p.z > ceiling.z else ceiling
             continue
         if floor is None:
-            floor = p
+            floor = _main_floor(peaks, i, floor_merge_m)
         elif ceiling is not None:
             if p.z > ceiling.z:  # the first floor above this storey's ceiling
                 out.append((floor, ceiling))
-                floor, ceiling = p, None
+                floor, ceiling = _main_floor(peaks, i, floor_merge_m), None
         elif p.z - floor.z >= min_level_height:
             nxt = peaks[i + 1] if i + 1 < len(peaks) else None
             if p.area >= strong_area and nxt is not None and nxt.is_floor and nxt.z - p.z <= max_slab_m:
@@ -238,7 +256,7 @@ def _storeys(
             if above is not None and above.z - p.z < min_level_height:
                 continue
             out.append((floor, None))
-            floor = p
+            floor = _main_floor(peaks, i, floor_merge_m)
     if floor is not None:
         out.append((floor, ceiling))
     return out
@@ -251,12 +269,13 @@ def estimate_levels(
     min_level_height: float = 1.8,
     voxel_m: float = 0.05,
     band_m: float = 0.04,
-    min_floor_share: float = 0.1,
+    min_floor_share: float = 0.05,
     min_ceiling_share: float = 0.3,
     min_area_m2: float = 1.0,
     cover_cell_m: float = 0.25,
     wall_window: tuple[float, float] = (0.08, 0.4),
     max_slab_m: float = 0.6,
+    floor_merge_m: float = 0.3,
     max_points: int = 3_000_000,
 ) -> list[Level]:
     """Floor and ceiling heights of every storey, lowest first.
@@ -279,6 +298,8 @@ def estimate_levels(
     max_slab_m: a floor band this close above another band that is itself a storey above the
         current floor makes the lower one a ceiling (the two faces of a slab), whatever the walls
         say; thin slabs leave too little wall evidence.
+    floor_merge_m: floor bands this close above a storey's first floor band belong to that floor
+        (sunken areas, platforms, stray returns below the floor): the largest is the floor.
     max_points: larger clouds are subsampled with a fixed stride (deterministic).
 
     Returns ``Level(index, floor_z, ceiling_z)``; ``ceiling_z`` is None (with a logged warning)
@@ -297,7 +318,10 @@ def estimate_levels(
     strong = max(min_area_m2, min_ceiling_share * max(p.area for p in peaks))
     levels = []
     for k, (f, c) in enumerate(
-        _storeys(peaks, strong_area=strong, min_level_height=min_level_height, max_slab_m=max_slab_m)
+        _storeys(
+            peaks, strong_area=strong, min_level_height=min_level_height, max_slab_m=max_slab_m,
+            floor_merge_m=floor_merge_m,
+        )
     ):
         if c is None:
             log.warning(

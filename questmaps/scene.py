@@ -52,7 +52,8 @@ class RoomGT:
 class TransitionGT:
     """A ground-truth transition (doorway, opening, stair connection) joining two rooms.
 
-    polygon: the doorway's footprint in world XY metres (the wall-thickness strip under the opening).
+    polygon: the doorway region in world XY metres: the opening's width along the wall by the wall
+        thickness plus a threshold margin into both rooms (0.15 m in the synthetic benchmark).
     room_a, room_b: the ``room_id`` of the two rooms it joins (room_a < room_b).
     kind: door_open (leaf swung open), door_closed (leaf in the opening), opening (no door leaf),
         stairs (a vertical connection between levels).

@@ -288,6 +288,19 @@ class TopoMap:
             )
         return max(named, key=lambda r: -1.0 if np.isnan(r.label_score) else r.label_score).room_id
 
+    def _doorway_graph(self) -> nx.Graph:
+        """The rooms-only subgraph: room nodes joined by transition edges."""
+        return self.graph.edge_subgraph(
+            [(u, v) for u, v, d in self.graph.edges(data=True) if d.get("relation") == "transition"]
+        )
+
+    def connected(self, from_room: int, to_room: int) -> bool:
+        """Whether doorways join the two rooms (InputError for an unknown room)."""
+        self._require_room(from_room)
+        self._require_room(to_room)
+        g, a, b = self._doorway_graph(), room_node(from_room), room_node(to_room)
+        return a == b or (a in g and b in g and nx.has_path(g, a, b))
+
     def route(self, from_room: int, to_room: int) -> Route:
         """Shortest room-level path through doorways (Dijkstra on walked metres).
 
@@ -295,9 +308,7 @@ class TopoMap:
         """
         self._require_room(from_room)
         self._require_room(to_room)
-        rooms_only = self.graph.edge_subgraph(
-            [(u, v) for u, v, d in self.graph.edges(data=True) if d.get("relation") == "transition"]
-        )
+        rooms_only = self._doorway_graph()
         a, b = room_node(from_room), room_node(to_room)
         if a == b:
             return Route((from_room,), (), 0.0)
@@ -360,11 +371,16 @@ def answer(
         "rooms": rooms,
     }
     if from_room is not None:
-        start = tm.resolve_room(from_room)
-        r = tm.route(start, hits[0].room_id)
+        start = tm.resolve_room(from_room)  # an unknown room is the user's error: raise
+        goal = hits[0].room_id
+        if not tm.connected(start, goal):  # a gap in the doorway graph is an answer, not an error
+            out["route"] = None
+            out["route_note"] = f"no route through doorways from room {start} to room {goal}"
+            return out
+        r = tm.route(start, goal)
         out["route"] = {
             "from": start,
-            "to": hits[0].room_id,
+            "to": goal,
             "rooms": list(r.rooms),
             "labels": [tm.bundle.room(i).label for i in r.rooms],
             "transitions": list(r.transitions),
@@ -390,7 +406,9 @@ def answer_table(result: dict):
             f"{r['score']:.3f}",
             (objs + (f" (+{more} more)" if more > 0 else "")) or "-",
         )
-    if "route" in result:
+    if result.get("route_note"):
+        t.caption = result["route_note"]
+    elif result.get("route"):
         rt = result["route"]
         path = " -> ".join(f"{lab} #{rid}" for rid, lab in zip(rt["rooms"], rt["labels"]))
         t.caption = f"route: {path}  ({len(rt['transitions'])} doorways, ~{rt['length_m']:.1f} m)"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from importlib import resources
 
 import networkx as nx
@@ -12,6 +13,7 @@ import shapely
 from shapely import wkt
 from shapely.geometry import Polygon, box
 
+from questmaps.synth.build import TRANSITION_MARGIN_M
 from questmaps.errors import InputError
 from questmaps.labels import ROOM_LABELS
 from questmaps.synth.build import build_house
@@ -112,12 +114,12 @@ def test_transitions_lie_between_exactly_their_two_rooms(houses):
             assert t.room_a < t.room_b
             if t.kind == "stairs":
                 continue
-            near = {r.room_id for r in h.rooms
-                    if r.level == t.level and r.polygon.distance(t.polygon) < 0.02}
+            # The doorway region crosses the wall and reaches TRANSITION_MARGIN_M into both of
+            # its rooms, and into no other room.
+            into = {r.room_id: r.polygon.intersection(t.polygon).area for r in h.rooms
+                    if r.level == t.level}
+            near = {rid for rid, a in into.items() if a > 1e-4}
             assert near == {t.room_a, t.room_b}, (name, t)
-            # A strip through the wall: no room overlaps it (5 mm tolerance: touching edges).
-            assert not any(r.polygon.buffer(-0.005).intersects(t.polygon) for r in h.rooms
-                           if r.level == t.level), name
 
 
 def test_doorway_sizes_and_lintels(houses):
@@ -129,7 +131,8 @@ def test_doorway_sizes_and_lintels(houses):
                 rect = np.asarray(shapely.minimum_rotated_rectangle(t.polygon).exterior.coords)
                 sides = np.linalg.norm(np.diff(rect, axis=0), axis=1)[:2]
                 assert 0.69 <= sides.max() <= 1.21, (name, sides)
-                assert 0.07 <= sides.min() <= 0.31, (name, sides)
+                margin = 2 * TRANSITION_MARGIN_M
+                assert 0.07 + margin <= sides.min() <= 0.31 + margin, (name, sides)
                 assert t.has_lintel
         d = h.meta["dims"]
         assert 0.08 <= d["wall_t"] <= d["ext_t"] <= 0.3
@@ -272,6 +275,9 @@ def test_style_recorded_in_meta(houses):
         for key, value in STYLES[name].items():
             assert st[key] == value
         assert style_tokens(st) <= HELDOUT_TOKENS
+        assert json.loads(json.dumps(h.meta)) == h.meta  # plain JSON
+        assert h.meta["rooms_per_level"] == [sum(r.level == lv.index for r in h.rooms)
+                                             for lv in h.levels]
 
 
 @pytest.mark.parametrize("style", [

@@ -77,10 +77,14 @@ def test_route_prefers_the_shorter_walk_not_fewer_doors():
 
 def test_route_errors():
     b = corridor_bundle(3)
-    b.rooms.append(MapRoom(9, 0, box(20, 0, 23, 3), "closet", 0.5, None, 0.9, 0))  # no doorway
+    closet = WordEmbedder().encode(["closet"])[0]
+    b.rooms.append(MapRoom(9, 0, box(20, 0, 23, 3), "closet", 0.5, closet, 0.9, 0))  # no doorway
     tm = TopoMap(b, embedder=WordEmbedder())
     with pytest.raises(InputError, match="no route"):
         tm.route(0, 9)
+    assert tm.connected(0, 2) and not tm.connected(0, 9)
+    out = answer(tm, "closet", from_room=0)  # the best match cannot be reached: said, not raised
+    assert out["route"] is None and "no route" in out["route_note"]
     with pytest.raises(InputError, match="no room 42"):
         tm.route(0, 42)
 

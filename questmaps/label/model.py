@@ -38,7 +38,7 @@ PROFILES: dict[str, dict] = {
     # layers/heads/dropout from the paper; epochs and lr from its Training Details.
     "paper": {"layers": 8, "heads": 8, "ff_mult": 2, "dropout": 0.2, "epochs": 400, "lr": 1e-5},
     # small enough to train on 2 CPU threads in minutes; D is kept so e_CLS stays in text space.
-    "compact": {"layers": 2, "heads": 8, "ff_mult": 2, "dropout": 0.2, "epochs": 30, "lr": 3e-4},
+    "compact": {"layers": 2, "heads": 8, "ff_mult": 2, "dropout": 0.2, "epochs": 15, "lr": 3e-4},
 }
 
 

@@ -81,7 +81,7 @@ def train_labeler(
     embedder: str = "minilm",
     clip_weights: Path | None = None,
     clip_model: str = "ViT-H-14",
-    extra_rooms: int = 6000,
+    extra_rooms: int = 3000,
     epochs: int | None = None,
     lr: float | None = None,
     layers: int | None = None,
@@ -91,18 +91,22 @@ def train_labeler(
     seed: int = 0,
     tagger: dict | None = None,
     text_embedder: TextEmbedder | None = None,
+    training_rooms: tuple[list[RoomObjects], list[RoomObjects], dict] | None = None,
 ) -> Path:
     """Train ``variant`` (one of ``TRAINED_VARIANTS``) and write its checkpoint to ``out``
     (atomically). ``epochs``/``lr`` default to the profile's for the room encoder and to each
-    baseline's own for the baselines. ``text_embedder`` overrides ``embedder`` (tests, reuse).
-    Returns ``out``."""
+    baseline's own for the baselines. ``text_embedder`` overrides ``embedder`` (tests, reuse);
+    ``training_rooms`` (what ``build_training_rooms`` returns, built with the same embedder) skips
+    rebuilding the data when one process trains the whole matrix. Returns ``out``."""
     if variant not in TRAINED_VARIANTS:
         raise InputError(f"unknown labeler variant {variant!r} (choose from {', '.join(TRAINED_VARIANTS)})")
     torch.manual_seed(seed)
     emb = text_embedder or build_text_embedder(embedder, weights=clip_weights, model_name=clip_model)
     scenes = None if scenes_dir is None else Path(scenes_dir)
-    train, val, data_info = build_training_rooms(scenes_dir=scenes, embedder=emb, extra_rooms=extra_rooms,
-                                                 seed=seed, tagger=tagger)
+    if training_rooms is None:
+        training_rooms = build_training_rooms(scenes_dir=scenes, embedder=emb, extra_rooms=extra_rooms, seed=seed,
+                                              tagger=tagger)
+    train, val, data_info = training_rooms
     if phrase_wording == "auto":
         wording, wording_scores = choose_phrase_wording(val if labeled(val) else train, embedder=emb, tau=temperature)
     else:

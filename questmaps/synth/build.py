@@ -20,6 +20,7 @@ from shapely.geometry import Polygon
 
 from questmaps.scene import Level, ObjectGT, RoomGT, TransitionGT
 from questmaps.synth.footprint import make_footprint
+from questmaps.synth.geom import rectangle
 from questmaps.synth.house import House
 from questmaps.synth.layout import make_skeleton, plan_storey
 from questmaps.synth.mesh import MeshBuilder
@@ -28,7 +29,12 @@ from questmaps.synth.stairs import build_stairs, stair_size
 from questmaps.synth.storey import Dims, Storey, add_to_mesh, furnish, place_scanners, realise
 from questmaps.synth.style import draw_style
 
-GENERATOR_VERSION = "1.0"
+GENERATOR_VERSION = "1.1"
+
+# A ground-truth transition is the doorway's footprint through the wall extended this far into
+# each of the two rooms: the threshold zone a robot crosses. A bare wall-thickness strip is 2-6
+# cells wide at 0.05 m, too thin for mask IoU to say anything stable about a detector.
+TRANSITION_MARGIN_M = 0.15
 _ATTEMPTS = 40
 
 
@@ -80,9 +86,10 @@ def _plan(style: dict, dims: Dims, n_rooms: list[int], rng: np.random.Generator)
             if cells is None:
                 continue
             # A curved / angled house must show such a wall (on its ground floor at least).
-            if level > 0 or not curved or fp.bay is not None or _has_curve([cells]):
-                if level > 0 or style["wall_style"] != "angled" or chamfer or _has_angle([cells]):
-                    break
+            curve_ok = not curved or fp.bay is not None or _has_curve([cells])
+            angle_ok = style["wall_style"] != "angled" or chamfer or _has_angle([cells])
+            if level > 0 or (curve_ok and angle_ok):
+                break
         else:
             return None
         plans.append(cells)
@@ -214,7 +221,7 @@ def _assemble(storeys, stairs, dims, st, seed, rot3, to_world, to_world_pts, off
                                 polygon=to_world(interior)))
         for op in s.doors:
             transitions.append(TransitionGT(
-                transition_id=len(transitions), level=s.level, polygon=to_world(op.strip),
+                transition_id=len(transitions), level=s.level, polygon=to_world(transition_region(op)),
                 room_a=s.first_id + op.rooms[0], room_b=s.first_id + op.rooms[1],
                 kind=op.kind, has_lintel=op.has_lintel))
         for o in s.objects:
@@ -246,6 +253,7 @@ def _assemble(storeys, stairs, dims, st, seed, rot3, to_world, to_world_pts, off
                  for k, v in dataclasses.asdict(dims).items()},
         "offset_xy": [float(offset[0]), float(offset[1])], "base_z": float(base_z),
         "footprint_wkt": to_world(footprint).wkt,
+        "rooms_per_level": [len(s.cells) for s in storeys],
     }
     return House(
         vertices=v, triangles=t, triangle_class=cls, triangle_room=room,
@@ -253,3 +261,10 @@ def _assemble(storeys, stairs, dims, st, seed, rot3, to_world, to_world_pts, off
         scanner_rooms=np.asarray(scanner_rooms, np.int32), levels=levels, rooms=rooms,
         transitions=transitions, objects=objects, meta=meta,
     )
+
+
+def transition_region(op) -> Polygon:
+    """The GT polygon of a doorway ``op`` (a ``doors.Opening``): its width along the wall by the
+    wall thickness plus ``TRANSITION_MARGIN_M`` on both sides (local house frame)."""
+    depth = op.strip.area / max(op.width, 1e-6)
+    return rectangle(op.center, op.along, op.width / 2, depth / 2 + TRANSITION_MARGIN_M)

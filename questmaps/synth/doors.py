@@ -137,14 +137,15 @@ def connect_rooms(*, cells: list[Polygon], interiors: list[Polygon], labels: lis
         return None
     tree = nx.minimum_spanning_tree(g, weight="cost")
     edges = set(tree.edges())
-    for i, j, data in g.edges(data=True):
+    for i, j in g.edges():
         if (i, j) in edges or (j, i) in edges:
             continue
         both_open = labels[i] in OPEN_TYPES and labels[j] in OPEN_TYPES
-        if labels[i] == labels[j] == "hallway" or (both_open and rng.random() < 0.45):
-            edges.add((i, j))
-        elif "hallway" in (labels[i], labels[j]) and not {labels[i], labels[j]} & LEAF_TYPES \
-                and rng.random() < 0.15:
+        halls = labels[i] == labels[j] == "hallway"
+        to_hall = "hallway" in (labels[i], labels[j]) and not {labels[i], labels[j]} & LEAF_TYPES
+        # Extra links make loops: hallway pieces always, public rooms often, rooms off a hallway
+        # sometimes get a second door.
+        if halls or (both_open and rng.random() < 0.45) or (to_hall and rng.random() < 0.15):
             edges.add((i, j))
     out = []
     for i, j in sorted((min(e), max(e)) for e in edges):
@@ -252,7 +253,7 @@ def exterior_openings(*, cells: list[Polygon], labels: list[str], outline: Polyg
             continue
         low = sill + (0.4 if label == "bathroom" else 0.0)
         for line in lines[i]:
-            count = max(1, int(round(line.length / rng.uniform(2.5, 5.0))))
+            count = max(1, round(line.length / rng.uniform(2.5, 5.0)))
             for k in range(count):
                 w = rng.uniform(0.5, 0.9) if label == "bathroom" else rng.uniform(0.6, 1.8)
                 seg = line.length / count

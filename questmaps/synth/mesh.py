@@ -10,6 +10,8 @@ Triangle winding: floors face +z, ceilings -z; walls and boxes are two-sided for
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import shapely
 from shapely.geometry import Polygon
@@ -103,7 +105,7 @@ class MeshBuilder:
         given in world z; a hole's z range is clipped to the wall."""
         holes = [(c, max(z0, floor_z), min(z1, ceiling_z)) for c, z0, z1 in holes]
         breaks = sorted({floor_z, ceiling_z} | {z for _, z0, z1 in holes for z in (z0, z1)})
-        bands = [(a, b) for a, b in zip(breaks[:-1], breaks[1:]) if b - a > 1e-4]
+        bands = [(a, b) for a, b in itertools.pairwise(breaks) if b - a > 1e-4]
         solids = []
         for za, zb in bands:
             cut = [c for c, z0, z1 in holes if z0 <= za + 1e-6 and z1 >= zb - 1e-6]

@@ -34,9 +34,6 @@ HORIZONTAL_DEG = 20.0
 VERTICAL_DEG = 30.0
 # A height band becomes a floor/ceiling candidate with this share of the fullest band's voxels.
 CANDIDATE_SHARE = 0.02
-# A footprint cell counts towards a band's area with this many voxels in it: a sparse sprinkle of
-# stray returns (range errors below a floor) covers many cells with one voxel each.
-MIN_VOXELS_PER_CELL = 3
 
 
 @dataclass(frozen=True)
@@ -152,9 +149,8 @@ def _find_peaks(
     """Horizontal bands with a large surface area, lowest first.
 
     Candidates are the local maxima of the horizontal-voxel count per band; a candidate's area is
-    the XY footprint its voxels cover on a ``cover_cell_m`` grid (cells with at least
-    MIN_VOXELS_PER_CELL voxels), which hardly depends on how densely the scanner sampled it (a
-    floor seen at grazing angles holds few points per m²).
+    the XY footprint its voxels cover on a ``cover_cell_m`` grid, which hardly depends on how
+    densely the scanner sampled it (a floor seen at grazing angles holds few points per m²).
     """
     z = vox[:, 2]
     horiz = np.abs(normals[:, 2]) >= np.cos(np.deg2rad(HORIZONTAL_DEG))
@@ -185,8 +181,7 @@ def _find_peaks(
     bands = []
     for b in sorted(centres):
         sel = np.abs(hz - (z0 + (b + 0.5) * bin_m)) <= (half + 0.5) * bin_m
-        _, per_cell = np.unique(cell_id[sel], return_counts=True)
-        area = int((per_cell >= MIN_VOXELS_PER_CELL).sum()) * cover_cell_m**2
+        area = len(np.unique(cell_id[sel])) * cover_cell_m**2
         bands.append((float(hz[sel].mean()), area))
     if not bands:
         return []

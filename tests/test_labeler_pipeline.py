@@ -28,6 +28,11 @@ from tests.labeler_fixtures import HashEmbedder, write_toy_dataset
 torch.set_num_threads(1)
 
 
+@pytest.fixture(autouse=True)
+def no_mlflow(monkeypatch):
+    monkeypatch.setenv("QUESTMAPS_MLFLOW", "0")
+
+
 @pytest.fixture(scope="module")
 def emb():
     return HashEmbedder()
@@ -213,3 +218,19 @@ def test_cli_train_and_evaluate(dataset, tmp_path, monkeypatch):
     assert "averaged" in r.output and "not run" in r.output
     r = runner.invoke(cli.app, ["evaluate-labeler", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "m.json")])
     assert r.exit_code == 2 and "not found" in r.output
+
+
+def test_runs_are_logged_to_mlflow(dataset, emb, tmp_path, monkeypatch):
+    import mlflow
+
+    monkeypatch.setenv("QUESTMAPS_MLFLOW", "1")
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    ck = train_labeler(variant="averaged", scenes_dir=dataset, out=tmp_path / "a.pt", extra_rooms=10, text_embedder=emb)
+    evaluate_labeler(checkpoints=[ck], scenes_dir=dataset, out_metrics=tmp_path / "m.json", out_dir=tmp_path / "r",
+                     text_embedder=emb)
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = mlflow.search_runs(experiment_names=["labeler"])
+    names = set(runs["tags.mlflow.runName"])
+    assert {"train-averaged", "evaluate-averaged", "evaluate-llm"} <= names
+    ev = runs[runs["tags.mlflow.runName"] == "evaluate-averaged"].iloc[0]
+    assert 0 <= ev["metrics.f1"] <= 1

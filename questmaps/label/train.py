@@ -92,6 +92,7 @@ def train_labeler(
     tagger: dict | None = None,
     text_embedder: TextEmbedder | None = None,
     training_rooms: tuple[list[RoomObjects], list[RoomObjects], dict] | None = None,
+    track: bool = True,
 ) -> Path:
     """Train ``variant`` (one of ``TRAINED_VARIANTS``) and write its checkpoint to ``out``
     (atomically). ``epochs``/``lr`` default to the profile's for the room encoder and to each
@@ -140,7 +141,24 @@ def train_labeler(
         model, _ = GNNLabeler.fit(train, val, embedder_name=emb.name, seed=seed, **kw)
     meta = model.checkpoint_meta() | common | {"variant": variant}
     meta.setdefault("phrase_wording", wording)
-    return save_checkpoint(out, meta=meta, state_dict=model.state_dict())
+    path = save_checkpoint(out, meta=meta, state_dict=model.state_dict())
+    if track:
+        _log_training(meta, path)
+    return path
+
+
+def _log_training(meta: dict, path: Path) -> None:
+    """One MLflow run per trained variant: its settings and validation curve (no data)."""
+    from questmaps.tracking import log_run
+
+    hist = meta.get("history", {})
+    params = {k: meta.get(k) for k in ("variant", "profile", "embedder", "dim", "phrase_wording", "epochs", "lr",
+                                       "tau", "max_objects", "encoder")} | {"training_data": meta["training_data"]}
+    metrics = {f"phrase_accuracy_{w}": a for w, a in meta.get("phrase_wording_scores", {}).items()}
+    if hist.get("val_accuracy"):
+        metrics |= {"val_accuracy_best": max(hist["val_accuracy"]), "train_seconds": hist.get("seconds", 0.0)}
+    log_run(experiment="labeler", run_name=f"train-{meta['variant']}", params=params, metrics=metrics,
+            tags={"stage": "train_labeler", "checkpoint": Path(path).name})
 
 
 TRAIN_PARAM_KEYS = ("variant", "profile", "embedder", "clip_model", "extra_rooms", "epochs", "lr", "layers",

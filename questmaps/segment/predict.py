@@ -129,11 +129,13 @@ class MaskRCNNSegmenter:
     @torch.no_grad()
     def _run(self, images: list[torch.Tensor]) -> list[dict[str, torch.Tensor]]:
         m = self.model
-        batch, _ = m.transform(images)
+        dev = next(m.parameters()).device
+        batch, _ = m.transform([im.to(dev) for im in images])
         feats = m.backbone(batch.tensors)
         proposals, _ = m.rpn(batch, feats)
         dets, _ = m.roi_heads(feats, proposals, batch.image_sizes)
-        return dets  # boxes in model px (the transform does not rescale), masks (N, 1, 28, 28)
+        # boxes in model px (the transform does not rescale), masks (N, 1, 28, 28)
+        return [{k: v.cpu() for k, v in d.items()} for d in dets]
 
     def detect(self, channels: np.ndarray, *, cell: float) -> tuple[Detections, str]:
         """Raw detections of float32 (C, H, W) channels in [0, 1] with cells of ``cell`` m.
@@ -271,11 +273,12 @@ def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, not
 
 
 def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold: float = 0.5,
-                   **kwargs) -> MaskRCNNSegmenter:
+                   device: str = "cpu", **kwargs) -> MaskRCNNSegmenter:
     """A :class:`MaskRCNNSegmenter` from a checkpoint file.
 
     mode: the channel mode the caller wants ("multi" | "single"); a checkpoint trained for the other
-    mode raises CheckpointError (None accepts the checkpoint's own). kwargs go to the segmenter.
+    mode raises CheckpointError (None accepts the checkpoint's own). device: where the model runs.
+    kwargs go to the segmenter.
     """
     path = Path(path)
     if mode is not None and mode not in MODES:
@@ -288,4 +291,4 @@ def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold
         raise CheckpointError(
             f"checkpoint is a {meta['mode']}-channel model but {mode}-channel input was asked for; "
             f"train one with `questmaps train-segmenter --mode {mode} ...`", path)
-    return MaskRCNNSegmenter(model, meta=meta, score_threshold=score_threshold, **kwargs)
+    return MaskRCNNSegmenter(model.to(device), meta=meta, score_threshold=score_threshold, **kwargs)

@@ -151,6 +151,7 @@ def train_segmenter(
     cache_dir: Path | None = None,
     max_scenes: int | None = None,
     command: str | None = None,
+    device: str | None = None,
 ) -> Path:
     """Train a Mask R-CNN segmenter and write its checkpoint to ``out``; returns ``out``.
 
@@ -159,6 +160,7 @@ def train_segmenter(
     rasteriser (cell, slices, ...). time_limit_s: stop after the epoch that crosses this wall-clock
     budget (the checkpoint records the epochs actually run). cache_dir: raster cache (default
     ``<out>.cache``). max_scenes: use only the first n training scenes (quick runs).
+    device: torch device ("cpu", "cuda", ...); None picks CUDA when available.
     """
     out = Path(out)
     if mode not in MODES:
@@ -193,6 +195,8 @@ def train_segmenter(
     torch.manual_seed(seed)
     model = build_maskrcnn(profile=profile, in_channels=MODES[mode], image_size=image_size, arch=spec,
                            weights=weights, backbone_weights=backbone_weights)
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    model.to(dev)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
     data = SegmentationDataset(train, mode=mode, image_size=image_size, max_cell_m=max_cell_m,
                                augment=Augment() if augment else None, seed=seed)
@@ -249,6 +253,8 @@ def train_segmenter(
                     step = epoch * steps_per_epoch + i
                     for group in opt.param_groups:
                         group["lr"] = lr * _lr_factor(step, total_steps, warmup_steps)
+                    images = [im.to(dev) for im in images]
+                    targets = [{k: v.to(dev) for k, v in t.items()} for t in targets]
                     losses = model(images, targets)
                     loss = sum(losses.values())
                     if not torch.isfinite(loss):

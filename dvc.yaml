@@ -42,22 +42,38 @@ stages:
 
   evaluate_segmenter:
     matrix:
-      segmenter: [multi, single, geometric]
-    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter ${item.segmenter} --out metrics/segmenter-${item.segmenter}.json --plots plots/segmenter-${item.segmenter}
+      mode: [multi, single]
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter ${item.mode} --out metrics/segmenter-${item.mode}.json --plots plots/segmenter-${item.mode}
+    deps:
+      - flows/evaluate_segmenter.py
+      - data/scenes
+      - models/segmenter-compact-${item.mode}.pt
+      - questmaps/segment
+      - questmaps/metrics
+    params:
+      - raster
+      - segmenter.score_threshold
+    metrics:
+      - metrics/segmenter-${item.mode}.json:
+          cache: false
+    outs:
+      - plots/segmenter-${item.mode}
+
+  evaluate_geometric:
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter geometric --out metrics/segmenter-geometric.json --plots plots/segmenter-geometric
     deps:
       - flows/evaluate_segmenter.py
       - data/scenes
       - questmaps/segment
       - questmaps/metrics
-      - models
     params:
       - raster
-      - segmenter
+      - segmenter.geometric
     metrics:
-      - metrics/segmenter-${item.segmenter}.json:
+      - metrics/segmenter-geometric.json:
           cache: false
     outs:
-      - plots/segmenter-${item.segmenter}
+      - plots/segmenter-geometric
 
   train_labeler:
     matrix:

@@ -150,8 +150,9 @@ class Raster:
 # Binning runs over chunks of points small enough to stay in the CPU cache (float32 coordinates,
 # int32 codes, uint8 slice bits, all in reused buffers). Codes are counted with np.bincount per
 # block of points in one reused buffer: a single code array for all points would be a fresh
-# allocation whose every 4 KiB page faults on first write, on every call.
-_CHUNK = 1 << 15
+# allocation whose every 4 KiB page faults on first write, on every call. Sizes measured with
+# benchmarks/test_raster_speed.py.
+_CHUNK = 1 << 16
 _BLOCK = 1 << 20
 
 
@@ -163,16 +164,20 @@ def _cell_codes(
     h: float,
     ceiling_slice: tuple[float, float],
     floor_slice: tuple[float, float],
+    n_slots: int = 4,
     out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """int64 (N,) code per point: 4 * flat cell index + (in ceiling slice) + 2 * (in floor slice).
+    """int64 (N,) code per point: flat cell index + W * H * slice, with flat cell index =
+    row * W + col and slice = (in ceiling slice) + 2 * (in floor slice).
 
-    flat cell index = row * W + col. Points outside the grid (or not finite) get the code
-    4 * W * H: one extra bin that the caller drops.
+    Slice-major codes keep the counts of the ~60% of points outside both slices in one
+    cache-friendly block. ``n_slots`` is 3 when the slices cannot overlap (slice 3 never
+    occurs). Points outside the grid (or not finite) get the code n_slots * W * H: one extra bin
+    that the caller drops.
     """
     n = len(points)
     w, hgt = grid.width, grid.height
-    trash = 4 * w * hgt
+    trash = n_slots * w * hgt
     out = np.empty(n, np.int64) if out is None else out[:n]
     full = [np.empty(min(n, _CHUNK), np.float32) for _ in range(3)]
     bfull = [np.empty(min(n, _CHUNK), np.uint8) for _ in range(3)]
@@ -182,7 +187,7 @@ def _cell_codes(
     # slice bounds as world heights, so z is compared as it is (no per-point arithmetic)
     c0, c1 = (np.float32(floor_z + f * h) for f in ceiling_slice)
     f0, f1 = (np.float32(floor_z + f * h) for f in floor_slice)
-    row_mult = np.int32(4 * w)
+    row_mult, slice_mult = np.int32(w), np.int32(w * hgt)
     sub, mul, ge, le, band = np.subtract, np.multiply, np.greater_equal, np.less_equal, np.bitwise_and
     vmin, vmax = np.minimum.reduce, np.maximum.reduce
     with np.errstate(invalid="ignore"):  # NaN/inf casts are masked to the trash bin below
@@ -211,12 +216,12 @@ def _cell_codes(
             np.copyto(icol, c, casting="unsafe")
             np.copyto(irow, r, casting="unsafe")
             irow *= row_mult
-            np.left_shift(icol, 2, out=icol)
             irow += icol
-            np.add(irow, code, out=irow, casting="unsafe")
+            np.multiply(code, slice_mult, out=icol, casting="unsafe")
+            o = out[s:e]
+            np.add(irow, icol, out=o)  # int32 + int32 written as int64: no separate copy
             if mask is not None:
-                irow[mask] = trash
-            out[s:e] = irow
+                o[mask] = trash
     return out
 
 
@@ -250,7 +255,9 @@ def rasterize(
     The paper's Eq. 1 writes ``sum(...) >= 0``, which would mark every cell occupied; a cell is
     occupied here when it holds at least ``min_count`` slice points (default 1).
 
-    Vectorised: one pass of float32 arithmetic per chunk of points and a single ``np.bincount``.
+    Vectorised (no Python loop over points): float32/int32 arithmetic over cache-sized chunks
+    gives each point one slice-major cell code, and ``np.bincount`` over blocks of codes counts
+    all three channels at once. See ``benchmarks/test_raster_speed.py``.
     """
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -270,25 +277,34 @@ def rasterize(
     if 4 * n_cells + 1 >= 2**31:
         raise InputError(f"grid of {grid.width} x {grid.height} cells is too large; use a bigger cell")
 
-    n_codes = 4 * n_cells + 1
-    counts = np.zeros(n_codes, np.int64)
+    overlap = max(ceiling_slice[0], floor_slice[0]) <= min(ceiling_slice[1], floor_slice[1])
+    n_slots = 4 if overlap else 3
+    n_codes = n_slots * n_cells + 1
+    counts = None
     buf = np.empty(min(len(points), _BLOCK), np.int64)
     for s in range(0, len(points), _BLOCK):
         codes = _cell_codes(
             points[s : s + _BLOCK], grid, floor_z=float(floor_z), h=h,
-            ceiling_slice=tuple(ceiling_slice), floor_slice=tuple(floor_slice), out=buf,
+            ceiling_slice=tuple(ceiling_slice), floor_slice=tuple(floor_slice), n_slots=n_slots,
+            out=buf,
         )
-        counts += np.bincount(codes, minlength=n_codes)
+        block = np.bincount(codes, minlength=n_codes)
+        counts = block if counts is None else np.add(counts, block, out=counts)
+    if counts is None:
+        counts = np.zeros(n_codes, np.int64)
     n_on_grid = int(len(points) - counts[-1])
-    counts = counts[: 4 * n_cells].reshape(grid.height, grid.width, 4)
-    total = counts.sum(axis=2)
+    counts = counts[: n_slots * n_cells].reshape(n_slots, grid.height, grid.width)
+    # slot 1: ceiling slice only, 2: floor slice only, 3 (overlapping slices only): both
+    in_ceiling, in_floor = counts[1], counts[2]
+    if n_slots == 4:
+        in_ceiling, in_floor = in_ceiling + counts[3], in_floor + counts[3]
+    total = counts.sum(axis=0)
     peak = int(total.max()) if total.size else 0
     density = (total / peak if peak > 0 else total).astype(np.float32)
-    # code bit 0: ceiling slice, bit 1: floor slice (both bits when the slices overlap)
     return Raster(
         density=density,
-        o_ceiling=(counts[..., 1] + counts[..., 3]) >= min_count,
-        o_floor=(counts[..., 2] + counts[..., 3]) >= min_count,
+        o_ceiling=in_ceiling >= min_count,
+        o_floor=in_floor >= min_count,
         grid=grid,
         level=level,
         floor_z=float(floor_z),

@@ -166,3 +166,17 @@ def test_split_levels_without_ceiling_and_errors():
         split_levels(pts, [])
     with pytest.raises(InputError, match=r"\(N, 3\)"):
         split_levels(pts[:, :2], [Level(0, 0.0, 2.6)])
+
+
+@pytest.mark.parametrize("seed", [3, 30, 51])
+def test_generated_scenes_tilted(seed):
+    """Scanned synthetic houses (one and two storeys, sparse 60 k-point scans), tilted 2-5°."""
+    from questmaps.synth.generate import generate_scene
+
+    scene = generate_scene(seed, difficulty={"points_target": 60_000}, threads=1,
+                           two_storey_share=0.5)
+    rng = np.random.default_rng(seed)
+    axis = (*rng.normal(size=2), 0.0)
+    tilted, _ = tilt(scene.points, float(rng.uniform(2, 5)), axis)
+    levelled, _ = correct_tilt(tilted)
+    _assert_levels(estimate_levels(levelled), scene.levels, tol=0.05)

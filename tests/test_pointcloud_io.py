@@ -115,6 +115,14 @@ def test_corrupt_files(tmp_path, cloud):
     data = good.read_bytes()
     (tmp_path / "trunc.ply").write_bytes(data[: len(data) // 2])
     assert "corrupt" in _err(tmp_path / "trunc.ply")
+    from questmaps.o3d import o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts.astype(np.float64)))
+    o3d.io.write_point_cloud(str(tmp_path / "good.pcd"), pcd)
+    data = (tmp_path / "good.pcd").read_bytes()
+    (tmp_path / "trunc.pcd").write_bytes(data[: len(data) * 2 // 3])
+    assert "corrupt" in _err(tmp_path / "trunc.pcd")
+    assert len(read_points(tmp_path / "good.pcd")[0]) == len(pts)
     (tmp_path / "notply.ply").write_bytes(b"\x00\x01garbage" * 10)
     assert "not a PLY" in _err(tmp_path / "notply.ply")
     (tmp_path / "bad.pcd").write_text("hello\n")
@@ -196,14 +204,16 @@ def test_not_z_up_is_refused(tmp_path, seed):
     assert "z-up" in _err(tmp_path / "x.npy")
 
 
-def test_realistic_scans_pass_the_up_axis_check(tmp_path):
-    pytest.importorskip("questmaps.synth.scan")
-    from synth_fixtures import two_room_scene
+@pytest.mark.parametrize("seed", [4, 10])
+def test_generated_scans_up_axis(tmp_path, seed):
+    from questmaps.synth.generate import generate_scene
 
-    scene = two_room_scene(points_target=20_000)
-    np.save(tmp_path / "scan.npy", scene.points)
-    got, _ = read_points(tmp_path / "scan.npy")
-    assert len(got) == len(scene.points)
+    scene = generate_scene(seed, difficulty={"points_target": 40_000}, threads=1)
+    write_points(tmp_path / "scan.ply", scene.points, scene.colors)
+    got, colors = read_points(tmp_path / "scan.ply")
+    assert len(got) == len(scene.points) and colors is not None
+    np.save(tmp_path / "y_up.npy", scene.points[:, [0, 2, 1]])
+    assert "z-up" in _err(tmp_path / "y_up.npy")
 
 
 def test_write_errors(tmp_path, cloud):

@@ -129,6 +129,7 @@ def _read_open3d(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         raise InputError("not a PLY file (header does not start with 'ply')", path)
     if path.suffix.lower() == ".pcd" and b"FIELDS" not in head.upper():
         raise InputError("not a PCD file (no FIELDS header line)", path)
+    _check_binary_size(path, head)
     # open3d reports parse failures on stderr and returns an empty cloud; check the result.
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         cloud = o3d.io.read_point_cloud(str(path))
@@ -142,6 +143,70 @@ def _read_open3d(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     if cloud.has_colors():
         colors = np.clip(np.rint(np.asarray(cloud.colors) * 255.0), 0, 255).astype(np.uint8)
     return points, colors
+
+
+_TYPE_BYTES = {
+    "char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
+    "uint16": 2, "int": 4, "uint": 4, "float": 4, "int32": 4, "uint32": 4, "float32": 4,
+    "double": 8, "float64": 8,
+}
+
+
+def _check_binary_size(path: Path, head: bytes) -> None:
+    """A truncated binary PLY/PCD: the file ends before the points its header declares.
+
+    open3d fills what it could not read and only prints an error, so the size is checked here:
+    PLY up to the end of the vertex element (elements before it must have fixed-size rows),
+    PCD ``DATA binary`` as POINTS x the row size from SIZE and COUNT.
+    """
+    text = head.decode("latin-1")
+    if path.suffix.lower() == ".ply":
+        declared, need = _ply_vertex_extent(text)
+    else:
+        declared, need = _pcd_extent(text)
+    if need is not None and need > path.stat().st_size:
+        raise InputError(f"corrupt: the header declares {declared} points, the file ends before them", path)
+
+
+def _ply_vertex_extent(text: str) -> tuple[int, int | None]:
+    """(vertex count, byte offset where the vertex data ends) of a binary PLY header, or None."""
+    end = text.find("end_header")
+    if end < 0 or "format ascii" in text[:end]:
+        return 0, None
+    offset = text.index("\n", end) + 1
+    elements: list[list] = []  # [name, count, row bytes or None when rows vary]
+    for words in (line.split() for line in text[:end].splitlines()):
+        if words[:1] == ["element"] and len(words) == 3:
+            elements.append([words[1], int(words[2]), 0])
+        elif words[:1] == ["property"] and elements and elements[-1][2] is not None:
+            elements[-1][2] = None if words[1] not in _TYPE_BYTES else elements[-1][2] + _TYPE_BYTES[words[1]]
+    for name, count, row in elements:
+        if row is None:
+            return count, None
+        if name == "vertex":
+            return count, offset + count * row
+        offset += count * row
+    return 0, None
+
+
+def _pcd_extent(text: str) -> tuple[int, int | None]:
+    """(point count, byte offset where the data ends) of a ``DATA binary`` PCD header, or None."""
+    fields = {}
+    for line in text.splitlines()[:20]:
+        key, _, value = line.strip().partition(" ")
+        fields.setdefault(key, value)
+        if key == "DATA":
+            break
+    if fields.get("DATA", "").strip() != "binary":
+        return 0, None
+    try:
+        sizes = [int(v) for v in fields["SIZE"].split()]
+        counts = [int(v) for v in fields.get("COUNT", " ".join(["1"] * len(sizes))).split()]
+        n = int(fields["POINTS"])
+        start = text.index("\n", text.index("DATA binary")) + 1
+    except (KeyError, ValueError):
+        return 0, None
+    return n, start + n * sum(a * b for a, b in zip(sizes, counts, strict=False))
 
 
 def _declared_count(head: bytes) -> int | None:

@@ -1,0 +1,80 @@
+"""DVC stage ``evaluate_segmenter@<segmenter>``: AP@0.5 and P/R/F1 on the synthetic test split.
+
+    python -m flows.evaluate_segmenter --scenes data/scenes --segmenter multi \
+        --out metrics/segmenter-multi.json --plots plots/segmenter-multi
+
+``--segmenter``: multi | single (the Mask R-CNN checkpoints ``models/segmenter-compact-<mode>.pt``)
+or geometric (training-free). Reads params.yaml ``segmenter`` and ``raster``. The metrics go to
+the JSON file and to one MLflow run tagged with the ablation.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flows.common import ROOT, configure_environment, stage_args
+
+configure_environment()
+
+from prefect import flow, task  # noqa: E402
+
+from questmaps.params import load_section  # noqa: E402
+from questmaps.segment.evaluate import evaluate_segmenter  # noqa: E402
+from questmaps.tracking import log_run  # noqa: E402
+
+
+def build(name: str, segmenter: dict, models: Path):
+    if name == "geometric":
+        from questmaps.segment.geometric import GeometricSegmenter
+
+        return GeometricSegmenter.from_params(segmenter.get("geometric", {}))
+    from questmaps.segment.predict import load_segmenter
+
+    profile = segmenter.get("profile", "compact")
+    return load_segmenter(
+        models / f"segmenter-{profile}-{name}.pt",
+        score_threshold=float(segmenter.get("score_threshold", 0.5)),
+    )
+
+
+@task
+def evaluate(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict, raster: dict) -> dict:
+    seg = build(name, segmenter, ROOT / "models")
+    return evaluate_segmenter(
+        scenes_dir=scenes, out_metrics=out, segmenter=seg, out_dir=plots, split="test",
+        raster_params=raster, name=name,
+    )
+
+
+@flow(name="evaluate_segmenter")
+def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict,
+                            raster: dict) -> dict:
+    metrics = evaluate(scenes, name, out, plots, segmenter, raster)
+    kind = "geometric" if name == "geometric" else "maskrcnn"
+    log_run(
+        experiment="segmentation",
+        run_name=f"evaluate-{name}",
+        params={"segmenter": kind, "mode": name if kind == "maskrcnn" else "multi", "raster": raster},
+        metrics={k: v for k, v in metrics.items() if isinstance(v, (int, float))},
+        artifacts=[out],
+        tags={"ablation": "channels" if kind == "maskrcnn" else "baseline", "segmenter": name},
+    )
+    return metrics
+
+
+def main() -> None:
+    p = stage_args(__doc__.splitlines()[0])
+    p.add_argument("--scenes", type=Path, required=True)
+    p.add_argument("--segmenter", choices=["multi", "single", "geometric"], required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--plots", type=Path, required=True)
+    args = p.parse_args()
+    m = evaluate_segmenter_flow(
+        args.scenes, args.segmenter, args.out, args.plots,
+        load_section(args.params, "segmenter"), load_section(args.params, "raster"),
+    )
+    print({k: m[k] for k in ("room_ap50", "transition_ap50") if k in m})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""DVC stage ``rasterize``: {D, O_ceiling, O_floor} rasters and previews, one Prefect task per scene.
+
+    python -m flows.rasterize --scenes data/scenes --out data/rasters [--params params.yaml]
+
+Reads params.yaml ``raster``. A scene's rasters are computed into the work cache, keyed by the
+scene's contents and the raster parameters, then linked into ``--out``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from flows.common import WORK_CACHE, configure_environment, link_tree, stage_args, work_key
+
+configure_environment()
+
+import pandas as pd  # noqa: E402
+from prefect import flow, task  # noqa: E402
+from prefect.cache_policies import INPUTS, TASK_SOURCE  # noqa: E402
+from prefect.task_runners import ThreadPoolTaskRunner  # noqa: E402
+
+from questmaps.errors import InputError  # noqa: E402
+from questmaps.io.atomic import atomic_path  # noqa: E402
+from questmaps.params import load_section  # noqa: E402
+from questmaps.rasterize_scenes import rasterize_dataset  # noqa: E402
+
+
+def scene_fingerprint(scene_dir: Path) -> str:
+    """What a scene's rasters depend on: its scene.json and the size of its points file."""
+    h = hashlib.sha256((scene_dir / "scene.json").read_bytes())
+    h.update(str((scene_dir / "points.npz").stat().st_size).encode())
+    return h.hexdigest()[:16]
+
+
+@task(cache_policy=INPUTS + TASK_SOURCE, persist_result=True, retries=1)
+def rasterize_one(scene_dir: str, fingerprint: str, raster: dict, cache_dir: str) -> list[dict]:
+    """Rasterise one scene folder into ``cache_dir``; the index rows of its levels."""
+    df = rasterize_dataset(scene_dir, out=cache_dir, preview=True, **raster)
+    return df.to_dict("records")
+
+
+@flow(name="rasterize", task_runner=ThreadPoolTaskRunner(max_workers=2))
+def rasterize_flow(scenes: Path, out: Path, raster: dict) -> int:
+    dirs = sorted(p for p in scenes.iterdir() if (p / "scene.json").is_file())
+    if not dirs:
+        raise InputError("no scene folders inside", scenes)
+    jobs = []
+    for d in dirs:
+        fp = scene_fingerprint(d)
+        cache = WORK_CACHE / "rasterize" / work_key(fp, raster)
+        jobs.append((d, cache, rasterize_one.submit(str(d), fp, raster, str(cache))))
+    rows: list[dict] = []
+    out.mkdir(parents=True, exist_ok=True)
+    for d, cache, fut in jobs:
+        rows.extend(fut.result())
+        link_tree(cache / d.name, out / d.name)
+    with atomic_path(out / "rasters.parquet") as tmp:
+        pd.DataFrame(rows).to_parquet(tmp, index=False)
+    return len(dirs)
+
+
+def main() -> None:
+    p = stage_args(__doc__.splitlines()[0])
+    p.add_argument("--scenes", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args()
+    n = rasterize_flow(args.scenes, args.out, load_section(args.params, "raster"))
+    print(f"rasterize: {n} scenes into {args.out}")
+
+
+if __name__ == "__main__":
+    main()

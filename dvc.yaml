@@ -94,7 +94,12 @@ stages:
     deps:
       - flows/evaluate_labeler.py
       - data/scenes
-      - models/trained
+      - models/trained/labeler-contrastive.pt
+      - models/trained/labeler-logits.pt
+      - models/trained/labeler-averaged.pt
+      - models/trained/labeler-statistical.pt
+      - models/trained/labeler-embedding.pt
+      - models/trained/labeler-gnn.pt
       - questmaps/label
       - questmaps/metrics
     params:
@@ -104,3 +109,25 @@ stages:
           cache: false
     outs:
       - plots/labeler
+
+  ship_models:
+    cmd: python -m flows.ship_models
+    deps:
+      - flows/ship_models.py
+      - models/trained/labeler-contrastive.pt
+      - models/segmenter-compact-multi.pt
+      - models/segmenter-compact-single.pt
+      - metrics/labeler.json
+      - metrics/segmenter-multi.json
+      - metrics/segmenter-single.json
+      - questmaps/label/model_card.py
+      - questmaps/segment/model_card.py
+    outs:
+      - models/labeler-compact-contrastive.pt:
+          cache: false
+      - models/labeler-compact-contrastive.md:
+          cache: false
+      - models/segmenter-compact-multi.md:
+          cache: false
+      - models/segmenter-compact-single.md:
+          cache: false

@@ -1,7 +1,7 @@
 # One section per stage. Each dvc.yaml stage lists the keys it reads.
 synth:
   out: data/scenes
-  scenes: 60            # total scenes; split by seed range below
+  scenes: 100           # total scenes; split by seed range below
   seed: 0
   splits:               # fractions of scenes, in seed order
     train: 0.7
@@ -54,7 +54,7 @@ segmenter:
   warmup_steps: 100
   seed: 0
   augment: true
-  time_limit_s: 1800    # stop after the epoch that crosses this wall-clock budget (null: none)
+  time_limit_s: 1500    # stop after the epoch that crosses this wall-clock budget (null: none)
   score_threshold: 0.5
   # Architectures (questmaps.segment.maskrcnn.PROFILES holds the same values as defaults; every
   # checkpoint stores its resolved architecture). One anchor-size tuple per FPN level.

@@ -91,8 +91,9 @@ def correct_tilt(
     """Level a scan whose floor is tilted by up to ``max_tilt_deg``.
 
     points: float32 (N, 3) metres. Returns ``(levelled, rotation)`` with rotation float64 (3, 3)
-    and ``levelled = points @ rotation.T`` (float32, a rotation about the world origin, so xy
-    moves by about tilt × |z| + tilt²/2 × |xy|: sub-centimetre for a few degrees near the origin).
+    and ``levelled = points @ rotation.T`` (float32): a rotation about the world origin, so xy
+    moves by about tilt (rad) × |z| + tilt²/2 × |xy| (at 3°: 5 cm per metre of height); rasters
+    record the rotation (``Raster.rotation``, ``Raster.levelled_xy``) to map world xy exactly.
     A tilt below ``min_tilt_deg`` is treated as none: the identity and the input itself come back.
 
     Step 1: the principal axis of the voxel normals that lie within ``max_tilt_deg`` + 10° of z

@@ -171,9 +171,8 @@ def _cell_codes(
     row * W + col and slice = (in ceiling slice) + 2 * (in floor slice).
 
     Slice-major codes keep the counts of the ~60% of points outside both slices in one
-    cache-friendly block. ``n_slots`` is 3 when the slices cannot overlap (slice 3 never
-    occurs). Points outside the grid (or not finite) get the code n_slots * W * H: one extra bin
-    that the caller drops.
+    cache-friendly block. Points outside the grid (or not finite) get the code n_slots * W * H:
+    one extra bin that the caller drops.
     """
     n = len(points)
     w, hgt = grid.width, grid.height
@@ -277,8 +276,7 @@ def rasterize(
     if 4 * n_cells + 1 >= 2**31:
         raise InputError(f"grid of {grid.width} x {grid.height} cells is too large; use a bigger cell")
 
-    overlap = max(ceiling_slice[0], floor_slice[0]) <= min(ceiling_slice[1], floor_slice[1])
-    n_slots = 4 if overlap else 3
+    n_slots = 4  # slice 0 none, 1 ceiling only, 2 floor only, 3 both (overlapping slices)
     n_codes = n_slots * n_cells + 1
     counts = None
     buf = np.empty(min(len(points), _BLOCK), np.int64)
@@ -294,10 +292,7 @@ def rasterize(
         counts = np.zeros(n_codes, np.int64)
     n_on_grid = int(len(points) - counts[-1])
     counts = counts[: n_slots * n_cells].reshape(n_slots, grid.height, grid.width)
-    # slot 1: ceiling slice only, 2: floor slice only, 3 (overlapping slices only): both
-    in_ceiling, in_floor = counts[1], counts[2]
-    if n_slots == 4:
-        in_ceiling, in_floor = in_ceiling + counts[3], in_floor + counts[3]
+    in_ceiling, in_floor = counts[1] + counts[3], counts[2] + counts[3]
     total = counts.sum(axis=0)
     peak = int(total.max()) if total.size else 0
     density = (total / peak if peak > 0 else total).astype(np.float32)

@@ -123,6 +123,12 @@ def test_corrupt_files(tmp_path, cloud):
     (tmp_path / "trunc.pcd").write_bytes(data[: len(data) * 2 // 3])
     assert "corrupt" in _err(tmp_path / "trunc.pcd")
     assert len(read_points(tmp_path / "good.pcd")[0]) == len(pts)
+    for suffix in (".ply", ".pcd"):  # ASCII files cut short
+        o3d.io.write_point_cloud(str(tmp_path / f"ascii{suffix}"), pcd, write_ascii=True)
+        text = (tmp_path / f"ascii{suffix}").read_text()
+        (tmp_path / f"cut{suffix}").write_text(text[: len(text) // 2])
+        assert "corrupt" in _err(tmp_path / f"cut{suffix}")
+        assert len(read_points(tmp_path / f"ascii{suffix}")[0]) == len(pts)
     (tmp_path / "notply.ply").write_bytes(b"\x00\x01garbage" * 10)
     assert "not a PLY" in _err(tmp_path / "notply.ply")
     (tmp_path / "bad.pcd").write_text("hello\n")

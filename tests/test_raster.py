@@ -215,3 +215,10 @@ def test_load_errors(tmp_path):
     path.write_bytes(b"garbage")
     with pytest.raises(InputError, match="unreadable"):
         load_raster(path)
+
+
+def test_empty_level_on_a_shared_grid():
+    grid = GridSpec(0.0, 0.0, 0.5, 6, 4)
+    r = rasterize(np.zeros((0, 3), np.float32), floor_z=0.0, ceiling_z=2.6, grid=grid)
+    assert r.n_points == 0 and r.density.shape == (4, 6) and not r.density.any()
+    assert not r.o_ceiling.any() and not r.o_floor.any()

@@ -129,16 +129,13 @@ def _read_open3d(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         raise InputError("not a PLY file (header does not start with 'ply')", path)
     if path.suffix.lower() == ".pcd" and b"FIELDS" not in head.upper():
         raise InputError("not a PCD file (no FIELDS header line)", path)
-    _check_binary_size(path, head)
+    _check_not_truncated(path, head)
     # open3d reports parse failures on stderr and returns an empty cloud; check the result.
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         cloud = o3d.io.read_point_cloud(str(path))
     points = np.asarray(cloud.points)  # float64; _check_points casts (and catches overflow)
     if len(points) == 0:
         raise InputError("no points could be read (corrupt or empty point cloud)", path)
-    declared = _declared_count(head)
-    if declared is not None and declared != len(points):
-        raise InputError(f"corrupt: header declares {declared} points, {len(points)} read", path)
     colors = None
     if cloud.has_colors():
         colors = np.clip(np.rint(np.asarray(cloud.colors) * 255.0), 0, 255).astype(np.uint8)
@@ -152,27 +149,38 @@ _TYPE_BYTES = {
 }
 
 
-def _check_binary_size(path: Path, head: bytes) -> None:
-    """A truncated binary PLY/PCD: the file ends before the points its header declares.
+def _check_not_truncated(path: Path, head: bytes) -> None:
+    """A truncated PLY/PCD: the file ends before the points its header declares.
 
-    open3d fills what it could not read and only prints an error, so the size is checked here:
-    PLY up to the end of the vertex element (elements before it must have fixed-size rows),
-    PCD ``DATA binary`` as POINTS x the row size from SIZE and COUNT.
+    open3d fills what it could not read and only prints an error, so this is checked here.
+    Binary: the byte size up to the end of the vertex data (PLY; elements before the vertices
+    need fixed-size rows) or POINTS x row size (PCD). ASCII: the number of data lines.
     """
     text = head.decode("latin-1")
-    if path.suffix.lower() == ".ply":
-        declared, need = _ply_vertex_extent(text)
+    ply = path.suffix.lower() == ".ply"
+    declared, need = _ply_vertex_extent(text) if ply else _pcd_extent(text)
+    if need is not None:
+        short = need > path.stat().st_size
+    elif declared:  # ASCII: one point per line after the header
+        data = path.read_bytes()
+        marker = b"end_header" if ply else b"\nDATA"
+        start = data.find(b"\n", data.find(marker) + 1) + 1
+        short = data[start:].strip().count(b"\n") + 1 < declared
     else:
-        declared, need = _pcd_extent(text)
-    if need is not None and need > path.stat().st_size:
+        return
+    if short:
         raise InputError(f"corrupt: the header declares {declared} points, the file ends before them", path)
 
 
 def _ply_vertex_extent(text: str) -> tuple[int, int | None]:
-    """(vertex count, byte offset where the vertex data ends) of a binary PLY header, or None."""
+    """(vertex count, byte offset where the vertex data ends or None) of a PLY header.
+
+    ASCII files whose first element is the vertices give (count, None); (0, None) when the
+    header does not allow a check."""
     end = text.find("end_header")
-    if end < 0 or "format ascii" in text[:end]:
+    if end < 0:
         return 0, None
+    ascii_format = "format ascii" in text[:end]
     offset = text.index("\n", end) + 1
     elements: list[list] = []  # [name, count, row bytes or None when rows vary]
     for words in (line.split() for line in text[:end].splitlines()):
@@ -181,8 +189,10 @@ def _ply_vertex_extent(text: str) -> tuple[int, int | None]:
         elif words[:1] == ["property"] and elements and elements[-1][2] is not None:
             elements[-1][2] = None if words[1] not in _TYPE_BYTES else elements[-1][2] + _TYPE_BYTES[words[1]]
     for name, count, row in elements:
-        if row is None:
-            return count, None
+        if name == "vertex" and ascii_format and elements[0][0] == "vertex":
+            return count, None  # checked by counting lines
+        if row is None or ascii_format:
+            return 0, None
         if name == "vertex":
             return count, offset + count * row
         offset += count * row
@@ -190,14 +200,17 @@ def _ply_vertex_extent(text: str) -> tuple[int, int | None]:
 
 
 def _pcd_extent(text: str) -> tuple[int, int | None]:
-    """(point count, byte offset where the data ends) of a ``DATA binary`` PCD header, or None."""
+    """(point count, byte offset where the data ends or None) of a PCD header (None: ASCII)."""
     fields = {}
     for line in text.splitlines()[:20]:
         key, _, value = line.strip().partition(" ")
         fields.setdefault(key, value)
         if key == "DATA":
             break
-    if fields.get("DATA", "").strip() != "binary":
+    data_kind = fields.get("DATA", "").strip()
+    if data_kind == "ascii" and fields.get("POINTS", "").strip().isdigit():
+        return int(fields["POINTS"]), None  # checked by counting lines
+    if data_kind != "binary":
         return 0, None
     try:
         sizes = [int(v) for v in fields["SIZE"].split()]
@@ -207,12 +220,6 @@ def _pcd_extent(text: str) -> tuple[int, int | None]:
     except (KeyError, ValueError):
         return 0, None
     return n, start + n * sum(a * b for a, b in zip(sizes, counts, strict=False))
-
-
-def _declared_count(head: bytes) -> int | None:
-    """The point count a PLY (``element vertex N``) or PCD (``POINTS N``) header declares."""
-    m = re.search(rb"element vertex (\d+)|\nPOINTS (\d+)", head)
-    return None if m is None else int(m.group(1) or m.group(2))
 
 
 def _load_numpy(path: Path):

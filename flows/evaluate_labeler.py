@@ -1,0 +1,68 @@
+"""DVC stage ``evaluate_labeler``: every trained variant on the same test rooms (Table II).
+
+    python -m flows.evaluate_labeler --scenes data/scenes --models models/trained \
+        --out metrics/labeler.json --plots plots/labeler
+
+Reads params.yaml ``labeler`` (variants, seed, tagger, furnished_test_rooms). Writes the metrics
+JSON (variants at the top level: ``contrastive.f1``), per-class tables and confusion matrices
+under ``--plots``, and one MLflow run per variant. The zero-shot LLM baseline is reported as not
+run unless ``--llm-path`` names a local causal language model.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flows.common import configure_environment, stage_args
+
+configure_environment()
+
+from prefect import flow, task  # noqa: E402
+
+from questmaps.errors import InputError  # noqa: E402
+from questmaps.label.evaluate import evaluate_labeler  # noqa: E402
+from questmaps.params import load_section  # noqa: E402
+
+
+def checkpoints_for(models: Path, variants: list[str]) -> list[Path]:
+    """``models/labeler-<variant>.pt`` for each variant, in the params order; all must exist."""
+    paths = [models / f"labeler-{v}.pt" for v in variants]
+    missing = [p.name for p in paths if not p.is_file()]
+    if missing:
+        raise InputError(f"labeler checkpoints missing: {', '.join(missing)} (run dvc repro train_labeler)", models)
+    return paths
+
+
+@task
+def evaluate(scenes: Path, models: Path, out: Path, plots: Path, labeler: dict, llm_path: Path | None) -> dict:
+    return evaluate_labeler(
+        checkpoints=checkpoints_for(models, list(labeler.get("variants", ["contrastive"]))),
+        scenes_dir=scenes, out_metrics=out, out_dir=plots, split="test", seed=int(labeler.get("seed", 0)),
+        furnished_test_rooms=int(labeler.get("furnished_test_rooms", 0)), llm_path=llm_path,
+        tagger=labeler.get("tagger"),
+    )
+
+
+@flow(name="evaluate_labeler")
+def evaluate_labeler_flow(scenes: Path, models: Path, out: Path, plots: Path, labeler: dict,
+                          llm_path: Path | None = None) -> dict:
+    return evaluate(scenes, models, out, plots, labeler, llm_path)
+
+
+def main() -> None:
+    p = stage_args(__doc__.splitlines()[0])
+    p.add_argument("--scenes", type=Path, required=True)
+    p.add_argument("--models", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--plots", type=Path, required=True)
+    p.add_argument("--llm-path", type=Path, default=None, help="local causal LM folder (zero-shot baseline)")
+    args = p.parse_args()
+    res = evaluate_labeler_flow(args.scenes, args.models, args.out, args.plots,
+                                load_section(args.params, "labeler"), args.llm_path)
+    for v in res["variants"]:
+        s = res[v]
+        print(v, s.get("status") or {k: round(s[k], 4) for k in ("precision", "recall", "f1", "map")})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+"""DVC stage ``ship_models``: the checkpoints ``questmaps map`` uses by default, with model cards.
+
+    python -m flows.ship_models
+
+Copies the contrastive labeler trained by ``train_labeler@contrastive`` to
+``models/labeler-compact-contrastive.pt`` and writes a Markdown model card beside each shipped
+checkpoint (segmenters multi and single, labeler) with the test metrics this pipeline measured.
+The shipped files are DVC outputs kept in git (``cache: false``), so a fresh clone maps without
+training.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from flows.common import ROOT, configure_environment, stage_args
+
+configure_environment()
+
+from prefect import flow, task  # noqa: E402
+
+from questmaps.io.atomic import atomic_path  # noqa: E402
+from questmaps.label.model_card import write_labeler_card  # noqa: E402
+from questmaps.segment.model_card import write_model_card  # noqa: E402
+
+SEGMENTER_NOTES = [
+    "Trained and evaluated on generated houses only (questmaps.synth); real scans differ "
+    "(clutter, scanner patterns, building styles the generator lacks).",
+    "The test split holds generator styles kept out of training (params.yaml synth.heldout_styles).",
+]
+
+
+@task
+def ship_labeler(trained: Path, shipped: Path, metrics: Path) -> str:
+    with atomic_path(shipped) as tmp:
+        shutil.copyfile(trained, tmp)
+    doc = json.loads(metrics.read_text()) if metrics.is_file() else None
+    write_labeler_card(shipped, shipped.with_suffix(".md"), metrics=doc,
+                       reproduce="dvc repro train_labeler evaluate_labeler ship_models")
+    return str(shipped)
+
+
+@task
+def segmenter_card(checkpoint: Path, metrics: Path, mode: str) -> str:
+    evaluations = {}
+    if metrics.is_file():
+        doc = json.loads(metrics.read_text())
+        evaluations[f"test ({doc.get('n_scenes', '?')} scenes)"] = doc
+        for key, sub in sorted(doc.get("heldout", {}).items()):
+            if isinstance(sub, dict):
+                evaluations[f"test, {key.replace('_', ' ')}"] = sub
+    card = write_model_card(checkpoint, checkpoint.with_suffix(".md"), evaluations=evaluations,
+                            notes=SEGMENTER_NOTES, reproduce=f"dvc repro train_segmenter@{mode} evaluate_segmenter@{mode}")
+    return str(card)
+
+
+@flow(name="ship_models")
+def ship_models_flow(models: Path, metrics: Path) -> list[str]:
+    done = [ship_labeler(models / "trained" / "labeler-contrastive.pt", models / "labeler-compact-contrastive.pt",
+                         metrics / "labeler.json")]
+    for mode in ("multi", "single"):
+        ck = models / f"segmenter-compact-{mode}.pt"
+        if ck.is_file():
+            done.append(segmenter_card(ck, metrics / f"segmenter-{mode}.json", mode))
+    return done
+
+
+def main() -> None:
+    p = stage_args(__doc__.splitlines()[0])
+    p.add_argument("--models", type=Path, default=ROOT / "models")
+    p.add_argument("--metrics", type=Path, default=ROOT / "metrics")
+    args = p.parse_args()
+    for path in ship_models_flow(args.models, args.metrics):
+        print("wrote", path)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,45 @@
+"""DVC stage ``train_labeler@<variant>``: train one room-labeler variant or baseline.
+
+    python -m flows.train_labeler --scenes data/scenes --variant contrastive --out models/trained/labeler-contrastive.pt
+
+Reads params.yaml ``labeler``. Every variant of one seed is trained on the same rooms and
+captions (the train-split scene rooms plus ``extra_rooms`` furnished rooms), so the matrix is a
+fair comparison. One task per variant; the MLflow run is tagged with the variant.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flows.common import configure_environment, stage_args
+
+configure_environment()
+
+from prefect import flow, task  # noqa: E402
+
+from questmaps.label.registry import TRAINED_VARIANTS  # noqa: E402
+from questmaps.label.train import train_from_params  # noqa: E402
+from questmaps.params import load_section  # noqa: E402
+
+
+@task(retries=0)
+def train(scenes: Path, out: Path, variant: str, labeler: dict) -> str:
+    return str(train_from_params(labeler, scenes_dir=scenes, out=out, overrides={"variant": variant}))
+
+
+@flow(name="train_labeler")
+def train_labeler_flow(scenes: Path, out: Path, variant: str, labeler: dict) -> str:
+    return train(scenes, out, variant, labeler)
+
+
+def main() -> None:
+    p = stage_args(__doc__.splitlines()[0])
+    p.add_argument("--scenes", type=Path, required=True)
+    p.add_argument("--variant", choices=list(TRAINED_VARIANTS), required=True)
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args()
+    print(train_labeler_flow(args.scenes, args.out, args.variant, load_section(args.params, "labeler")))
+
+
+if __name__ == "__main__":
+    main()

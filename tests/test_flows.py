@@ -1,0 +1,171 @@
+"""The pipeline: dvc.yaml agrees with params.yaml and flows/, and the stage flows run under a
+Prefect test server (per-scene tasks cached on their inputs, shipped checkpoints with cards)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from questmaps.params import load_params
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _stages() -> dict:
+    return yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+
+
+def _outs(stage: dict) -> list[str]:
+    out = []
+    for key in ("outs", "metrics", "plots"):
+        for item in stage.get(key, []):
+            out.append(next(iter(item)) if isinstance(item, dict) else item)
+    return out
+
+
+def _expand(stage: dict, text: str) -> list[str]:
+    """``text`` with ``${item.x}`` replaced by each matrix value (one string per combination)."""
+    texts = [text]
+    for key, values in (stage.get("matrix") or {}).items():
+        texts = [t.replace("${item.%s}" % key, str(v)) for t in texts for v in values]
+    return texts
+
+
+def test_every_stage_runs_a_flow_and_reads_params_that_exist():
+    params = load_params(ROOT / "params.yaml")
+    for name, stage in _stages().items():
+        module = stage["cmd"].split("python -m ", 1)[1].split()[0]
+        assert (ROOT / (module.replace(".", "/") + ".py")).is_file(), f"{name}: {module} missing"
+        for key in stage.get("params", []):
+            cur = params
+            for part in key.split("."):
+                assert isinstance(cur, dict) and part in cur, f"stage {name} lists params key {key!r}, not in params.yaml"
+                cur = cur[part]
+
+
+def test_every_dependency_exists_or_is_made_by_another_stage():
+    stages = _stages()
+    produced = {o for s in stages.values() for out in _outs(s) for o in _expand(s, out)}
+    for name, stage in stages.items():
+        for dep in stage.get("deps", []):
+            for path in _expand(stage, dep):
+                assert (ROOT / path).exists() or path in produced, f"stage {name}: dependency {path} comes from nowhere"
+
+
+def test_flows_read_the_keys_of_their_stage():
+    """Each flow's argparse entry point is the stage's command (no stray or missing options)."""
+    for name, stage in _stages().items():
+        cmd = stage["cmd"]
+        module = cmd.split("python -m ", 1)[1].split()[0]
+        source = (ROOT / (module.replace(".", "/") + ".py")).read_text()
+        for word in cmd.split():
+            if word.startswith("--"):
+                assert f'"{word}"' in source, f"{name}: {module} takes no {word}"
+
+
+# --- flows under a Prefect test server -----------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def harness():
+    from prefect.testing.utilities import prefect_test_harness
+
+    with prefect_test_harness(server_startup_timeout=240):
+        yield
+
+
+@pytest.fixture()
+def work_cache(tmp_path, monkeypatch):
+    import flows.rasterize
+    import flows.synth
+
+    cache = tmp_path / "work-cache"
+    monkeypatch.setattr(flows.synth, "WORK_CACHE", cache)
+    monkeypatch.setattr(flows.rasterize, "WORK_CACHE", cache)
+    return cache
+
+
+def test_synth_and_rasterize_flows_cache_each_scene(harness, work_cache, tmp_path, monkeypatch):
+    import flows.synth as fs
+    from flows.rasterize import rasterize_flow
+
+    calls = []
+    real = fs.make_scene_folder
+
+    def counting(item, cache_dir, threads):
+        calls.append(item["scene_id"])
+        return real(item, cache_dir, threads=threads)
+
+    monkeypatch.setattr(fs, "make_scene_folder", counting)
+    cfg = fs.SynthConfig(scenes=3, seed=11, min_rooms=3, max_rooms=4, two_storey_share=0.0, threads=1,
+                         heldout_share=0.0, difficulty={"points_target": 40_000},
+                         splits={"train": 1.0})  # one split: adding a house moves no other between splits
+    assert fs.synth_flow(tmp_path / "a", cfg) == 3
+    assert len(calls) == 3
+    table = __import__("pandas").read_parquet(tmp_path / "a" / "scenes.parquet")
+    assert list(table["split"].unique()) == ["train"] and len(table) == 3
+
+    # the same settings again: every house comes from the cache, the folders are the same
+    assert fs.synth_flow(tmp_path / "b", cfg) == 3
+    assert len(calls) == 3
+    for sid in table["scene_id"]:
+        assert (tmp_path / "a" / sid / "scene.json").read_bytes() == (tmp_path / "b" / sid / "scene.json").read_bytes()
+
+    # one more house: only that one is made
+    assert fs.synth_flow(tmp_path / "c", fs.SynthConfig(**{**cfg.__dict__, "scenes": 4})) == 4
+    assert len(calls) == 4
+
+    raster = load_params(ROOT / "params.yaml")["raster"]
+    assert rasterize_flow(tmp_path / "a", tmp_path / "r", raster) == 3
+    index = __import__("pandas").read_parquet(tmp_path / "r" / "rasters.parquet")
+    assert set(index["scene_id"]) == set(table["scene_id"])
+    for sid in table["scene_id"]:
+        assert (tmp_path / "r" / sid / "preview.png").is_file()
+
+
+def test_ship_models_writes_checkpoints_and_cards(harness, tmp_path):
+    from labeler_fixtures import HashEmbedder, toy_rooms
+
+    from flows.ship_models import ship_models_flow
+    from questmaps.label.registry import load_labeler
+    from questmaps.label.train import train_labeler
+    from questmaps.segment.checkpoint import save_checkpoint
+    from questmaps.segment.maskrcnn import build_maskrcnn, resolve_arch
+
+    models, metrics = tmp_path / "models", tmp_path / "metrics"
+    (models / "trained").mkdir(parents=True)
+    metrics.mkdir()
+    emb = HashEmbedder()
+    rooms = toy_rooms(40, emb, seed=0)
+    train_labeler(variant="averaged", scenes_dir=None, out=models / "trained" / "labeler-contrastive.pt",
+                  text_embedder=emb, training_rooms=(rooms, rooms[:8], {"toy": True}), phrase_wording="bare",
+                  track=False)
+    seg = build_maskrcnn(profile="compact", in_channels=3, image_size=64)
+    save_checkpoint(seg, {"profile": "compact", "mode": "multi", "in_channels": 3, "image_size": 64,
+                          "max_cell_m": 0.1, "classes": ["background", "room", "transition"],
+                          "arch": resolve_arch("compact").to_dict()}, models / "segmenter-compact-multi.pt")
+    (metrics / "labeler.json").write_text(json.dumps(
+        {"variants": ["contrastive"], "n_rooms": 8, "contrastive": {"precision": 0.5, "recall": 0.25, "f1": 0.3,
+                                                                   "map": 0.4}}))
+    (metrics / "segmenter-multi.json").write_text(json.dumps({"n_scenes": 2, "room_ap50": 0.125}))
+
+    done = ship_models_flow(models, metrics)
+    assert len(done) == 2  # no single-channel checkpoint: no card for it
+    shipped = models / "labeler-compact-contrastive.pt"
+    assert load_labeler(shipped, embedder_name=emb.name, dim=emb.dim).variant == "averaged"
+    card = (models / "labeler-compact-contrastive.md").read_text()
+    assert "0.2500" in card and "dvc repro" in card  # the measured recall, the command
+    seg_card = (models / "segmenter-compact-multi.md").read_text()
+    assert "0.1250" in seg_card and "train_segmenter@multi" in seg_card
+
+
+def test_evaluate_labeler_names_missing_checkpoints(tmp_path):
+    from flows.evaluate_labeler import checkpoints_for
+    from questmaps.errors import InputError
+
+    (tmp_path / "labeler-contrastive.pt").write_bytes(b"")
+    assert checkpoints_for(tmp_path, ["contrastive"]) == [tmp_path / "labeler-contrastive.pt"]
+    with pytest.raises(InputError, match="labeler-gnn.pt"):
+        checkpoints_for(tmp_path, ["contrastive", "gnn"])

@@ -17,11 +17,11 @@ from flows.common import configure_environment, stage_args
 
 configure_environment()
 
-from prefect import flow, task  # noqa: E402
+from prefect import flow, task
 
-from questmaps.errors import InputError  # noqa: E402
-from questmaps.label.evaluate import evaluate_labeler  # noqa: E402
-from questmaps.params import load_section  # noqa: E402
+from questmaps.errors import InputError
+from questmaps.label.evaluate import evaluate_labeler
+from questmaps.params import load_section
 
 
 def checkpoints_for(models: Path, variants: list[str]) -> list[Path]:

@@ -16,11 +16,11 @@ from flows.common import ROOT, configure_environment, stage_args
 
 configure_environment()
 
-from prefect import flow, task  # noqa: E402
+from prefect import flow, task
 
-from questmaps.params import load_section  # noqa: E402
-from questmaps.segment.evaluate import evaluate_segmenter  # noqa: E402
-from questmaps.tracking import log_run  # noqa: E402
+from questmaps.params import load_section
+from questmaps.segment.evaluate import evaluate_segmenter
+from questmaps.tracking import log_run
 
 
 def build(name: str, segmenter: dict, models: Path):

@@ -15,15 +15,15 @@ from flows.common import WORK_CACHE, configure_environment, link_tree, stage_arg
 
 configure_environment()
 
-import pandas as pd  # noqa: E402
-from prefect import flow, task  # noqa: E402
-from prefect.cache_policies import INPUTS, TASK_SOURCE  # noqa: E402
-from prefect.task_runners import ThreadPoolTaskRunner  # noqa: E402
+import pandas as pd
+from prefect import flow, task
+from prefect.cache_policies import INPUTS, TASK_SOURCE
+from prefect.task_runners import ThreadPoolTaskRunner
 
-from questmaps.errors import InputError  # noqa: E402
-from questmaps.io.atomic import atomic_path  # noqa: E402
-from questmaps.params import load_section  # noqa: E402
-from questmaps.rasterize_scenes import rasterize_dataset  # noqa: E402
+from questmaps.errors import InputError
+from questmaps.io.atomic import atomic_path
+from questmaps.params import load_section
+from questmaps.rasterize_scenes import rasterize_dataset
 
 
 def scene_fingerprint(scene_dir: Path) -> str:

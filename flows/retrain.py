@@ -13,15 +13,14 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 from flows.common import ROOT, configure_environment
 
 configure_environment()
 
-from prefect import flow, get_run_logger, task  # noqa: E402
+from prefect import flow, get_run_logger, task
 
-from questmaps.tracking import register_checkpoint, start_run  # noqa: E402
+from questmaps.tracking import register_checkpoint, start_run
 
 # Registered model -> (checkpoint, metrics file, headline metric).
 CHAMPIONS = {
@@ -48,7 +47,7 @@ def _lookup(doc: dict, dotted: str) -> float | None:
 def dvc_repro(stages: tuple[str, ...]) -> str:
     """``dvc repro`` of the given stages (and what they depend on)."""
     proc = subprocess.run(
-        [sys.executable, "-m", "dvc", "repro", *stages], cwd=ROOT, capture_output=True, text=True
+        [sys.executable, "-m", "dvc", "repro", *stages], cwd=ROOT, capture_output=True, text=True, check=False
     )
     if proc.returncode != 0:
         raise RuntimeError(f"dvc repro failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")

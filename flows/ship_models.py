@@ -19,15 +19,15 @@ from flows.common import ROOT, configure_environment, stage_args
 
 configure_environment()
 
-from prefect import flow, task  # noqa: E402
+from prefect import flow, task
 
-from questmaps.io.atomic import atomic_path  # noqa: E402
-from questmaps.label.model_card import write_labeler_card  # noqa: E402
-from questmaps.segment.model_card import write_model_card  # noqa: E402
+from questmaps.io.atomic import atomic_path
+from questmaps.label.model_card import write_labeler_card
+from questmaps.segment.model_card import write_model_card
 
 SEGMENTER_NOTES = [
-    "Trained and evaluated on generated houses only (questmaps.synth); real scans differ "
-    "(clutter, scanner patterns, building styles the generator lacks).",
+    ("Trained and evaluated on generated houses only (questmaps.synth); real scans differ "
+     "(clutter, scanner patterns, building styles the generator lacks)."),
     "The test split holds generator styles kept out of training (params.yaml synth.heldout_styles).",
 ]
 

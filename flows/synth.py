@@ -16,13 +16,13 @@ from flows.common import WORK_CACHE, configure_environment, link_tree, stage_arg
 
 configure_environment()
 
-from prefect import flow, task  # noqa: E402
-from prefect.cache_policies import INPUTS, TASK_SOURCE  # noqa: E402
-from prefect.task_runners import ThreadPoolTaskRunner  # noqa: E402
+from prefect import flow, task
+from prefect.cache_policies import INPUTS, TASK_SOURCE
+from prefect.task_runners import ThreadPoolTaskRunner
 
-from questmaps.io.atomic import atomic_path  # noqa: E402
-from questmaps.params import load_section  # noqa: E402
-from questmaps.synth.generate import dataset_plan, make_scene_folder, write_scenes_table  # noqa: E402
+from questmaps.io.atomic import atomic_path
+from questmaps.params import load_section
+from questmaps.synth.generate import dataset_plan, make_scene_folder, write_scenes_table
 
 
 @dataclass(frozen=True)
@@ -74,10 +74,10 @@ def synth_flow(out: Path, cfg: SynthConfig) -> int:
     futures = [make_scene.submit(item, str(cache / item["key"]), cfg.threads) for item in plan]
     rows = [f.result() for f in futures]
     out.mkdir(parents=True, exist_ok=True)
-    for item, row in zip(plan, rows):
+    for i, item in enumerate(plan):
         src = cache / item["key"] / item["scene_id"]
         if not (src / "scene.json").is_file():  # cache entry without its folder: make it again
-            row = make_scene.with_options(refresh_cache=True)(item, str(cache / item["key"]), cfg.threads)
+            rows[i] = make_scene.with_options(refresh_cache=True)(item, str(cache / item["key"]), cfg.threads)
         link_tree(src, out / item["scene_id"])
     write_scenes_table(rows, out)
     import json

@@ -15,11 +15,11 @@ from flows.common import configure_environment, stage_args
 
 configure_environment()
 
-from prefect import flow, task  # noqa: E402
+from prefect import flow, task
 
-from questmaps.label.registry import TRAINED_VARIANTS  # noqa: E402
-from questmaps.label.train import train_from_params  # noqa: E402
-from questmaps.params import load_section  # noqa: E402
+from questmaps.label.registry import TRAINED_VARIANTS
+from questmaps.label.train import train_from_params
+from questmaps.params import load_section
 
 
 @task(retries=0)

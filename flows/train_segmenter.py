@@ -15,10 +15,10 @@ from flows.common import WORK_CACHE, configure_environment, stage_args
 
 configure_environment()
 
-from prefect import flow, task  # noqa: E402
+from prefect import flow, task
 
-from questmaps.params import load_section  # noqa: E402
-from questmaps.segment.train import train_from_params  # noqa: E402
+from questmaps.params import load_section
+from questmaps.segment.train import train_from_params
 
 
 @task(retries=0)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -29,7 +28,7 @@ def synth(
     out: Path = typer.Option(..., "--out", help="Folder for the scene folders and scenes.parquet"),
     scenes: int = typer.Option(20, "--scenes", min=1, help="Number of houses"),
     seed: int = typer.Option(0, "--seed", help="First seed; scene k uses seed + k"),
-    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (synth section)"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (synth section)"),
 ) -> None:
     """Generate synthetic scanned houses with ground truth."""
     from questmaps.synth.generate import generate_dataset
@@ -46,8 +45,8 @@ def synth(
 @app.command()
 def rasterize(
     scenes_dir: Path = typer.Argument(..., help="A scene folder, or a folder of scene folders"),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: SCENES_DIR/rasters)"),
-    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (raster section)"),
+    out: Path | None = typer.Option(None, "--out", help="Output folder (default: SCENES_DIR/rasters)"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (raster section)"),
     preview: bool = typer.Option(True, help="Write a PNG preview per scene"),
 ) -> None:
     """Rasterise scenes into {D, O_ceiling, O_floor} (+ metadata and PNG previews)."""
@@ -64,21 +63,21 @@ def rasterize(
 def train_segmenter(
     scenes: Path = typer.Option(..., "--scenes", help="Folder of scene folders (+ scenes.parquet with a split column)"),
     out: Path = typer.Option(..., "--out", help="Checkpoint file to write, e.g. models/segmenter-compact-multi.pt"),
-    profile: Optional[str] = typer.Option(None, "--profile", help="compact | paper (default: params.yaml)"),
-    mode: Optional[str] = typer.Option(None, "--mode", help="multi | single (default: params.yaml)"),
-    epochs: Optional[int] = typer.Option(None, "--epochs", min=1),
-    batch_size: Optional[int] = typer.Option(None, "--batch-size", min=1),
-    lr: Optional[float] = typer.Option(None, "--lr"),
-    seed: Optional[int] = typer.Option(None, "--seed"),
-    image_size: Optional[int] = typer.Option(None, "--image-size", min=32),
-    time_limit: Optional[float] = typer.Option(None, "--time-limit", help="Stop after the epoch past this many seconds"),
-    threads: Optional[int] = typer.Option(None, "--threads", min=1, help="torch CPU threads"),
-    max_scenes: Optional[int] = typer.Option(None, "--max-scenes", min=1, help="Use only the first N training scenes"),
-    weights: Optional[Path] = typer.Option(None, "--weights", help="Detector weights to start from"),
-    backbone_weights: Optional[Path] = typer.Option(None, "--backbone-weights", help="Backbone state dict (e.g. ResNet-50)"),
+    profile: str | None = typer.Option(None, "--profile", help="compact | paper (default: params.yaml)"),
+    mode: str | None = typer.Option(None, "--mode", help="multi | single (default: params.yaml)"),
+    epochs: int | None = typer.Option(None, "--epochs", min=1),
+    batch_size: int | None = typer.Option(None, "--batch-size", min=1),
+    lr: float | None = typer.Option(None, "--lr"),
+    seed: int | None = typer.Option(None, "--seed"),
+    image_size: int | None = typer.Option(None, "--image-size", min=32),
+    time_limit: float | None = typer.Option(None, "--time-limit", help="Stop after the epoch past this many seconds"),
+    threads: int | None = typer.Option(None, "--threads", min=1, help="torch CPU threads"),
+    max_scenes: int | None = typer.Option(None, "--max-scenes", min=1, help="Use only the first N training scenes"),
+    weights: Path | None = typer.Option(None, "--weights", help="Detector weights to start from"),
+    backbone_weights: Path | None = typer.Option(None, "--backbone-weights", help="Backbone state dict (e.g. ResNet-50)"),
     resume: bool = typer.Option(True, help="Resume from OUT.state.pt when it exists"),
     mlflow: bool = typer.Option(True, help="Log the run to MLflow"),
-    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (segmenter + raster sections)"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (segmenter + raster sections)"),
 ) -> None:
     """Train the Mask R-CNN room/transition segmenter and write its checkpoint."""
     from questmaps.segment.train import train_from_params
@@ -99,12 +98,12 @@ def train_segmenter(
 def evaluate_segmenter(
     scenes_dir: Path = typer.Argument(..., help="Dataset folder (scene folders + scenes.parquet), or one scene"),
     segmenter: str = typer.Option("geometric", "--segmenter", help="geometric | maskrcnn"),
-    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Mask R-CNN checkpoint (maskrcnn only)"),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Mask R-CNN checkpoint (maskrcnn only)"),
     out: Path = typer.Option(..., "--out", help="Metrics JSON to write, e.g. metrics/segmenter_geometric.json"),
-    pictures: Optional[Path] = typer.Option(None, "--pictures", help="Folder for per-scene PNGs and per_scene.csv"),
+    pictures: Path | None = typer.Option(None, "--pictures", help="Folder for per-scene PNGs and per_scene.csv"),
     split: str = typer.Option("test", "--split", help="Split of scenes.parquet to use ('all': every scene)"),
-    max_scenes: Optional[int] = typer.Option(None, "--max-scenes", min=1, help="Only the first N scenes"),
-    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (segmenter.geometric + raster)"),
+    max_scenes: int | None = typer.Option(None, "--max-scenes", min=1, help="Only the first N scenes"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (segmenter.geometric + raster)"),
 ) -> None:
     """Score a segmenter (AP@0.5, P/R/F1 for rooms and transitions) on a split of generated scenes."""
     from questmaps.segment.evaluate import evaluate_segmenter as run_evaluation
@@ -131,16 +130,16 @@ def evaluate_segmenter(
 @app.command("train-labeler")
 def train_labeler(
     out: Path = typer.Option(..., "--out", help="Checkpoint to write, e.g. models/labeler-compact-contrastive.pt"),
-    scenes: Optional[Path] = typer.Option(None, "--scenes", help="Dataset folder (scene folders + scenes.parquet)"),
-    variant: Optional[str] = typer.Option(None, "--variant", help="contrastive | logits | averaged | statistical | embedding | gnn"),
-    profile: Optional[str] = typer.Option(None, "--profile", help="compact | paper (default: params.yaml)"),
-    epochs: Optional[int] = typer.Option(None, "--epochs", min=1),
-    lr: Optional[float] = typer.Option(None, "--lr"),
-    extra_rooms: Optional[int] = typer.Option(None, "--extra-rooms", min=0, help="Furnished training rooms added"),
-    seed: Optional[int] = typer.Option(None, "--seed"),
-    clip_weights: Optional[Path] = typer.Option(None, "--clip-weights", help="open_clip weights (embedder: clip)"),
+    scenes: Path | None = typer.Option(None, "--scenes", help="Dataset folder (scene folders + scenes.parquet)"),
+    variant: str | None = typer.Option(None, "--variant", help="contrastive | logits | averaged | statistical | embedding | gnn"),
+    profile: str | None = typer.Option(None, "--profile", help="compact | paper (default: params.yaml)"),
+    epochs: int | None = typer.Option(None, "--epochs", min=1),
+    lr: float | None = typer.Option(None, "--lr"),
+    extra_rooms: int | None = typer.Option(None, "--extra-rooms", min=0, help="Furnished training rooms added"),
+    seed: int | None = typer.Option(None, "--seed"),
+    clip_weights: Path | None = typer.Option(None, "--clip-weights", help="open_clip weights (embedder: clip)"),
     threads: int = typer.Option(1, "--threads", min=1, help="torch CPU threads"),
-    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (labeler section)"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (labeler section)"),
 ) -> None:
     """Train one room-labeler variant (or baseline) on tagged synthetic rooms and write its checkpoint."""
     import torch
@@ -161,15 +160,15 @@ def train_labeler(
 @app.command("evaluate-labeler")
 def evaluate_labeler(
     checkpoints: list[Path] = typer.Argument(..., help="Labeler checkpoints (one per variant)"),
-    scenes: Optional[Path] = typer.Option(None, "--scenes", help="Dataset folder (scene folders + scenes.parquet)"),
+    scenes: Path | None = typer.Option(None, "--scenes", help="Dataset folder (scene folders + scenes.parquet)"),
     out: Path = typer.Option(..., "--out", help="Metrics JSON to write, e.g. metrics/labeler.json"),
     report_dir: Path = typer.Option(Path("metrics/labeler"), "--report-dir", help="Per-class tables, confusion PNGs"),
     split: str = typer.Option("test", "--split"),
-    furnished_test_rooms: Optional[int] = typer.Option(None, "--furnished-test-rooms", min=0),
-    llm_path: Optional[Path] = typer.Option(None, "--llm-path", help="Local causal LM folder (zero-shot baseline)"),
-    clip_weights: Optional[Path] = typer.Option(None, "--clip-weights", help="open_clip weights (clip checkpoints)"),
+    furnished_test_rooms: int | None = typer.Option(None, "--furnished-test-rooms", min=0),
+    llm_path: Path | None = typer.Option(None, "--llm-path", help="Local causal LM folder (zero-shot baseline)"),
+    clip_weights: Path | None = typer.Option(None, "--clip-weights", help="open_clip weights (clip checkpoints)"),
     mlflow: bool = typer.Option(True, help="Log the results to MLflow"),
-    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (labeler section)"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (labeler section)"),
 ) -> None:
     """Score labeler checkpoints (P/R/F1, mAP, rare classes) on the test rooms, as in Table II."""
     from questmaps.label.evaluate import evaluate_labeler as run_evaluation
@@ -204,11 +203,11 @@ def _quiet_model_loading() -> None:
 def map_(
     input_path: Path = typer.Argument(..., metavar="INPUT", help="A point-cloud file or a scene folder"),
     out: Path = typer.Option(..., "--out", help="Folder for the map bundle"),
-    objects: Optional[Path] = typer.Option(None, "--objects", help="Objects table (Parquet: centroid, caption[, embedding])"),
-    segmenter: Optional[str] = typer.Option(None, "--segmenter", help="maskrcnn | geometric | gt (default: params map.segmenter)"),
-    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Segmenter checkpoint (maskrcnn)"),
-    labeler: Optional[Path] = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
-    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (map and raster sections)"),
+    objects: Path | None = typer.Option(None, "--objects", help="Objects table (Parquet: centroid, caption[, embedding])"),
+    segmenter: str | None = typer.Option(None, "--segmenter", help="maskrcnn | geometric | gt (default: params map.segmenter)"),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Segmenter checkpoint (maskrcnn)"),
+    labeler: Path | None = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (map and raster sections)"),
     pictures: bool = typer.Option(True, help="Write overview.png and rooms.ply into the bundle"),
 ) -> None:
     """Map one scene: levels, raster, rooms and doorways, objects, labels -> a queryable bundle."""
@@ -235,9 +234,9 @@ def query(
     text: str = typer.Argument(..., help='What to look for, e.g. "a place to cook"'),
     top_k: int = typer.Option(5, "--top-k", min=1, help="Number of rooms to list"),
     as_json: bool = typer.Option(False, "--json", help="Print JSON for programs"),
-    from_room: Optional[str] = typer.Option(None, "--from", help="Room id or label to route from"),
-    heatmap: Optional[Path] = typer.Option(None, "--heatmap", help="Write the similarity heatmap PNG here"),
-    ply: Optional[Path] = typer.Option(None, "--ply", help="Write the cloud coloured by similarity here"),
+    from_room: str | None = typer.Option(None, "--from", help="Room id or label to route from"),
+    heatmap: Path | None = typer.Option(None, "--heatmap", help="Write the similarity heatmap PNG here"),
+    ply: Path | None = typer.Option(None, "--ply", help="Write the cloud coloured by similarity here"),
 ) -> None:
     """Rank the rooms of a map by similarity to a text query; optionally route there."""
     import json
@@ -274,8 +273,8 @@ def query(
 @app.command()
 def demo(
     out: Path = typer.Option(Path("out/demo"), "--out", help="Folder for the scene, bundle and pictures"),
-    seed: Optional[int] = typer.Option(None, "--seed", help="House seed (default: params map.demo_seed)"),
-    params: Optional[Path] = typer.Option(None, "--params", help="params.yaml (map section)"),
+    seed: int | None = typer.Option(None, "--seed", help="House seed (default: params map.demo_seed)"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (map section)"),
 ) -> None:
     """Build a synthetic house, map it, run three queries and write the pictures."""
     from questmaps.demo import run_demo

@@ -146,7 +146,7 @@ def register_checkpoint(
     try:
         current = client.get_model_version_by_alias(name, alias)
         best = float(current.tags.get(metric, "nan"))
-    except Exception:  # no alias holder yet
+    except Exception:  # noqa: BLE001 - no alias holder yet (mlflow raises several types)
         best = float("nan")
     better = math.isnan(best) or (value > best if higher_is_better else value < best)
     if better:

@@ -10,10 +10,9 @@ from questmaps.tracking import flatten, log_run
 
 def test_atomic_path_leaves_nothing_on_failure(tmp_path):
     target = tmp_path / "out.json"
-    with pytest.raises(RuntimeError):
-        with atomic_path(target) as tmp:
-            tmp.write_text("half")
-            raise RuntimeError("boom")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("boom")
     assert not target.exists()
     assert list(tmp_path.iterdir()) == []
 
@@ -25,10 +24,9 @@ def test_atomic_dir_replaces_whole_folder(tmp_path):
     with atomic_dir(target) as tmp:
         (tmp / "new.txt").write_text("new")
     assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
-    with pytest.raises(ValueError):
-        with atomic_dir(target) as tmp:
-            (tmp / "partial.txt").write_text("x")
-            raise ValueError
+    with pytest.raises(ValueError), atomic_dir(target) as tmp:
+        (tmp / "partial.txt").write_text("x")
+        raise ValueError
     assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bundle"]
 

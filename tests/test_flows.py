@@ -30,7 +30,7 @@ def _expand(stage: dict, text: str) -> list[str]:
     """``text`` with ``${item.x}`` replaced by each matrix value (one string per combination)."""
     texts = [text]
     for key, values in (stage.get("matrix") or {}).items():
-        texts = [t.replace("${item.%s}" % key, str(v)) for t in texts for v in values]
+        texts = [t.replace(f"${{item.{key}}}", str(v)) for t in texts for v in values]
     return texts
 
 

@@ -13,10 +13,9 @@ import shapely
 from shapely import wkt
 from shapely.geometry import Polygon, box
 
-from questmaps.synth.build import TRANSITION_MARGIN_M
 from questmaps.errors import InputError
 from questmaps.labels import ROOM_LABELS
-from questmaps.synth.build import build_house
+from questmaps.synth.build import TRANSITION_MARGIN_M, build_house
 from questmaps.synth.furnish import furnish_room, sample_categories
 from questmaps.synth.house import SURFACE_CLASSES, House
 from questmaps.synth.priors import object_classes, object_sizes, room_furniture

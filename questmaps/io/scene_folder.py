@@ -131,7 +131,7 @@ def objects_table(objects: list[ObjectGT]) -> pa.Table:
 def _poly(text: str, where: Path) -> Polygon:
     try:
         geom = wkt.loads(text)
-    except Exception as exc:  # shapely raises several types for bad WKT
+    except Exception as exc:  # noqa: BLE001 - shapely raises several types for bad WKT
         raise InputError(f"bad polygon WKT ({exc})", where) from None
     if not isinstance(geom, Polygon):
         raise InputError(f"expected a POLYGON, got {geom.geom_type}", where)
@@ -182,7 +182,7 @@ def write_scene(scene: Scene, path: str | Path) -> Path:
             "scene_id": scene.scene_id,
             "units": "m",
             "up": "z",
-            "num_points": int(len(scene.points)),
+            "num_points": len(scene.points),
             "levels": [
                 {"index": lv.index, "floor_z": lv.floor_z, "ceiling_z": lv.ceiling_z}
                 for lv in scene.levels

@@ -18,7 +18,7 @@ from torch import nn
 from questmaps.errors import CheckpointError, InputError
 from questmaps.label.data import RoomObjects, labeled
 from questmaps.label.fit import FitHistory, fit, minibatches
-from questmaps.label.labeler import LabelResult, empty_room_result, label_prior_from
+from questmaps.label.labeler import LabelResult, label_prior_from, result_from_probs
 from questmaps.labels import LABEL_INDEX, ROOM_LABELS
 
 
@@ -111,7 +111,6 @@ class GNNLabeler:
     def predict_rooms(self, rooms: list[RoomObjects]) -> LabelResult:
         r = len(rooms)
         probs = np.zeros((r, len(ROOM_LABELS)))
-        labels, scores, notes = [""] * r, np.zeros(r, np.float32), [""] * r
         full = [i for i in range(r) if len(rooms[i])]
         for i in full:
             if rooms[i].embeddings.shape[1] != self.dim:
@@ -121,14 +120,7 @@ class GNNLabeler:
             b = _batch([_graph(rooms[i], self.radius) for i in chunk])
             with torch.no_grad():
                 probs[chunk] = torch.softmax(self.net(b.x, b.edge_index, b.batch), 1).numpy()
-        has_objects = set(full)
-        for i in range(r):
-            if i in has_objects:
-                c = int(np.argmax(probs[i]))
-                labels[i], scores[i] = ROOM_LABELS[c], probs[i, c]
-            else:
-                labels[i], scores[i], probs[i], notes[i] = empty_room_result(rooms[i].area_m2, self.label_prior)
-        return LabelResult(labels, scores, np.zeros((r, 0), np.float32), probs.astype(np.float32), notes)
+        return result_from_probs(probs, rooms, full, self.label_prior)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {f"net.{k}": v for k, v in self.net.state_dict().items()} | {

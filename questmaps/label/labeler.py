@@ -80,6 +80,22 @@ def empty_room_result(area_m2: float | None, label_prior: np.ndarray) -> tuple[s
     return UNKNOWN_LABEL, 0.0, np.asarray(label_prior, np.float64), "no objects: label unknown"
 
 
+def result_from_probs(probs: np.ndarray, rooms, scored: list[int], label_prior: np.ndarray) -> LabelResult:
+    """A baseline's ``LabelResult`` (no room embeddings) from class probabilities (R, 23) filled for
+    the room indices in ``scored``; every other room gets ``empty_room_result`` from its area."""
+    r = len(rooms)
+    probs = np.asarray(probs, np.float64).copy()
+    labels, scores, notes = [""] * r, np.zeros(r, np.float32), [""] * r
+    done = set(scored)
+    for i in range(r):
+        if i in done:
+            c = int(np.argmax(probs[i]))
+            labels[i], scores[i] = ROOM_LABELS[c], probs[i, c]
+        else:
+            labels[i], scores[i], probs[i], notes[i] = empty_room_result(rooms[i].area_m2, label_prior)
+    return LabelResult(labels, scores, np.zeros((r, 0), np.float32), probs.astype(np.float32), notes)
+
+
 def label_prior_from(labels: list[str]) -> np.ndarray:
     """float (23,) label frequencies with +1 smoothing (so no class has prior 0)."""
     idx = {n: i for i, n in enumerate(ROOM_LABELS)}

@@ -15,7 +15,7 @@ import numpy as np
 
 from questmaps.errors import CheckpointError
 from questmaps.label.data import RoomObjects
-from questmaps.label.labeler import LabelResult, empty_room_result, label_prior_from, softmax
+from questmaps.label.labeler import LabelResult, label_prior_from, result_from_probs, softmax
 from questmaps.label.sentence_mlp import room_sentence
 from questmaps.labels import ROOM_LABELS
 
@@ -69,14 +69,8 @@ class ZeroShotLLMLabeler:
         return out
 
     def predict_rooms(self, rooms: list[RoomObjects]) -> LabelResult:
-        r = len(rooms)
-        probs = np.zeros((r, len(ROOM_LABELS)))
-        labels, scores, notes = [""] * r, np.zeros(r, np.float32), [""] * r
-        for i, room in enumerate(rooms):
-            if not len(room):
-                labels[i], scores[i], probs[i], notes[i] = empty_room_result(room.area_m2, self.label_prior)
-                continue
-            probs[i] = softmax(self.label_scores(room_prompt(room.captions[: self.max_objects_in_prompt])))
-            c = int(np.argmax(probs[i]))
-            labels[i], scores[i] = ROOM_LABELS[c], probs[i, c]
-        return LabelResult(labels, scores, np.zeros((r, 0), np.float32), probs.astype(np.float32), notes)
+        probs = np.zeros((len(rooms), len(ROOM_LABELS)))
+        full = [i for i, room in enumerate(rooms) if len(room)]
+        for i in full:
+            probs[i] = softmax(self.label_scores(room_prompt(rooms[i].captions[: self.max_objects_in_prompt])))
+        return result_from_probs(probs, rooms, full, self.label_prior)

@@ -80,15 +80,15 @@ def write_labeler_card(checkpoint: Path, out: Path, *, metrics: dict | None = No
         "",
     ]
     if hist.get("val_accuracy"):
-        lines += [f"Validation accuracy: best {max(hist['val_accuracy']):.4f} over {len(hist['val_accuracy'])} "
-                  f"epochs; training time {hist.get('seconds', 0.0):.0f} s.", ""]
+        lines += [(f"Validation accuracy: best {max(hist['val_accuracy']):.4f} over {len(hist['val_accuracy'])} "
+                   f"epochs; training time {hist.get('seconds', 0.0):.0f} s."), ""]
     if meta.get("phrase_wording_scores"):
         lines += ["Room-phrase wording chosen on validation rooms (averaged-embedding accuracy): "
                   + ", ".join(f"{w} {a:.3f}" for w, a in meta["phrase_wording_scores"].items()), ""]
     if metrics:
         lines += ["## Metrics (measured on the synthetic test split)", "",
-                  "Weighted by support over the 23 Matterport3D room types; mAP is the mean over classes "
-                  "present of average precision; rare = classes with at most 1 % of Matterport3D regions.", "",
+                  ("Weighted by support over the 23 Matterport3D room types; mAP is the mean over classes "
+                   "present of average precision; rare = classes with at most 1 % of Matterport3D regions."), "",
                   *_table(metric_rows(metrics)), ""]
     if notes:
         lines += ["## Notes", "", *[f"- {n}" for n in notes], ""]

@@ -20,7 +20,7 @@ from questmaps.embed.text import TextEmbedder
 from questmaps.errors import CheckpointError, InputError
 from questmaps.label.data import RoomObjects, labeled
 from questmaps.label.fit import FitHistory, fit, minibatches
-from questmaps.label.labeler import LabelResult, empty_room_result, label_prior_from
+from questmaps.label.labeler import LabelResult, label_prior_from, result_from_probs
 from questmaps.labels import LABEL_INDEX, ROOM_LABELS
 
 
@@ -91,20 +91,12 @@ class SentenceMLPLabeler:
             raise CheckpointError("the embedding-based baseline needs its text embedder to predict")
         r = len(rooms)
         probs = np.zeros((r, len(ROOM_LABELS)))
-        labels, scores, notes = [""] * r, np.zeros(r, np.float32), [""] * r
         full = [i for i in range(r) if len(rooms[i])]
         if full:
             x = torch.from_numpy(self.embedder.encode([room_sentence(rooms[i].captions) for i in full]))
             with torch.no_grad():
                 probs[full] = torch.softmax(self.mlp(x), 1).numpy()
-        has_objects = set(full)
-        for i in range(r):
-            if i in has_objects:
-                c = int(np.argmax(probs[i]))
-                labels[i], scores[i] = ROOM_LABELS[c], probs[i, c]
-            else:
-                labels[i], scores[i], probs[i], notes[i] = empty_room_result(rooms[i].area_m2, self.label_prior)
-        return LabelResult(labels, scores, np.zeros((r, 0), np.float32), probs.astype(np.float32), notes)
+        return result_from_probs(probs, rooms, full, self.label_prior)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {f"mlp.{k}": v for k, v in self.mlp.state_dict().items()} | {

@@ -209,6 +209,7 @@ def map_(
     labeler: Path | None = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
     params: Path | None = typer.Option(None, "--params", help="params.yaml (map and raster sections)"),
     pictures: bool = typer.Option(True, help="Write overview.png and rooms.ply into the bundle"),
+    units: str = typer.Option("auto", "--units", help="Units of a point-cloud file: auto | m | mm"),
 ) -> None:
     """Map one scene: levels, raster, rooms and doorways, objects, labels -> a queryable bundle."""
     from rich.console import Console
@@ -222,6 +223,7 @@ def map_(
             input_path, out=out, segmenter=segmenter or cfg.get("segmenter", "maskrcnn"), checkpoint=checkpoint,
             labeler_checkpoint=labeler, objects=objects, raster_params=_params(params, "raster"),
             tagger_seed=int(cfg.get("tagger_seed", 0)), voxel_m=float(cfg.get("voxel_m", 0.05)), pictures=pictures,
+            units=units,
         )
         Console().print(summary_table(summary))
     except QuestmapsError as exc:

@@ -22,8 +22,10 @@ from questmaps.segment.polygons import link_transition
 from questmaps.segment.types import Segmentation
 
 
-def load_scene(path: Path) -> Scene:
-    """A scene folder (with its GT, if any) or a point-cloud file as a ``Scene`` without GT."""
+def load_scene(path: Path, *, units: str = "auto") -> Scene:
+    """A scene folder (with its GT, if any) or a point-cloud file as a ``Scene`` without GT.
+
+    units: of a point-cloud file, ``auto`` | ``m`` | ``mm`` (see ``read_points``)."""
     if not path.exists():
         raise InputError("input not found (expected a point-cloud file or a scene folder)", path)
     if path.is_dir():
@@ -33,7 +35,7 @@ def load_scene(path: Path) -> Scene:
     else:
         from questmaps.io.pointcloud import read_points
 
-        points, colors = read_points(path)
+        points, colors = read_points(path, units=units)
         scene = Scene(scene_id=path.stem, points=points, colors=colors)
     if len(scene.points) == 0:
         raise InputError("the scan holds no points", path)

@@ -321,6 +321,7 @@ def map_scene(
     voxel_m: float = 0.05,
     pictures: bool = True,
     progress: bool = True,
+    units: str = "auto",
 ) -> MapSummary:
     """Map one scene and write its bundle to ``out``.
 
@@ -333,6 +334,8 @@ def map_scene(
         ``questmaps.objects.table``). Without it a synthetic scene folder's GT objects go through
         the tagger (seeded by ``tagger_seed``); a bare point cloud gets no objects.
     raster_params: keyword arguments of ``questmaps.rasterize_scenes.rasterize_scene`` (cell, ...).
+    units: of a point-cloud file: ``auto`` (millimetre files are refused with a message), ``m``
+        or ``mm`` (divided by 1000).
     Raises InputError / CheckpointError with a one-line message naming the file.
     """
     from questmaps.map_inputs import build_labeler, build_segmenter_for, rasterize_levels
@@ -340,7 +343,7 @@ def map_scene(
     input_path, out = Path(input_path), Path(out)
     with _Stages(show=progress) as stages:
         with stages.stage("load", 1):
-            scene = load_scene(input_path)
+            scene = load_scene(input_path, units=units)
         with stages.stage("levels", 1):
             scene = _with_levels(scene)
         with stages.stage("raster", max(len(scene.levels), 1)) as advance:

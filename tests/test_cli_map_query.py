@@ -128,3 +128,16 @@ def test_foreign_schema_and_no_embeddings(bundle, tmp_path):
     assert res.exit_code == 0 and "no objects:" in res.output
     res = runner.invoke(app, ["query", str(tmp_path / "b3" / "m"), "oven"])
     assert res.exit_code == 2 and "no room has an embedding" in res.output
+
+
+def test_millimetre_clouds_are_refused_unless_units_say_so(tmp_path):
+    scene = two_room_scene(points_target=30_000)
+    cloud = tmp_path / "scan_mm.npy"
+    np.save(cloud, scene.points * 1000.0)
+    res = runner.invoke(app, ["map", str(cloud), "--out", str(tmp_path / "b"), "--segmenter", "geometric"])
+    assert res.exit_code == 2 and "--units mm" in res.output and "scan_mm.npy" in res.output
+    assert not (tmp_path / "b").exists()
+    res = runner.invoke(app, ["map", str(cloud), "--out", str(tmp_path / "b"), "--segmenter", "geometric",
+                              "--units", "mm", "--no-pictures"])
+    assert res.exit_code == 0, res.output
+    assert json.loads((tmp_path / "b" / "bundle.json").read_text())["counts"]["rooms"] >= 1

@@ -34,6 +34,15 @@ def test_minilm_shapes_norms_and_cache(minilm):
     assert minilm.encode([]).shape == (0, 384)
 
 
+def test_minilm_small_batches_match_the_sentence_transformer(minilm):
+    texts = ["where can I wash my hands", "bed", "a long query about a room with a sofa, a tv and a rug"]
+    direct = minilm._encode_direct(texts)
+    wrapped = minilm._model.encode(texts, normalize_embeddings=True, convert_to_numpy=True,
+                                   show_progress_bar=False)
+    np.testing.assert_allclose(direct, wrapped, atol=2e-5)
+    np.testing.assert_allclose(minilm._encode_direct(texts[:1])[0], direct[0], atol=2e-5)  # padding-free
+
+
 def test_minilm_meaning(minilm):
     e = minilm.encode(["couch", "sofa", "refrigerator"])
     assert e[0] @ e[1] > e[0] @ e[2]

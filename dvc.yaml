@@ -31,11 +31,30 @@ stages:
     deps:
       - flows/train_segmenter.py
       - data/scenes
-      - questmaps/segment
+      - questmaps/segment/maskrcnn.py
+      - questmaps/segment/dataset.py
+      - questmaps/segment/train.py
+      - questmaps/segment/checkpoint.py
+      - questmaps/segment/predict.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/types.py
+      - questmaps/metrics/segmentation.py
       - questmaps/raster.py
+      - questmaps/levels.py
     params:
       - raster
-      - segmenter
+      - segmenter.profile
+      - segmenter.image_size
+      - segmenter.max_cell_m
+      - segmenter.epochs
+      - segmenter.batch_size
+      - segmenter.lr
+      - segmenter.warmup_steps
+      - segmenter.seed
+      - segmenter.augment
+      - segmenter.time_limit_s
+      - segmenter.score_threshold
+      - segmenter.profiles
     outs:
       - models/segmenter-compact-${item.mode}.pt:
           cache: false
@@ -48,8 +67,12 @@ stages:
       - flows/evaluate_segmenter.py
       - data/scenes
       - models/segmenter-compact-${item.mode}.pt
-      - questmaps/segment
-      - questmaps/metrics
+      - questmaps/segment/predict.py
+      - questmaps/segment/dataset.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/evaluate.py
+      - questmaps/metrics/segmentation.py
+      - questmaps/rasterize_scenes.py
     params:
       - raster
       - segmenter.score_threshold
@@ -64,8 +87,13 @@ stages:
     deps:
       - flows/evaluate_segmenter.py
       - data/scenes
-      - questmaps/segment
-      - questmaps/metrics
+      - questmaps/segment/geometric.py
+      - questmaps/segment/geometric_channels.py
+      - questmaps/segment/geometric_necks.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/evaluate.py
+      - questmaps/metrics/segmentation.py
+      - questmaps/rasterize_scenes.py
     params:
       - raster
       - segmenter.geometric
@@ -101,7 +129,7 @@ stages:
       - models/trained/labeler-embedding.pt
       - models/trained/labeler-gnn.pt
       - questmaps/label
-      - questmaps/metrics
+      - questmaps/metrics/labeling.py
     params:
       - labeler
     metrics:

@@ -89,6 +89,7 @@ segmenter:
     min_room_area_m2: 1.0
     door_width_m: [0.5, 2.5]  # length of a doorway with a lintel along its wall
     grow_m: 0.05              # rooms grow over the wall-face cells (GT rooms end at the face)
+    door_margin_m: 0.15       # a transition reaches this far into both rooms (as the GT doorway regions)
 
 labeler:
   variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)

@@ -79,10 +79,20 @@ D_AC = box(1.0, 3.3, 2.0, 3.45)
 D_BC = box(5.0, 3.3, 5.9, 3.45)
 
 
+def _region(door: Polygon, margin: float = 0.15) -> Polygon:
+    """The GT doorway region of a rectangular wall strip: the strip widened across the wall by
+    ``margin`` into both rooms (as the generator's ``transition_region``)."""
+    pts = np.asarray(door.minimum_rotated_rectangle.exterior.coords)[:3]
+    e1, e2 = pts[1] - pts[0], pts[2] - pts[1]
+    n = e1 if np.linalg.norm(e1) < np.linalg.norm(e2) else e2
+    n = n / np.linalg.norm(n) * margin
+    return unary_union([door, affinity.translate(door, *n), affinity.translate(door, *-n)]).convex_hull
+
+
 def _gt(raster, rooms, doors):
     return gt_masks(
         [RoomGT(i, 0, "room", p) for i, p in enumerate(rooms)],
-        [TransitionGT(i, 0, d, 0, 1) for i, d in enumerate(doors)],
+        [TransitionGT(i, 0, _region(d), 0, 1) for i, d in enumerate(doors)],
         raster.grid,
         level=0,
     )
@@ -122,7 +132,10 @@ def test_masks_are_disjoint_and_polygons_in_world_metres():
     owners = np.sum([x.mask for x in seg.rooms], axis=0)
     assert owners.max() == 1
     doors = np.any([t.mask for t in seg.transitions], axis=0)
-    assert not (owners.astype(bool) & doors).any()  # doorway cells belong to no room
+    in_walls = np.any([polygon_to_mask(d, r.grid) for d in (D_AB, D_AC, D_BC)], axis=0)
+    assert not (owners.astype(bool) & doors & in_walls).any()  # the opening itself belongs to no room
+    # a transition reaches the 0.15 m threshold into the rooms on both sides, as the GT regions do
+    assert (owners.astype(bool) & doors).sum() * r.grid.cell**2 <= 3 * 2 * 0.15 * 1.0 + 0.1
     for x in seg.rooms + seg.transitions:
         assert x.polygon.area == pytest.approx(x.mask.sum() * r.grid.cell**2, rel=0.1)
         assert 0.0 <= x.score <= 1.0

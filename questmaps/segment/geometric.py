@@ -21,7 +21,7 @@ resolution. Known failure modes (measured in the report of ``questmaps.segment.e
 open-plan rooms with no neck between them (merged), closed doors (the leaf looks like wall in both
 slices: rooms found, transition missed), walls seen only sparsely (far from every scanner, or hidden
 by tall furniture: rooms leak into each other), unscanned rooms (found only where their walls are
-seen from outside), and doorway strips whose IoU with the thin GT strip stays under 0.5.
+seen from outside).
 """
 from __future__ import annotations
 
@@ -104,6 +104,26 @@ def _room_score(mask: np.ndarray, enclosing: np.ndarray) -> float:
     return float(np.clip(0.5 * max(solidity, 0.0) + 0.5 * enclosure, 0.0, 1.0))
 
 
+def doorway_region(strip: np.ndarray, margin_cells: float) -> np.ndarray:
+    """A doorway strip (the opening's cells inside the wall) widened across the wall by
+    ``margin_cells`` on both sides: the threshold region a transition covers (the benchmark's GT
+    transitions reach ``TRANSITION_MARGIN_M`` into both rooms). Follows the strip's minimum-area
+    rectangle, so angled walls keep their angle; the strip itself always stays inside."""
+    if margin_cells <= 0 or not strip.any():
+        return strip
+    rows, cols = np.nonzero(strip)
+    (cx, cy), (w, h), angle = cv2.minAreaRect(np.stack([cols, rows], 1).astype(np.float32))
+    w, h = w + 1.0, h + 1.0  # cell centres -> cell extents
+    if w <= h:
+        w += 2 * margin_cells
+    else:
+        h += 2 * margin_cells
+    corners = cv2.boxPoints(((cx, cy), (w, h), angle))
+    out = np.zeros(strip.shape, np.uint8)
+    cv2.fillPoly(out, [np.round(corners).astype(np.int32)], 1)
+    return (out > 0) | strip
+
+
 def geometric_segment(
     raster: Raster,
     *,
@@ -117,6 +137,7 @@ def geometric_segment(
     door_width_m: tuple[float, float] = (0.5, 2.5),
     door_seen: float = 0.75,
     grow_m: float = 0.05,
+    door_margin_m: float = 0.15,
     simplify_m: float | None = None,
 ) -> Segmentation:
     """Rooms and transitions of one level's raster without training.
@@ -134,6 +155,8 @@ def geometric_segment(
     door_seen: least share of a doorway's cells that hold points (the floor under it is seen).
     grow_m: rooms grow back over the wall-face cells by this much, and by at least one cell (a face's
         points fall either side of the cell border it runs along; GT rooms end at the face).
+    door_margin_m: a transition is its opening widened by this much into both rooms (the threshold
+        a robot crosses; the synthetic benchmark's GT uses 0.15 m). 0 keeps the bare wall strip.
     simplify_m: polygon simplification tolerance (default half a cell).
 
     Returns a ``Segmentation`` (method ``"geometric"``) with disjoint room masks on ``raster.grid``,
@@ -275,8 +298,9 @@ def geometric_segment(
             )
         )
     transitions = []
-    for t, (m, s) in enumerate(trans):
-        a, b = _link(m, room_lab, reach)
+    for t, (strip, s) in enumerate(trans):
+        a, b = _link(strip, room_lab, reach)
+        m = doorway_region(strip, door_margin_m / cell)
         transitions.append(
             TransitionInstance(
                 transition_id=t,
@@ -308,6 +332,7 @@ class GeometricSegmenter:
     door_width_m: tuple[float, float] = (0.5, 2.5)
     door_seen: float = 0.75
     grow_m: float = 0.05
+    door_margin_m: float = 0.15
     simplify_m: float | None = None
 
     def __post_init__(self) -> None:
@@ -318,8 +343,8 @@ class GeometricSegmenter:
         for name in ("wall_gap_m", "line_m", "line_fill", "observed_window_m", "neck_ratio", "max_opening_m"):
             if not getattr(self, name) > 0:
                 raise InputError(f"geometric segmenter: {name} must be > 0, got {getattr(self, name)}")
-        if self.min_room_area_m2 < 0 or self.grow_m < 0:
-            raise InputError("geometric segmenter: min_room_area_m2 and grow_m must be >= 0")
+        if self.min_room_area_m2 < 0 or self.grow_m < 0 or self.door_margin_m < 0:
+            raise InputError("geometric segmenter: min_room_area_m2, grow_m and door_margin_m must be >= 0")
 
     @classmethod
     def from_params(cls, params: dict) -> GeometricSegmenter:
@@ -344,5 +369,6 @@ class GeometricSegmenter:
             door_width_m=self.door_width_m,
             door_seen=self.door_seen,
             grow_m=self.grow_m,
+            door_margin_m=self.door_margin_m,
             simplify_m=self.simplify_m,
         )

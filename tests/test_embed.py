@@ -34,13 +34,19 @@ def test_minilm_shapes_norms_and_cache(minilm):
     assert minilm.encode([]).shape == (0, 384)
 
 
-def test_minilm_small_batches_match_the_sentence_transformer(minilm):
+def test_minilm_matches_the_sentence_transformer_pipeline(minilm):
+    """The direct transformers path gives SentenceTransformer.encode's numbers, in input order,
+    for one text, a batch with padding and a batch larger than the encoder's batch size."""
+    from sentence_transformers import SentenceTransformer
+
+    ref = SentenceTransformer(str(minilm.path), device="cpu")
     texts = ["where can I wash my hands", "bed", "a long query about a room with a sofa, a tv and a rug"]
-    direct = minilm._encode_direct(texts)
-    wrapped = minilm._model.encode(texts, normalize_embeddings=True, convert_to_numpy=True,
-                                   show_progress_bar=False)
-    np.testing.assert_allclose(direct, wrapped, atol=2e-5)
-    np.testing.assert_allclose(minilm._encode_direct(texts[:1])[0], direct[0], atol=2e-5)  # padding-free
+    texts += [f"object number {i} " + "word " * (i % 7) for i in range(70)]
+    want = ref.encode(texts, normalize_embeddings=True, convert_to_numpy=True, show_progress_bar=False)
+    np.testing.assert_allclose(minilm._encode_batch(texts), want, atol=2e-5)
+    np.testing.assert_allclose(minilm._encode_direct(texts[:1])[0], want[0], atol=2e-5)
+    long = " ".join(["kitchen"] * 400)  # cut at max_seq_length tokens, as the reference
+    np.testing.assert_allclose(minilm._encode_direct([long])[0], ref.encode([long])[0], atol=2e-5)
 
 
 def test_minilm_meaning(minilm):

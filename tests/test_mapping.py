@@ -119,9 +119,10 @@ def test_map_scene_end_to_end(tmp_path, scene):
     s = map_scene(folder, out=tmp_path / "bundle", segmenter="gt", objects=objs, progress=False)
     assert (s.rooms, s.transitions, s.objects, s.queryable_rooms) == (2, 1, 4, 2)
     assert {"load", "raster", "models", "segment", "label", "write"} <= set(s.timings_s)
-    assert (
-        "averaged" in s.labeler
-    )  # no shipped labeler here: the untrained baseline, and it says so
+    from questmaps.mapping import DEFAULT_LABELER_CHECKPOINT
+
+    # the shipped labeler by default; without it the untrained baseline, and the summary says which
+    assert ("contrastive" if DEFAULT_LABELER_CHECKPOINT.is_file() else "averaged") in s.labeler
     names = {p.name for p in (tmp_path / "bundle").iterdir()}
     assert {
         "bundle.json",

@@ -53,6 +53,8 @@ def map_accuracy(pairs, *, houses: int, first_seed: int, points: int, work: Path
     from questmaps.topomap import TopoMap
 
     per_label = defaultdict(lambda: [0, 0])
+    weights = (0.0, 0.25, 0.5, 0.75, 1.0)
+    mixed = {w: [0, 0, 0, 0] for w in weights}  # hits/n on even-numbered, hits/n on odd-numbered paraphrases
     labeler, embedder = "", None
     for k in range(houses):
         seed = first_seed + k
@@ -74,14 +76,45 @@ def map_accuracy(pairs, *, houses: int, first_seed: int, points: int, work: Path
             top = tm.query(query, top_k=1)[0]
             per_label[label][0] += int(gt[top.room_id] == label)
             per_label[label][1] += 1
+        _object_evidence(tm, pairs, gt, mixed)
     hits = sum(h for h, _ in per_label.values())
     n = sum(c for _, c in per_label.values())
     return {
         "top1": hits / n if n else float("nan"),
         "n": n,
+        "object_weight_study": {
+            str(w): {"even_top1": v[0] / max(v[1], 1), "odd_top1": v[2] / max(v[3], 1), "n": v[1] + v[3]}
+            for w, v in mixed.items()
+        },
         "labeler": labeler,
         "per_label": {k: {"hits": h, "n": c} for k, (h, c) in sorted(per_label.items())},
     }
+
+
+def _object_evidence(tm, pairs, gt, mixed) -> None:
+    """Top-1 when a room's score is (1 - w) x cosine(query, room embedding) + w x the best cosine
+    of the query to one of the room's objects, for each weight w; counted separately on the
+    even- and odd-numbered paraphrases, so a weight picked on one half can be checked on the other."""
+    rooms = tm._room_ids
+    if len(rooms) == 0:
+        return
+    emb = tm.bundle.objects.embeddings
+    q = tm.embedder.encode([p for p, _ in pairs])
+    room_sim = q @ tm._room_matrix.T  # (Q, R)
+    obj_sim = np.full_like(room_sim, -1.0)
+    for j, r in enumerate(rooms):
+        idx = tm._objects_by_room[int(r)]
+        if len(idx):
+            obj_sim[:, j] = (q @ emb[idx].T).max(1)
+    present = set(gt.values())
+    for i, (_, label) in enumerate(pairs):
+        if label not in present:
+            continue
+        for w, v in mixed.items():
+            best = int(rooms[np.argmax((1 - w) * room_sim[i] + w * obj_sim[i])])
+            k = 0 if i % 2 == 0 else 2
+            v[k] += int(gt[best] == label)
+            v[k + 1] += 1
 
 
 def main() -> None:
@@ -132,6 +165,8 @@ def main() -> None:
         f"maps ({args.houses} houses, labeler: {m['labeler']}): "
         f"top-1 {m['top1']:.3f} over {m['n']} (query, house) pairs"
     )
+    for w, v in m["object_weight_study"].items():
+        print(f"  object weight {w}: top-1 {v['even_top1']:.3f} (even-numbered) / {v['odd_top1']:.3f} (odd-numbered)")
     for lab, v in m["per_label"].items():
         print(f"  {lab:<16} {v['hits']:>3}/{v['n']}")
     print(f"written to {args.out}")

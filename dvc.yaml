@@ -103,6 +103,33 @@ stages:
     outs:
       - plots/segmenter-geometric
 
+  evaluate_hybrid:
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter hybrid --out metrics/segmenter-hybrid.json --plots plots/segmenter-hybrid
+    deps:
+      - flows/evaluate_segmenter.py
+      - data/scenes
+      - models/segmenter-compact-multi.pt
+      - questmaps/segment/hybrid.py
+      - questmaps/segment/registry.py
+      - questmaps/segment/predict.py
+      - questmaps/segment/geometric.py
+      - questmaps/segment/geometric_channels.py
+      - questmaps/segment/geometric_necks.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/evaluate.py
+      - questmaps/metrics/segmentation.py
+      - questmaps/rasterize_scenes.py
+    params:
+      - raster
+      - segmenter.score_threshold
+      - segmenter.geometric
+      - segmenter.hybrid
+    metrics:
+      - metrics/segmenter-hybrid.json:
+          cache: false
+    outs:
+      - plots/segmenter-hybrid
+
   train_labeler:
     matrix:
       variant: [contrastive, logits, averaged, statistical, embedding, gnn]

@@ -90,6 +90,13 @@ segmenter:
     door_width_m: [0.5, 2.5]  # length of a doorway with a lintel along its wall
     grow_m: 0.05              # rooms grow over the wall-face cells (GT rooms end at the face)
     door_margin_m: 0.15       # a transition reaches this far into both rooms (as the GT doorway regions)
+  # Mask R-CNN + geometric fill-in (questmaps.segment.hybrid); chosen on the validation houses.
+  hybrid:
+    max_covered: 1.0          # a geometric room is considered when at most this share of it is in network rooms
+    open_m: 0.3               # its unclaimed part, opened with a disk of this radius (no slivers; keeps 0.9 m hallways) ...
+    min_room_m2: 3.0          # ... joins as a room when its largest piece has this much floor
+    score_scale: 0.5          # joining instances rank below the network's
+    add_doors: false          # geometric doorways too (raised transition AP on val, lowered F1)
 
 labeler:
   variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)
@@ -114,7 +121,7 @@ labeler:
     attribute_rate: 0.35
 
 map:
-  segmenter: maskrcnn   # maskrcnn (models/segmenter-compact-multi.pt) | geometric | gt (scene GT rooms)
+  segmenter: maskrcnn   # maskrcnn (models/segmenter-compact-multi.pt) | hybrid (+ geometric fill-in) | geometric | gt
   voxel_m: 0.05         # voxel size (m) of the cloud copy stored in the bundle (pictures, PLY)
   tagger_seed: 0        # synthetic scene folders: seed of the tagger that captions GT objects
   demo_seed: 7          # the house `questmaps demo` builds

@@ -48,9 +48,9 @@ def _map(house: Path, out: Path, segmenter: str) -> dict:
     return json.loads((out / "bundle.json").read_text())
 
 
-@pytest.mark.parametrize("segmenter", ["geometric", "maskrcnn"])
+@pytest.mark.parametrize("segmenter", ["geometric", "maskrcnn", "hybrid"])
 def test_map_2m_points_10_rooms(benchmark, house, tmp_path, segmenter):
-    if segmenter == "maskrcnn" and not SHIPPED.is_file():
+    if segmenter != "geometric" and not SHIPPED.is_file():
         pytest.skip(f"{SHIPPED.name} not shipped yet")
     doc = benchmark.pedantic(
         _map, args=(house, tmp_path / "bundle", segmenter), rounds=3, warmup_rounds=0

@@ -3,8 +3,8 @@
     python -m flows.evaluate_segmenter --scenes data/scenes --segmenter multi \
         --out metrics/segmenter-multi.json --plots plots/segmenter-multi
 
-``--segmenter``: multi | single (the Mask R-CNN checkpoints ``models/segmenter-compact-<mode>.pt``)
-or geometric (training-free). Reads params.yaml ``segmenter`` and ``raster``. The metrics go to
+``--segmenter``: multi | single (the Mask R-CNN checkpoints ``models/segmenter-compact-<mode>.pt``),
+geometric (training-free) or hybrid (the multi-channel checkpoint with geometric fill-in). Reads params.yaml ``segmenter`` and ``raster``. The metrics go to
 the JSON file and to one MLflow run tagged with the ablation.
 """
 
@@ -28,9 +28,16 @@ def build(name: str, segmenter: dict, models: Path):
         from questmaps.segment.geometric import GeometricSegmenter
 
         return GeometricSegmenter.from_params(segmenter.get("geometric", {}))
+    profile = segmenter.get("profile", "compact")
+    if name == "hybrid":
+        from questmaps.segment.registry import build_segmenter
+
+        return build_segmenter(
+            "hybrid", checkpoint=models / f"segmenter-{profile}-multi.pt", geometric=segmenter.get("geometric", {}),
+            score_threshold=float(segmenter.get("score_threshold", 0.5)), **segmenter.get("hybrid", {}),
+        )
     from questmaps.segment.predict import load_segmenter
 
-    profile = segmenter.get("profile", "compact")
     return load_segmenter(
         models / f"segmenter-{profile}-{name}.pt",
         score_threshold=float(segmenter.get("score_threshold", 0.5)),
@@ -50,14 +57,14 @@ def evaluate(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict, r
 def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict,
                             raster: dict) -> dict:
     metrics = evaluate(scenes, name, out, plots, segmenter, raster)
-    kind = "geometric" if name == "geometric" else "maskrcnn"
+    kind = {"geometric": "geometric", "hybrid": "hybrid"}.get(name, "maskrcnn")
     log_run(
         experiment="segmentation",
         run_name=f"evaluate-{name}",
         params={"segmenter": kind, "mode": name if kind == "maskrcnn" else "multi", "raster": raster},
         metrics={k: v for k, v in metrics.items() if isinstance(v, (int, float))},
         artifacts=[out],
-        tags={"ablation": "channels" if kind == "maskrcnn" else "baseline", "segmenter": name},
+        tags={"ablation": {"maskrcnn": "channels", "hybrid": "fill-in"}.get(kind, "baseline"), "segmenter": name},
     )
     return metrics
 
@@ -65,7 +72,7 @@ def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, seg
 def main() -> None:
     p = stage_args(__doc__.splitlines()[0])
     p.add_argument("--scenes", type=Path, required=True)
-    p.add_argument("--segmenter", choices=["multi", "single", "geometric"], required=True)
+    p.add_argument("--segmenter", choices=["multi", "single", "geometric", "hybrid"], required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--plots", type=Path, required=True)
     args = p.parse_args()

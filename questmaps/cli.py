@@ -204,7 +204,7 @@ def map_(
     input_path: Path = typer.Argument(..., metavar="INPUT", help="A point-cloud file or a scene folder"),
     out: Path = typer.Option(..., "--out", help="Folder for the map bundle"),
     objects: Path | None = typer.Option(None, "--objects", help="Objects table (Parquet: centroid, caption[, embedding])"),
-    segmenter: str | None = typer.Option(None, "--segmenter", help="maskrcnn | geometric | gt (default: params map.segmenter)"),
+    segmenter: str | None = typer.Option(None, "--segmenter", help="hybrid | maskrcnn | geometric | gt (default: params map.segmenter)"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Segmenter checkpoint (maskrcnn)"),
     labeler: Path | None = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
     params: Path | None = typer.Option(None, "--params", help="params.yaml (map and raster sections)"),
@@ -285,7 +285,8 @@ def demo(
         _quiet_model_loading()
         cfg = _params(params, "map")
         heldout = tuple(_params(params, "synth").get("heldout_styles", []))  # the demo shows a seen style
-        run_demo(out, seed=int(seed if seed is not None else cfg.get("demo_seed", 7)), heldout_styles=heldout)
+        run_demo(out, seed=int(seed if seed is not None else cfg.get("demo_seed", 7)), heldout_styles=heldout,
+                 segmenter=cfg.get("segmenter"))
     except QuestmapsError as exc:
         _fail(exc)
 

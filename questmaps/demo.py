@@ -58,9 +58,8 @@ def run_demo(
     ``heldout_styles``), map it, run ``queries`` (the last one routed from the first answer's
     room), write the pictures and print where everything is.
 
-    segmenter: None picks ``maskrcnn`` when the shipped ``models/segmenter-compact-multi.pt``
-    exists, else
-    ``geometric``. console: a rich Console (default: a new one on stdout).
+    segmenter: ``maskrcnn`` (default), ``hybrid``, ``geometric`` or ``gt``; the first two fall back
+    to ``geometric`` (and say so) when ``models/segmenter-compact-multi.pt`` is missing. console: a rich Console (default: a new one on stdout).
     """
     from rich.console import Console
 
@@ -73,14 +72,13 @@ def run_demo(
 
     console = console or Console()
     out = Path(out)
-    if segmenter is None:
-        segmenter = "maskrcnn" if DEFAULT_SEGMENTER_CHECKPOINT.is_file() else "geometric"
-        if segmenter == "geometric":
-            console.print(
-                f"[yellow]models/{DEFAULT_SEGMENTER_CHECKPOINT.name} not found: rooms come "
-                "from the "
-                "geometric segmenter (no model)[/yellow]"
-            )
+    segmenter = segmenter or "maskrcnn"
+    if segmenter in ("maskrcnn", "hybrid") and not DEFAULT_SEGMENTER_CHECKPOINT.is_file():
+        segmenter = "geometric"
+        console.print(
+            f"[yellow]models/{DEFAULT_SEGMENTER_CHECKPOINT.name} not found: rooms come "
+            "from the geometric segmenter (no model)[/yellow]"
+        )
     console.print(f"building synthetic house {seed} ...")
     scene = generate_scene(
         seed,

@@ -55,7 +55,8 @@ def rasterize_levels(scene: Scene, params: dict) -> list[Raster]:
 def build_segmenter_for(
     name, *, checkpoint: str | Path | None, scene: Scene, default_checkpoint: Path
 ):
-    """(segmenter, description) for ``name``: ``maskrcnn`` (a checkpoint), ``geometric`` or ``gt``.
+    """(segmenter, description) for ``name``: ``maskrcnn`` (a checkpoint), ``hybrid`` (the same
+    with geometric fill-in, ``questmaps.segment.hybrid``), ``geometric`` or ``gt``.
 
     ``name`` may also be an object with ``segment(raster)``, used as is.
     """
@@ -76,15 +77,17 @@ def build_segmenter_for(
 
     if name == "geometric":
         return build_segmenter("geometric"), "geometric (no model)"
-    if name == "maskrcnn":
+    if name in ("maskrcnn", "hybrid"):
         path = Path(checkpoint) if checkpoint is not None else default_checkpoint
         if not path.is_file():
             hint = (
                 "" if checkpoint is not None else " (train one, or map with --segmenter geometric)"
             )
             raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
+        if name == "hybrid":
+            return build_segmenter("hybrid", checkpoint=path), f"hybrid ({path.name} + geometric fill-in)"
         return build_segmenter("maskrcnn", checkpoint=path), f"maskrcnn ({path.name})"
-    raise InputError(f"unknown segmenter {name!r} (maskrcnn | geometric | gt)")
+    raise InputError(f"unknown segmenter {name!r} (maskrcnn | hybrid | geometric | gt)")
 
 
 def build_labeler(checkpoint: str | Path | None, *, default_checkpoint: Path):

@@ -327,6 +327,7 @@ def map_scene(
 
     input_path: a point-cloud file (see ``questmaps.io.pointcloud.read_points``) or a scene folder.
     segmenter: ``"maskrcnn"`` (``checkpoint``, default ``models/segmenter-compact-multi.pt``),
+        ``"hybrid"`` (the same with geometric fill-in, ``questmaps.segment.hybrid``),
         ``"geometric"`` (no model) or ``"gt"`` (the scene folder's GT rooms; for evaluation).
     labeler_checkpoint: default ``models/labeler-compact-contrastive.pt``; when that default file
         is missing, the training-free averaged-embedding labeler is used and the summary says so.

@@ -1,7 +1,9 @@
 """The segmenter extension point: a name from params.yaml -> an object with ``segment(raster)``.
 
 ``maskrcnn`` needs ``checkpoint`` (a file from ``train_segmenter``; other kwargs go to
-``load_segmenter``); ``geometric`` takes ``GeometricSegmenter``'s parameters (no training).
+``load_segmenter``); ``geometric`` takes ``GeometricSegmenter``'s parameters (no training);
+``hybrid`` is the Mask R-CNN with geometric fill-in (``questmaps.segment.hybrid``): ``checkpoint``
+plus ``HybridSegmenter``'s parameters, and ``geometric`` (a dict of the geometric ones).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from questmaps.errors import InputError
 from questmaps.raster import Raster
 from questmaps.segment.types import Segmentation
 
-SEGMENTERS = ("maskrcnn", "geometric")
+SEGMENTERS = ("maskrcnn", "geometric", "hybrid")
 
 
 class Segmenter(Protocol):
@@ -35,4 +37,13 @@ def build_segmenter(name: str, **kwargs: Any) -> Segmenter:
         from questmaps.segment.geometric import GeometricSegmenter
 
         return GeometricSegmenter(**kwargs)
+    if name == "hybrid":
+        from questmaps.segment.geometric import GeometricSegmenter
+        from questmaps.segment.hybrid import HybridSegmenter
+
+        geometric = GeometricSegmenter.from_params(dict(kwargs.pop("geometric", None) or {}))
+        checkpoint = kwargs.pop("checkpoint", None)
+        score_threshold = kwargs.pop("score_threshold", 0.5)
+        return HybridSegmenter(build_segmenter("maskrcnn", checkpoint=checkpoint, score_threshold=score_threshold),
+                               geometric, **kwargs)
     raise InputError(f"unknown segmenter {name!r} (known: {', '.join(SEGMENTERS)})")

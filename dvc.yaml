@@ -177,6 +177,7 @@ stages:
       - metrics/segmenter-single.json
       - questmaps/label/model_card.py
       - questmaps/segment/model_card.py
+      - questmaps/cards.py
     outs:
       - models/labeler-compact-contrastive.pt:
           cache: false

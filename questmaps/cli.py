@@ -207,7 +207,7 @@ def map_(
     segmenter: str | None = typer.Option(None, "--segmenter", help="hybrid | maskrcnn | geometric | gt (default: params map.segmenter)"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Segmenter checkpoint (maskrcnn)"),
     labeler: Path | None = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
-    params: Path | None = typer.Option(None, "--params", help="params.yaml (map and raster sections)"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (map, raster and segmenter sections)"),
     pictures: bool = typer.Option(True, help="Write overview.png and rooms.ply into the bundle"),
     units: str = typer.Option("auto", "--units", help="Units of a point-cloud file: auto | m | mm"),
 ) -> None:
@@ -222,6 +222,7 @@ def map_(
         summary = map_scene(
             input_path, out=out, segmenter=segmenter or cfg.get("segmenter", "maskrcnn"), checkpoint=checkpoint,
             labeler_checkpoint=labeler, objects=objects, raster_params=_params(params, "raster"),
+            segmenter_params=_params(params, "segmenter"),
             tagger_seed=int(cfg.get("tagger_seed", 0)), voxel_m=float(cfg.get("voxel_m", 0.05)), pictures=pictures,
             units=units,
         )
@@ -286,7 +287,8 @@ def demo(
         cfg = _params(params, "map")
         heldout = tuple(_params(params, "synth").get("heldout_styles", []))  # the demo shows a seen style
         run_demo(out, seed=int(seed if seed is not None else cfg.get("demo_seed", 7)), heldout_styles=heldout,
-                 segmenter=cfg.get("segmenter"))
+                 segmenter=cfg.get("segmenter"), raster_params=_params(params, "raster"),
+                 segmenter_params=_params(params, "segmenter"))
     except QuestmapsError as exc:
         _fail(exc)
 

@@ -52,6 +52,8 @@ def run_demo(
     min_rooms: int = 6,
     max_rooms: int = 10,
     segmenter: str | None = None,
+    raster_params: dict | None = None,
+    segmenter_params: dict | None = None,
     console=None,
 ) -> DemoResult:
     """Generate house ``seed`` (one storey, ``min_rooms``..``max_rooms`` rooms, never a style in
@@ -59,7 +61,8 @@ def run_demo(
     room), write the pictures and print where everything is.
 
     segmenter: ``maskrcnn`` (default), ``hybrid``, ``geometric`` or ``gt``; the first two fall back
-    to ``geometric`` (and say so) when ``models/segmenter-compact-multi.pt`` is missing. console: a rich Console (default: a new one on stdout).
+    to ``geometric`` (and say so) when ``models/segmenter-compact-multi.pt`` is missing.
+    raster_params / segmenter_params: params.yaml sections for ``map_scene`` (defaults: None). console: a rich Console (default: a new one on stdout).
     """
     from rich.console import Console
 
@@ -89,7 +92,8 @@ def run_demo(
         scene_id=f"demo_{seed}",
     )
     scene_dir = write_scene(scene, out / "scene")
-    summary = map_scene(scene_dir, out=out / "bundle", segmenter=segmenter)
+    summary = map_scene(scene_dir, out=out / "bundle", segmenter=segmenter, raster_params=raster_params,
+                        segmenter_params=segmenter_params)
     console.print(summary_table(summary))
 
     tm = TopoMap.load(out / "bundle")

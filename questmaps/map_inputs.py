@@ -53,13 +53,19 @@ def rasterize_levels(scene: Scene, params: dict) -> list[Raster]:
 
 
 def build_segmenter_for(
-    name, *, checkpoint: str | Path | None, scene: Scene, default_checkpoint: Path
+    name, *, checkpoint: str | Path | None, scene: Scene, default_checkpoint: Path,
+    params: dict | None = None,
 ):
     """(segmenter, description) for ``name``: ``maskrcnn`` (a checkpoint), ``hybrid`` (the same
     with geometric fill-in, ``questmaps.segment.hybrid``), ``geometric`` or ``gt``.
 
-    ``name`` may also be an object with ``segment(raster)``, used as is.
+    ``name`` may also be an object with ``segment(raster)``, used as is. ``params``: the
+    params.yaml ``segmenter`` section (``score_threshold``, ``geometric``, ``hybrid``), so a map
+    uses the settings the evaluation stages measured; defaults when None.
     """
+    params = params or {}
+    geometric = dict(params.get("geometric") or {})
+    threshold = float(params.get("score_threshold", 0.5))
     if hasattr(name, "segment"):
         return name, getattr(name, "name", type(name).__name__)
     if name == "gt":
@@ -76,7 +82,9 @@ def build_segmenter_for(
     from questmaps.segment.registry import build_segmenter
 
     if name == "geometric":
-        return build_segmenter("geometric"), "geometric (no model)"
+        from questmaps.segment.geometric import GeometricSegmenter
+
+        return GeometricSegmenter.from_params(geometric), "geometric (no model)"
     if name in ("maskrcnn", "hybrid"):
         path = Path(checkpoint) if checkpoint is not None else default_checkpoint
         if not path.is_file():
@@ -85,8 +93,10 @@ def build_segmenter_for(
             )
             raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
         if name == "hybrid":
-            return build_segmenter("hybrid", checkpoint=path), f"hybrid ({path.name} + geometric fill-in)"
-        return build_segmenter("maskrcnn", checkpoint=path), f"maskrcnn ({path.name})"
+            seg = build_segmenter("hybrid", checkpoint=path, geometric=geometric, score_threshold=threshold,
+                                  **dict(params.get("hybrid") or {}))
+            return seg, f"hybrid ({path.name} + geometric fill-in)"
+        return build_segmenter("maskrcnn", checkpoint=path, score_threshold=threshold), f"maskrcnn ({path.name})"
     raise InputError(f"unknown segmenter {name!r} (maskrcnn | hybrid | geometric | gt)")
 
 

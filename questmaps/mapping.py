@@ -317,6 +317,7 @@ def map_scene(
     labeler_checkpoint: str | Path | None = None,
     objects: str | Path | None = None,
     raster_params: dict | None = None,
+    segmenter_params: dict | None = None,
     tagger_seed: int = 0,
     voxel_m: float = 0.05,
     pictures: bool = True,
@@ -335,6 +336,8 @@ def map_scene(
         ``questmaps.objects.table``). Without it a synthetic scene folder's GT objects go through
         the tagger (seeded by ``tagger_seed``); a bare point cloud gets no objects.
     raster_params: keyword arguments of ``questmaps.rasterize_scenes.rasterize_scene`` (cell, ...).
+    segmenter_params: the params.yaml ``segmenter`` section (score threshold, geometric and hybrid
+        settings); the built-in defaults when None.
     units: of a point-cloud file: ``auto`` (millimetre files are refused with a message), ``m``
         or ``mm`` (divided by 1000).
     Raises InputError / CheckpointError with a one-line message naming the file.
@@ -357,6 +360,7 @@ def map_scene(
                 checkpoint=checkpoint,
                 scene=scene,
                 default_checkpoint=DEFAULT_SEGMENTER_CHECKPOINT,
+                params=segmenter_params,
             )
             labeler, embedder, labeler_name, label_notes = None, None, "none (no objects)", []
             if has_objects or labeler_checkpoint is not None:  # no objects: nothing to label with

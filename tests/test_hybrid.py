@@ -79,3 +79,34 @@ def test_grids_must_agree_and_a_failing_fill_in_keeps_the_network_result():
     assert len(seg.rooms) == 2 and any("fill-in skipped" in n for n in seg.notes)
     assert mask_to_polygon(seg.rooms[0].mask, r.grid).area == pytest.approx(A.area, rel=0.05)
     assert np.array_equal(seg.rooms[1].mask, net.rooms[1].mask)
+
+
+def test_merging_leaves_both_inputs_as_they_were():
+    r = scan_raster([A, B], [(D_AB, "lintel")])
+    net = FakeNetwork([A], []).segment(r)
+    geo = GeometricSegmenter().segment(r)
+    before = (len(net.rooms), len(net.transitions), len(geo.rooms), len(geo.transitions))
+    out = merge_segmentations(net, geo, max_covered=1.0, min_room_m2=1.0, score_scale=0.5, method="h",
+                              add_doors=True)
+    assert len(out.rooms) == 2 and len(out.transitions) == 1
+    assert (len(net.rooms), len(net.transitions), len(geo.rooms), len(geo.transitions)) == before
+
+
+def test_map_builds_segmenters_from_the_params_section(tmp_path):
+    from questmaps.map_inputs import build_segmenter_for
+    from questmaps.mapping import DEFAULT_SEGMENTER_CHECKPOINT
+
+    seg, _ = build_segmenter_for("geometric", checkpoint=None, scene=None, default_checkpoint=tmp_path / "none.pt",
+                                 params={"geometric": {"door_margin_m": 0.0, "min_room_area_m2": 2.0}})
+    assert seg.door_margin_m == 0.0 and seg.min_room_area_m2 == 2.0
+    with pytest.raises(InputError, match="unknown geometric"):
+        build_segmenter_for("geometric", checkpoint=None, scene=None, default_checkpoint=tmp_path / "none.pt",
+                            params={"geometric": {"door_width": 1.0}})
+    if not DEFAULT_SEGMENTER_CHECKPOINT.is_file():
+        pytest.skip("no shipped segmenter checkpoint")
+    seg, name = build_segmenter_for("hybrid", checkpoint=None, scene=None,
+                                    default_checkpoint=DEFAULT_SEGMENTER_CHECKPOINT,
+                                    params={"score_threshold": 0.7, "hybrid": {"min_room_m2": 5.0},
+                                            "geometric": {"door_margin_m": 0.1}})
+    assert name.startswith("hybrid") and seg.min_room_m2 == 5.0
+    assert seg.network.score_threshold == 0.7 and seg.geometric.door_margin_m == 0.1

@@ -124,7 +124,8 @@ def write_points(path: str | Path, points: np.ndarray, colors: np.ndarray | None
 def _read_open3d(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     from questmaps.o3d import o3d
 
-    head = path.read_bytes()[:4096]
+    with path.open("rb") as f:
+        head = f.read(4096)
     if path.suffix.lower() == ".ply" and not head.startswith(b"ply"):
         raise InputError("not a PLY file (header does not start with 'ply')", path)
     if path.suffix.lower() == ".pcd" and b"FIELDS" not in head.upper():
@@ -162,14 +163,26 @@ def _check_not_truncated(path: Path, head: bytes) -> None:
     if need is not None:
         short = need > path.stat().st_size
     elif declared:  # ASCII: one point per line after the header
-        data = path.read_bytes()
         marker = b"end_header" if ply else b"\nDATA"
-        start = data.find(b"\n", data.find(marker) + 1) + 1
-        short = data[start:].strip().count(b"\n") + 1 < declared
+        if marker not in head:  # a header longer than what was read: no check
+            return
+        start = head.find(b"\n", head.find(marker) + 1) + 1
+        short = start > 0 and _count_lines(path, start) < declared
     else:
         return
     if short:
         raise InputError(f"corrupt: the header declares {declared} points, the file ends before them", path)
+
+
+def _count_lines(path: Path, start: int, chunk: int = 1 << 24) -> int:
+    """Lines from byte ``start`` to the end (a last line without newline counts), read in chunks."""
+    n, last = 0, b"\n"
+    with path.open("rb") as f:
+        f.seek(start)
+        while block := f.read(chunk):
+            n += block.count(b"\n")
+            last = block[-1:]
+    return n + (last != b"\n")
 
 
 def _ply_vertex_extent(text: str) -> tuple[int, int | None]:

@@ -10,21 +10,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from questmaps.cards import metric_table
 from questmaps.io.atomic import atomic_path
 from questmaps.label.checkpoint import read_checkpoint
 
 _KEYS = ("precision", "recall", "f1", "map", "accuracy", "rare_f1", "rare_map")
-
-
-def _fmt(v) -> str:
-    return f"{v:.4f}" if isinstance(v, float) else ("n/a" if v is None else str(v))
-
-
-def _table(rows: dict[str, dict]) -> list[str]:
-    lines = ["| set / variant | " + " | ".join(_KEYS) + " |", "|---" * (len(_KEYS) + 1) + "|"]
-    for name, m in rows.items():
-        lines.append(f"| {name} | " + " | ".join(_fmt(m.get(k)) for k in _KEYS) + " |")
-    return lines
 
 
 def metric_rows(metrics: dict) -> dict[str, dict]:
@@ -89,7 +79,7 @@ def write_labeler_card(checkpoint: Path, out: Path, *, metrics: dict | None = No
         lines += ["## Metrics (measured on the synthetic test split)", "",
                   ("Weighted by support over the 23 Matterport3D room types; mAP is the mean over classes "
                    "present of average precision; rare = classes with at most 1 % of Matterport3D regions."), "",
-                  *_table(metric_rows(metrics)), ""]
+                  *metric_table(metric_rows(metrics), _KEYS, "set / variant"), ""]
     if notes:
         lines += ["## Notes", "", *[f"- {n}" for n in notes], ""]
     lines += ["## Reproduce", "", "```bash", reproduce, "```", ""]

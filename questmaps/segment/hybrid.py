@@ -87,7 +87,8 @@ def merge_segmentations(
     seg: Segmentation, geo: Segmentation, *, max_covered: float, min_room_m2: float, score_scale: float,
     method: str, add_doors: bool = True, open_m: float = 0.0,
 ) -> Segmentation:
-    """``seg`` plus the rooms and doorways of ``geo`` it lacks (see the module doc); same grid."""
+    """``seg`` plus the rooms and doorways of ``geo`` it lacks (see the module doc); same grid.
+    A new Segmentation: neither input is changed."""
     if seg.grid != geo.grid:
         raise InputError("hybrid segmenter: the two segmentations are on different grids")
     grid = seg.grid
@@ -113,19 +114,16 @@ def merge_segmentations(
                                   polygon=mask_to_polygon(m, grid), score=float(g.score) * score_scale))
         claimed |= m
         added += 1
-    doors = [t.mask for t in seg.transitions]
+    doors = [(t.mask, t.polygon, t.score) for t in seg.transitions]
     for t in geo.transitions if add_doors else []:
-        if t.score >= 0.9 and not any((t.mask & d).any() for d in doors):
-            doors.append(t.mask)
-            seg.transitions.append(TransitionInstance(
-                transition_id=len(seg.transitions), level=seg.level, mask=t.mask, polygon=t.polygon,
-                score=float(t.score) * score_scale))
+        if t.score >= 0.9 and not any((t.mask & d).any() for d, _, _ in doors):
+            doors.append((t.mask, t.polygon, float(t.score) * score_scale))
     masks, ids = [r.mask for r in rooms], [r.room_id for r in rooms]
     transitions = []
-    for t in seg.transitions:
-        a, b = link_transition(t.mask, masks, ids)
-        transitions.append(TransitionInstance(transition_id=len(transitions), level=seg.level, mask=t.mask,
-                                              polygon=t.polygon, score=t.score, room_a=a, room_b=b))
+    for mask, polygon, score in doors:
+        a, b = link_transition(mask, masks, ids)
+        transitions.append(TransitionInstance(transition_id=len(transitions), level=seg.level, mask=mask,
+                                              polygon=polygon, score=score, room_a=a, room_b=b))
     notes = [n for n in seg.notes if "touch fewer than two" not in n]
     if added:
         notes.append(f"{added} room(s) added by the geometric segmenter where the network found none")

@@ -8,25 +8,13 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
+from questmaps.cards import metric_table
 from questmaps.io.atomic import atomic_path
 from questmaps.segment.checkpoint import read_checkpoint
 
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:.4f}"
-    return "n/a" if v is None else str(v)
-
-
-def _metric_table(results: dict[str, dict]) -> list[str]:
-    keys = ["room_ap50", "transition_ap50", "room_f1", "transition_f1", "room_precision", "room_recall",
-            "transition_precision", "transition_recall", "n_images"]
-    lines = ["| split / model | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
-    for name, m in results.items():
-        lines.append(f"| {name} | " + " | ".join(_fmt(m.get(k)) for k in keys) + " |")
-    return lines
+_KEYS = ("room_ap50", "transition_ap50", "room_f1", "transition_f1", "room_precision", "room_recall",
+         "transition_precision", "transition_recall", "n_images")
 
 
 def write_model_card(checkpoint: Path, out: Path, *, evaluations: dict[str, dict] | None = None,
@@ -81,8 +69,8 @@ def write_model_card(checkpoint: Path, out: Path, *, evaluations: dict[str, dict
         "",
         "AP@0.5 is COCO mask AP at IoU 0.5 (pycocotools); P/R/F1 are RoomFormer-style greedy matches at IoU 0.5.",
         "",
-        *_metric_table({"val (best epoch, during training)": meta.get("metrics", {}).get("val", {}),
-                        **(evaluations or {})}),
+        *metric_table({"val (best epoch, during training)": meta.get("metrics", {}).get("val", {}),
+                       **(evaluations or {})}, _KEYS, "split / model"),
         "",
     ]
     if notes:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_geometric import A, B, D_AB, scan_raster
+from test_geometric import D_AB, A, B, scan_raster
 
 from questmaps.errors import InputError
 from questmaps.raster import GridSpec

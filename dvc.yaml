@@ -11,6 +11,18 @@ stages:
     outs:
       - data/scenes
 
+  synth_extra:
+    cmd: python -m flows.synth --extra --out data/scenes-extra
+    deps:
+      - flows/synth.py
+      - questmaps/synth
+      - questmaps/data
+    params:
+      - synth
+      - synth_extra
+    outs:
+      - data/scenes-extra
+
   rasterize:
     cmd: python -m flows.rasterize --scenes data/scenes --out data/rasters
     deps:
@@ -27,10 +39,11 @@ stages:
   train_segmenter:
     matrix:
       mode: [multi, single]
-    cmd: python -m flows.train_segmenter --scenes data/scenes --mode ${item.mode} --out models/segmenter-compact-${item.mode}.pt
+    cmd: python -m flows.train_segmenter --scenes data/scenes --extra-scenes data/scenes-extra --mode ${item.mode} --threads 1 --out models/segmenter-compact-${item.mode}.pt
     deps:
       - flows/train_segmenter.py
       - data/scenes
+      - data/scenes-extra
       - questmaps/segment/maskrcnn.py
       - questmaps/segment/dataset.py
       - questmaps/segment/train.py

@@ -32,6 +32,13 @@ synth:
     ceiling_hole_radius: [0.3, 1.2] # m, hole radius range
     scanners_per_room: [1, 2]       # stations per room (+1 in rooms over 40 m2)
 
+# More training houses for the segmenter (stage synth_extra): the synth settings above, seeds
+# seed .. seed + scenes - 1 (after the benchmark's), every house in the train split.
+synth_extra:
+  out: data/scenes-extra
+  scenes: 150
+  seed: 100
+
 raster:
   cell: 0.05            # m per cell
   padding_m: 0.5        # margin around the scan's XY bounding box
@@ -48,13 +55,13 @@ segmenter:
   mode: multi           # multi {D, O_ceiling, O_floor} | single (D only: the paper's ablation)
   image_size: 256       # px, square model input
   max_cell_m: 0.1       # coarsest model cell: larger rasters are tiled rather than shrunk further
-  epochs: 45            # ~35 s an epoch on 2 cores for 70 houses: fits time_limit_s
+  epochs: 90            # ~60 s an epoch on one core for the 220 training houses: fits time_limit_s
   batch_size: 2
   lr: 0.001             # AdamW; the paper's 2e-4 learns too slowly from scratch on the CPU budget
   warmup_steps: 100
   seed: 0
   augment: true
-  time_limit_s: 1800    # stop after the epoch that crosses this wall-clock budget (null: none)
+  time_limit_s: 6000    # stop after the epoch that crosses this wall-clock budget (null: none)
   score_threshold: 0.5
   # Architectures (questmaps.segment.maskrcnn.PROFILES holds the same values as defaults; every
   # checkpoint stores its resolved architecture). One anchor-size tuple per FPN level.

@@ -1,15 +1,21 @@
-"""DVC stage ``synth``: the synthetic scanned-house benchmark, one Prefect task per house.
+"""DVC stages ``synth`` and ``synth_extra``: synthetic scanned houses, one Prefect task per house.
 
     python -m flows.synth --out data/scenes [--params params.yaml]
+    python -m flows.synth --extra --out data/scenes-extra
 
 Reads params.yaml ``synth`` (all keys). Each house is generated into the work cache
 (``work/cache/synth/<settings key>/``), keyed by everything that determines it, then linked into
 ``--out``; a rerun reuses every house whose settings did not change.
+
+``--extra`` makes more training houses for the segmenter with the same generator settings: the
+``synth_extra`` section gives their number and first seed (after the benchmark's seeds, so no house
+of the benchmark's val or test split is repeated), and every one of them is in the ``train`` split,
+so none has a held-out style.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from flows.common import WORK_CACHE, configure_environment, link_tree, stage_args
@@ -40,6 +46,22 @@ class SynthConfig:
     difficulty: dict = field(default_factory=dict)
     threads: int = 1
     workers: int = 2
+
+    @classmethod
+    def extra_from_params(cls, path: Path | None) -> SynthConfig:
+        """The ``synth`` settings with ``synth_extra``'s ``scenes`` and ``seed``, all in ``train``."""
+        from questmaps.errors import InputError
+
+        base = cls.from_params(path)
+        extra = load_section(path, "synth_extra")
+        extra.pop("out", None)
+        unknown = sorted(set(extra) - {"scenes", "seed"})
+        if unknown or not {"scenes", "seed"} <= set(extra):
+            raise InputError(f"synth_extra needs exactly the keys scenes and seed (got {sorted(extra)})", path)
+        if int(extra["seed"]) < base.seed + base.scenes and int(extra["seed"]) + int(extra["scenes"]) > base.seed:
+            raise InputError(f"synth_extra seeds {extra['seed']}..{int(extra['seed']) + int(extra['scenes']) - 1} "
+                             f"overlap the benchmark's {base.seed}..{base.seed + base.scenes - 1}", path)
+        return replace(base, scenes=int(extra["scenes"]), seed=int(extra["seed"]), splits={"train": 1.0})
 
     @classmethod
     def from_params(cls, path: Path | None) -> SynthConfig:
@@ -90,8 +112,10 @@ def synth_flow(out: Path, cfg: SynthConfig) -> int:
 def main() -> None:
     p = stage_args(__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--extra", action="store_true", help="extra training houses (params.yaml synth_extra)")
     args = p.parse_args()
-    n = synth_flow(args.out, SynthConfig.from_params(args.params))
+    cfg = (SynthConfig.extra_from_params if args.extra else SynthConfig.from_params)(args.params)
+    n = synth_flow(args.out, cfg)
     print(f"synth: {n} scenes in {args.out}")
 
 

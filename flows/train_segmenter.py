@@ -1,8 +1,12 @@
 """DVC stage ``train_segmenter@<mode>``: train the Mask R-CNN segmenter (multi or single channel).
 
-    python -m flows.train_segmenter --scenes data/scenes --mode multi --out models/segmenter-compact-multi.pt
+    python -m flows.train_segmenter --scenes data/scenes --extra-scenes data/scenes-extra --mode multi \
+        --out models/segmenter-compact-multi.pt [--threads N]
 
-Reads params.yaml ``segmenter`` and ``raster``. Training is one task; its resumable state and
+Reads params.yaml ``segmenter`` and ``raster``. Trains on the ``train`` split of ``--scenes`` plus
+every ``--extra-scenes`` dataset, validates on ``--scenes``' ``val`` split. ``--threads``: torch CPU
+threads (on two cores one thread per training gives nearly the speed of two, so the multi- and
+single-channel trainings can run side by side). Training is one task; its resumable state and
 raster cache live in the work cache, so an interrupted ``dvc repro`` resumes from the last epoch.
 The MLflow run is tagged with the ablation (``mode``).
 """
@@ -22,19 +26,21 @@ from questmaps.segment.train import train_from_params
 
 
 @task(retries=0)
-def train(scenes: Path, out: Path, mode: str, segmenter: dict, raster: dict) -> str:
+def train(scenes: Path, out: Path, mode: str, segmenter: dict, raster: dict, extra: list[Path],
+          threads: int | None) -> str:
     cache = WORK_CACHE / "train_segmenter" / mode
     path = train_from_params(
         scenes_dir=scenes, out=out, segmenter=segmenter, raster=raster, mode=mode,
-        cache_dir=cache / "rasters",
+        extra_scenes_dirs=extra, cache_dir=cache / "rasters", num_threads=threads, stale_state="restart",
         command=f"dvc repro train_segmenter@{mode}",
     )
     return str(path)
 
 
 @flow(name="train_segmenter")
-def train_segmenter_flow(scenes: Path, out: Path, mode: str, segmenter: dict, raster: dict) -> str:
-    return train(scenes, out, mode, segmenter, raster)
+def train_segmenter_flow(scenes: Path, out: Path, mode: str, segmenter: dict, raster: dict,
+                         extra: list[Path] | None = None, threads: int | None = None) -> str:
+    return train(scenes, out, mode, segmenter, raster, list(extra or []), threads)
 
 
 def main() -> None:
@@ -42,10 +48,13 @@ def main() -> None:
     p.add_argument("--scenes", type=Path, required=True)
     p.add_argument("--mode", choices=["multi", "single"], required=True)
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--extra-scenes", type=Path, action="append", default=[],
+                   help="another dataset whose train scenes are added (repeatable)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     args = p.parse_args()
     seg = load_section(args.params, "segmenter")
     ras = load_section(args.params, "raster")
-    print(train_segmenter_flow(args.scenes, args.out, args.mode, seg, ras))
+    print(train_segmenter_flow(args.scenes, args.out, args.mode, seg, ras, args.extra_scenes, args.threads))
 
 
 if __name__ == "__main__":

@@ -66,6 +66,27 @@ def test_flows_read_the_keys_of_their_stage():
                 assert f'"{word}"' in source, f"{name}: {module} takes no {word}"
 
 
+def test_extra_training_houses_take_the_benchmark_settings_and_new_seeds(tmp_path):
+    import flows.synth as fs
+    from questmaps.errors import InputError
+
+    params = tmp_path / "params.yaml"
+    base = {"scenes": 10, "seed": 0, "max_rooms": 5, "heldout_styles": ["curved_walls"]}
+    params.write_text(yaml.safe_dump({"synth": base, "synth_extra": {"out": "x", "scenes": 4, "seed": 10}}))
+    cfg = fs.SynthConfig.extra_from_params(params)
+    assert (cfg.scenes, cfg.seed, cfg.splits, cfg.max_rooms) == (4, 10, {"train": 1.0}, 5)
+    # every house is a training house, so none gets a held-out style
+    plan, _ = fs.dataset_plan(n_scenes=cfg.scenes, seed=cfg.seed, splits=cfg.splits,
+                              heldout_styles=list(cfg.heldout_styles), heldout_share=1.0)
+    assert {p["split"] for p in plan} == {"train"} and not any(p["settings"]["heldout_style_name"] for p in plan)
+    params.write_text(yaml.safe_dump({"synth": base, "synth_extra": {"scenes": 4, "seed": 8}}))
+    with pytest.raises(InputError, match="overlap"):
+        fs.SynthConfig.extra_from_params(params)
+    params.write_text(yaml.safe_dump({"synth": base, "synth_extra": {"scenes": 4}}))
+    with pytest.raises(InputError, match="scenes and seed"):
+        fs.SynthConfig.extra_from_params(params)
+
+
 # --- flows under a Prefect test server -----------------------------------------------------------
 
 @pytest.fixture(scope="module")

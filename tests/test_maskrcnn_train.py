@@ -51,6 +51,11 @@ def test_trains_writes_checkpoint_and_resumes(scenes, tmp_path):
     assert seg.name == "maskrcnn:compact:multi"
     with pytest.raises(CheckpointError, match="other settings"):
         _train(scenes, out, epochs=3, lr=5e-4)
+    # a pipeline stage starts over instead, keeping the old state aside
+    _train(scenes, out, epochs=1, lr=5e-4, stale_state="restart")
+    _, meta3 = read_checkpoint(out)
+    assert meta3["params"]["lr"] == 5e-4 and [h["epoch"] for h in meta3["history"]] == [1]
+    assert state_path(out).with_name(state_path(out).name + ".stale").is_file()
 
 
 def test_single_channel_run_from_params(scenes, tmp_path):
@@ -72,3 +77,30 @@ def test_bad_inputs(scenes, tmp_path):
         _train(scenes, tmp_path / "m.pt", mode="rgb")
     with pytest.raises(InputError, match="missing"):
         train_from_params(scenes_dir=scenes, out=tmp_path / "m.pt", segmenter={}, raster={})
+
+
+def test_extra_training_datasets(scenes, tmp_path):
+    extra = tmp_path / "extra"
+    sc = two_room_scene(points_target=20_000, seed=7)
+    write_scene(sc, extra / sc.scene_id)
+    pq.write_table(pa.Table.from_pylist([{"scene_id": sc.scene_id, "split": "train", "seed": 7}]),
+                   extra / "scenes.parquet")
+    out = _train(scenes, tmp_path / "m.pt", extra_scenes_dirs=[extra])
+    _, meta = read_checkpoint(out)
+    # 2 train scenes of the benchmark + 1 extra; validation still on the benchmark's val scene
+    assert meta["trained_on"]["n_scenes"] == 3 and meta["trained_on"]["n_val_scenes"] == 1
+    assert meta["trained_on"]["extra_datasets"][0]["dataset"] == "extra"
+    # the same dataset twice repeats every scene: refused
+    with pytest.raises(InputError, match="more than one training dataset"):
+        _train(scenes, tmp_path / "m2.pt", extra_scenes_dirs=[scenes])
+
+
+def test_extra_dataset_holding_a_validation_scene_is_refused(scenes, tmp_path):
+    import shutil
+
+    extra = tmp_path / "leak"
+    val_id = [r["scene_id"] for r in pq.read_table(scenes / "scenes.parquet").to_pylist() if r["split"] == "val"][0]
+    shutil.copytree(scenes / val_id, extra / val_id)
+    pq.write_table(pa.Table.from_pylist([{"scene_id": val_id, "split": "train"}]), extra / "scenes.parquet")
+    with pytest.raises(InputError, match="validation scene is also a training scene"):
+        _train(scenes, tmp_path / "m.pt", extra_scenes_dirs=[extra])

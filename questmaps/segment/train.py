@@ -150,6 +150,8 @@ def train_segmenter(
     num_threads: int | None = None,
     cache_dir: Path | None = None,
     max_scenes: int | None = None,
+    extra_scenes_dirs: list[Path] | tuple[Path, ...] = (),
+    stale_state: str = "error",
     command: str | None = None,
     device: str | None = None,
 ) -> Path:
@@ -160,6 +162,10 @@ def train_segmenter(
     rasteriser (cell, slices, ...). time_limit_s: stop after the epoch that crosses this wall-clock
     budget (the checkpoint records the epochs actually run). cache_dir: raster cache (default
     ``<out>.cache``). max_scenes: use only the first n training scenes (quick runs).
+    extra_scenes_dirs: more datasets whose ``train`` scenes are added to the training set (e.g. the
+    ``synth_extra`` houses); validation stays on ``scenes_dir``'s ``val`` split.
+    stale_state: what a training state of other settings or scenes does: "error" (say so) or
+    "restart" (set it aside as ``<state>.stale`` and start over; what a pipeline stage wants).
     device: torch device ("cpu", "cuda", ...); None picks CUDA when available.
     """
     out = Path(out)
@@ -174,9 +180,20 @@ def train_segmenter(
     train_dirs = list_scenes(Path(scenes_dir), "train")
     if max_scenes is not None:
         train_dirs = train_dirs[:max_scenes]
+    main_dirs = list(train_dirs)
+    for extra in extra_scenes_dirs:
+        train_dirs += list_scenes(Path(extra), "train")
+    names = [p.name for p in train_dirs]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise InputError(f"scene {dup[0]} is in more than one training dataset ({len(dup)} such)",
+                         Path(extra_scenes_dirs[0]) if extra_scenes_dirs else scenes_dir)
     val_dirs = list_scenes(Path(scenes_dir), "val") if (Path(scenes_dir) / "scenes.parquet").is_file() else []
-    if set(val_dirs) == set(train_dirs):
+    if set(val_dirs) == set(main_dirs):
         val_dirs = []  # no split column: nothing held out to validate on
+    if {p.name for p in val_dirs} & set(names):
+        raise InputError("a validation scene is also a training scene (check the extra datasets' seeds)",
+                         scenes_dir)
     if not train_dirs:
         raise InputError("no training scene folders (split 'train') found", scenes_dir)
     train = [s for s in load_samples(train_dirs, raster_kwargs=raster_kwargs, cache_dir=cache_dir)
@@ -205,6 +222,7 @@ def train_segmenter(
     history: list[dict] = []
     start_epoch, best, best_score = 0, None, -1.0
     st = state_path(out)
+    state = None
     if resume and st.is_file():
         try:
             state = torch.load(st, map_location="cpu", weights_only=True)
@@ -212,8 +230,14 @@ def train_segmenter(
             raise CheckpointError(f"unreadable training state ({exc.__class__.__name__}); delete it to "
                                   "start over", st) from None
         if state.get("config_hash") != cfg_hash:
-            raise CheckpointError("training state was made with other settings or scenes; delete it or "
-                                  "pass --no-resume to start over", st)
+            if stale_state != "restart":
+                raise CheckpointError("training state was made with other settings or scenes; delete it or "
+                                      "pass --no-resume to start over", st)
+            st.replace(st.with_name(st.name + ".stale"))
+            print(f"note: {st} was made with other settings or scenes; set aside as {st.name}.stale, "
+                  "training starts over", file=sys.stderr)
+            state = None
+    if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         start_epoch = int(state["epoch"])
@@ -226,7 +250,9 @@ def train_segmenter(
         "max_cell_m": max_cell_m, "classes": list(CLASSES), "arch": spec.to_dict(),
         "trained_on": {"dataset": Path(scenes_dir).name, "n_scenes": len(train_dirs),
                        "n_levels": len(train), "n_val_scenes": len(val_dirs),
-                       "scenes_meta": _dataset_seeds(Path(scenes_dir))},
+                       "scenes_meta": _dataset_seeds(Path(scenes_dir)),
+                       "extra_datasets": [{"dataset": Path(e).name, **_dataset_seeds(Path(e))}
+                                          for e in extra_scenes_dirs]},
         "params": params,
         "command": command or " ".join(["questmaps"] + sys.argv[1:]),
     }
@@ -338,7 +364,8 @@ TRAIN_KEYS = ("profile", "mode", "image_size", "max_cell_m", "epochs", "batch_si
               "seed", "augment", "time_limit_s", "score_threshold")
 
 
-def train_from_params(*, scenes_dir: Path, out: Path, segmenter: dict, raster: dict, **overrides: Any) -> Path:
+def train_from_params(*, scenes_dir: Path, out: Path, segmenter: dict, raster: dict,
+                      extra_scenes_dirs: list[Path] | tuple[Path, ...] = (), **overrides: Any) -> Path:
     """Entry-point helper: ``train_segmenter`` with params.yaml's ``segmenter`` / ``raster`` sections.
 
     overrides (e.g. from the command line) win over the sections; None values are ignored. The
@@ -350,4 +377,5 @@ def train_from_params(*, scenes_dir: Path, out: Path, segmenter: dict, raster: d
     if missing:
         raise InputError(f"segmenter parameters missing: {', '.join(missing)} (params.yaml segmenter section)")
     arch = (segmenter.get("profiles") or {}).get(kw["profile"])
-    return train_segmenter(scenes_dir=Path(scenes_dir), out=Path(out), arch=arch, raster_kwargs=dict(raster), **kw)
+    return train_segmenter(scenes_dir=Path(scenes_dir), out=Path(out), arch=arch, raster_kwargs=dict(raster),
+                           extra_scenes_dirs=[Path(e) for e in extra_scenes_dirs], **kw)

@@ -123,6 +123,7 @@ stages:
       - data/scenes
       - models/segmenter-compact-multi.pt
       - questmaps/segment/hybrid.py
+      - questmaps/segment/tta.py
       - questmaps/segment/registry.py
       - questmaps/segment/predict.py
       - questmaps/segment/geometric.py
@@ -137,11 +138,34 @@ stages:
       - segmenter.score_threshold
       - segmenter.geometric
       - segmenter.hybrid
+      - segmenter.tta
     metrics:
       - metrics/segmenter-hybrid.json:
           cache: false
     outs:
       - plots/segmenter-hybrid
+
+  evaluate_tta:
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter tta --out metrics/segmenter-tta.json --plots plots/segmenter-tta
+    deps:
+      - flows/evaluate_segmenter.py
+      - data/scenes
+      - models/segmenter-compact-multi.pt
+      - questmaps/segment/tta.py
+      - questmaps/segment/predict.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/evaluate.py
+      - questmaps/metrics/segmentation.py
+      - questmaps/rasterize_scenes.py
+    params:
+      - raster
+      - segmenter.score_threshold
+      - segmenter.tta
+    metrics:
+      - metrics/segmenter-tta.json:
+          cache: false
+    outs:
+      - plots/segmenter-tta
 
   train_labeler:
     matrix:

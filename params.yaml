@@ -85,6 +85,14 @@ segmenter:
       box_head_dim: 256
       mask_head_layers: [64, 64]
       box_nms_thresh: 0.5
+  # Test-time augmentation (questmaps.segment.tta): the Mask R-CNN also sees mirrored / turned
+  # rasters and the rooms found are voted. evaluate_tta measures it; map and hybrid use it when enabled.
+  tta:
+    enabled: false
+    transforms: [identity, flip, rot180, flip_rot180]   # of the 8 dihedral ones (identity always runs)
+    classes: [room]           # voted classes; the others come from the identity pass
+    candidate_score: 0.3      # detections each pass contributes to the vote
+    group_iou: 0.5            # mask IoU that makes two detections one instance
   # The training-free segmenter (questmaps.segment.geometric); lengths in m, areas in m2.
   geometric:
     wall_gap_m: 0.4           # thickest wall: faces closer than this are one wall band

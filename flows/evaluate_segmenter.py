@@ -4,7 +4,9 @@
         --out metrics/segmenter-multi.json --plots plots/segmenter-multi
 
 ``--segmenter``: multi | single (the Mask R-CNN checkpoints ``models/segmenter-compact-<mode>.pt``),
-geometric (training-free) or hybrid (the multi-channel checkpoint with geometric fill-in). Reads params.yaml ``segmenter`` and ``raster``. The metrics go to
+geometric (training-free), hybrid (the multi-channel checkpoint with geometric fill-in; with
+test-time augmentation when ``segmenter.tta.enabled``) or tta (the multi-channel checkpoint with
+the test-time augmentation of ``segmenter.tta``, whether enabled or not). Reads params.yaml ``segmenter`` and ``raster``. The metrics go to
 the JSON file and to one MLflow run tagged with the ablation.
 """
 
@@ -34,10 +36,17 @@ def build(name: str, segmenter: dict, models: Path):
 
         return build_segmenter(
             "hybrid", checkpoint=models / f"segmenter-{profile}-multi.pt", geometric=segmenter.get("geometric", {}),
-            score_threshold=float(segmenter.get("score_threshold", 0.5)), **segmenter.get("hybrid", {}),
+            score_threshold=float(segmenter.get("score_threshold", 0.5)), tta=segmenter.get("tta"),
+            **segmenter.get("hybrid", {}),
         )
     from questmaps.segment.predict import load_segmenter
 
+    if name == "tta":
+        from questmaps.segment.tta import TTASegmenter
+
+        base = load_segmenter(models / f"segmenter-{profile}-multi.pt",
+                              score_threshold=float(segmenter.get("score_threshold", 0.5)))
+        return TTASegmenter.from_params(base, segmenter.get("tta") or {})
     return load_segmenter(
         models / f"segmenter-{profile}-{name}.pt",
         score_threshold=float(segmenter.get("score_threshold", 0.5)),
@@ -57,14 +66,16 @@ def evaluate(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict, r
 def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict,
                             raster: dict) -> dict:
     metrics = evaluate(scenes, name, out, plots, segmenter, raster)
-    kind = {"geometric": "geometric", "hybrid": "hybrid"}.get(name, "maskrcnn")
+    kind = {"geometric": "geometric", "hybrid": "hybrid", "tta": "maskrcnn+tta"}.get(name, "maskrcnn")
     log_run(
         experiment="segmentation",
         run_name=f"evaluate-{name}",
-        params={"segmenter": kind, "mode": name if kind == "maskrcnn" else "multi", "raster": raster},
+        params={"segmenter": kind, "mode": name if kind == "maskrcnn" else "multi", "raster": raster,
+                **({"tta": segmenter.get("tta")} if name in ("tta", "hybrid") else {})},
         metrics={k: v for k, v in metrics.items() if isinstance(v, (int, float))},
         artifacts=[out],
-        tags={"ablation": {"maskrcnn": "channels", "hybrid": "fill-in"}.get(kind, "baseline"), "segmenter": name},
+        tags={"ablation": {"maskrcnn": "channels", "hybrid": "fill-in", "maskrcnn+tta": "test-time augmentation"}
+              .get(kind, "baseline"), "segmenter": name},
     )
     return metrics
 
@@ -72,7 +83,7 @@ def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, seg
 def main() -> None:
     p = stage_args(__doc__.splitlines()[0])
     p.add_argument("--scenes", type=Path, required=True)
-    p.add_argument("--segmenter", choices=["multi", "single", "geometric", "hybrid"], required=True)
+    p.add_argument("--segmenter", choices=["multi", "single", "geometric", "hybrid", "tta"], required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--plots", type=Path, required=True)
     args = p.parse_args()

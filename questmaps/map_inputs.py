@@ -60,7 +60,7 @@ def build_segmenter_for(
     with geometric fill-in, ``questmaps.segment.hybrid``), ``geometric`` or ``gt``.
 
     ``name`` may also be an object with ``segment(raster)``, used as is. ``params``: the
-    params.yaml ``segmenter`` section (``score_threshold``, ``geometric``, ``hybrid``), so a map
+    params.yaml ``segmenter`` section (``score_threshold``, ``geometric``, ``hybrid``, ``tta``), so a map
     uses the settings the evaluation stages measured; defaults when None.
     """
     params = params or {}
@@ -92,11 +92,14 @@ def build_segmenter_for(
                 "" if checkpoint is not None else " (train one, or map with --segmenter geometric)"
             )
             raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
+        tta = dict(params.get("tta") or {})
+        extra = f", test-time augmentation x{len(tta.get('transforms') or ()) or 4}" if tta.get("enabled") else ""
         if name == "hybrid":
             seg = build_segmenter("hybrid", checkpoint=path, geometric=geometric, score_threshold=threshold,
-                                  **dict(params.get("hybrid") or {}))
-            return seg, f"hybrid ({path.name} + geometric fill-in)"
-        return build_segmenter("maskrcnn", checkpoint=path, score_threshold=threshold), f"maskrcnn ({path.name})"
+                                  tta=tta, **dict(params.get("hybrid") or {}))
+            return seg, f"hybrid ({path.name}{extra} + geometric fill-in)"
+        seg = build_segmenter("maskrcnn", checkpoint=path, score_threshold=threshold, tta=tta)
+        return seg, f"maskrcnn ({path.name}{extra})"
     raise InputError(f"unknown segmenter {name!r} (maskrcnn | hybrid | geometric | gt)")
 
 

@@ -1,6 +1,7 @@
 """The segmenter extension point: a name from params.yaml -> an object with ``segment(raster)``.
 
-``maskrcnn`` needs ``checkpoint`` (a file from ``train_segmenter``; other kwargs go to
+``maskrcnn`` needs ``checkpoint`` (a file from ``train_segmenter``; ``tta``: params.yaml
+``segmenter.tta``, test-time augmentation when its ``enabled`` is true; other kwargs go to
 ``load_segmenter``); ``geometric`` takes ``GeometricSegmenter``'s parameters (no training);
 ``hybrid`` is the Mask R-CNN with geometric fill-in (``questmaps.segment.hybrid``): ``checkpoint``
 plus ``HybridSegmenter``'s parameters, and ``geometric`` (a dict of the geometric ones).
@@ -29,10 +30,16 @@ def build_segmenter(name: str, **kwargs: Any) -> Segmenter:
         from questmaps.segment.predict import load_segmenter
 
         checkpoint = kwargs.pop("checkpoint", None)
+        tta = dict(kwargs.pop("tta", None) or {})
         if checkpoint is None:
             raise InputError("the maskrcnn segmenter needs checkpoint=<file>; "
                              + TRAIN_HINT.format(path="models/segmenter-compact-multi.pt"))
-        return load_segmenter(Path(checkpoint), **kwargs)
+        seg = load_segmenter(Path(checkpoint), **kwargs)
+        if tta.get("enabled"):
+            from questmaps.segment.tta import TTASegmenter
+
+            return TTASegmenter.from_params(seg, tta)
+        return seg
     if name == "geometric":
         from questmaps.segment.geometric import GeometricSegmenter
 
@@ -44,6 +51,7 @@ def build_segmenter(name: str, **kwargs: Any) -> Segmenter:
         geometric = GeometricSegmenter.from_params(dict(kwargs.pop("geometric", None) or {}))
         checkpoint = kwargs.pop("checkpoint", None)
         score_threshold = kwargs.pop("score_threshold", 0.5)
-        return HybridSegmenter(build_segmenter("maskrcnn", checkpoint=checkpoint, score_threshold=score_threshold),
-                               geometric, **kwargs)
+        tta = kwargs.pop("tta", None)
+        return HybridSegmenter(build_segmenter("maskrcnn", checkpoint=checkpoint, score_threshold=score_threshold,
+                                               tta=tta), geometric, **kwargs)
     raise InputError(f"unknown segmenter {name!r} (known: {', '.join(SEGMENTERS)})")

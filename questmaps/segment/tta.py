@@ -1,0 +1,204 @@
+"""Test-time augmentation for the Mask R-CNN segmenter: the eight flips and quarter turns, voted.
+
+A top-down raster has no preferred orientation, and training already shows the network every
+mirror and quarter turn. At inference each of the chosen dihedral transforms of the raster
+channels goes through the network (``MaskRCNNSegmenter.detect``); every detection's mask
+probabilities are mapped back to the raster grid by the inverse transform. Detections of one
+class from all passes are then grouped greedily, best score first: a detection joins the group
+whose leading mask it overlaps with IoU above ``group_iou``, taking at most one detection per pass
+(the best). A group becomes one instance whose mask probability is the mean of its members' and
+whose score is the sum of its members' scores over the number of passes (a pass that did not
+find it counts as score 0), so an instance only some orientations find is demoted rather than
+kept at its best score. The result goes through the same post-processing as a
+single pass (score and mask thresholds, disjoint rooms, polygons, linked transitions).
+
+Only the classes in ``classes`` are voted; the others are taken from the untransformed pass. On the
+validation houses voting rooms raised room F1 (0.833 -> 0.874 with four transforms, the compact
+model of 45 epochs) while voting doorways lowered both doorway AP and F1 (0.452 -> 0.400 AP): a
+doorway is a few pixels thick, and the passes disagree on it more than they agree, so by default
+only rooms are voted.
+
+Candidates are collected down to ``candidate_score`` (below the final threshold), so an instance
+found with a moderate score in most passes can still pass the final threshold. Whether this helps,
+and by how much it slows inference, is measured: ``dvc repro evaluate_segmenter`` (params.yaml
+``segmenter.tta``) and ``make bench``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pycocotools import mask as mask_utils
+
+from questmaps.errors import InputError
+from questmaps.raster import Raster
+from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
+from questmaps.segment.predict import Detections, MaskRCNNSegmenter, postprocess
+from questmaps.segment.types import Segmentation
+
+# (k quarter turns, then mirror left-right) for the eight symmetries of the square.
+CLASS_IDS = {"room": ROOM_CLASS, "transition": TRANSITION_CLASS}
+DIHEDRAL = {
+    "identity": (0, False), "rot90": (1, False), "rot180": (2, False), "rot270": (3, False),
+    "flip": (0, True), "flip_rot90": (1, True), "flip_rot180": (2, True), "flip_rot270": (3, True),
+}
+
+
+def forward(a: np.ndarray, name: str) -> np.ndarray:
+    """Transform the last two axes (rows, columns) of ``a`` by the dihedral element ``name``."""
+    k, mirror = DIHEDRAL[name]
+    out = np.rot90(a, k, axes=(-2, -1))
+    return np.flip(out, axis=-1) if mirror else out
+
+
+def inverse(a: np.ndarray, name: str) -> np.ndarray:
+    """Undo :func:`forward` on the last two axes."""
+    k, mirror = DIHEDRAL[name]
+    out = np.flip(a, axis=-1) if mirror else a
+    return np.rot90(out, -k, axes=(-2, -1))
+
+
+def _select(d: Detections, keep: np.ndarray) -> Detections:
+    return Detections(d.labels[keep], d.scores[keep], d.probs[keep], d.boxes[keep])
+
+
+def _concat(parts: list[Detections], shape: tuple[int, int]) -> Detections:
+    parts = [p for p in parts if len(p.labels)]
+    if not parts:
+        return Detections(np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros((0, *shape), np.float32),
+                          np.zeros((0, 4), np.float32))
+    return Detections(np.concatenate([p.labels for p in parts]), np.concatenate([p.scores for p in parts]),
+                      np.concatenate([p.probs for p in parts]), np.concatenate([p.boxes for p in parts]))
+
+
+def _boxes(probs: np.ndarray, thr: float) -> np.ndarray:
+    out = np.zeros((len(probs), 4), np.float32)
+    for i, p in enumerate(probs):
+        rows, cols = np.nonzero(p > thr)
+        if rows.size:
+            out[i] = (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1)
+    return out
+
+
+def vote(passes: list[Detections], *, mask_threshold: float = 0.5, group_iou: float = 0.5) -> Detections:
+    """Merge the detections of several passes on one grid into one set (see the module docstring)."""
+    n = len(passes)
+    if n == 0:
+        raise ValueError("vote needs at least one pass")
+    shape = passes[0].probs.shape[1:]
+    labels = np.concatenate([p.labels for p in passes])
+    scores = np.concatenate([p.scores for p in passes])
+    probs = np.concatenate([p.probs for p in passes]) if len(labels) else np.zeros((0, *shape), np.float32)
+    which = np.concatenate([np.full(len(p.labels), k) for k, p in enumerate(passes)]) if len(labels) else \
+        np.zeros(0, int)
+    if not len(labels):
+        return Detections(labels.astype(np.int64), scores.astype(np.float32), probs, np.zeros((0, 4), np.float32))
+    binary = np.asfortranarray((probs > mask_threshold).transpose(1, 2, 0).astype(np.uint8))
+    rles = mask_utils.encode(binary)
+    out_l, out_s, out_p = [], [], []
+    for cls in np.unique(labels):
+        idx = np.where(labels == cls)[0]
+        idx = idx[np.argsort(-scores[idx], kind="stable")]
+        cls_rles = [rles[i] for i in idx]
+        iou = mask_utils.iou(cls_rles, cls_rles, [0] * len(idx)) if len(idx) else np.zeros((0, 0))
+        iou = np.asarray(iou).reshape(len(idx), len(idx))
+        taken = np.zeros(len(idx), bool)
+        for a in range(len(idx)):
+            if taken[a]:
+                continue
+            members = [a]
+            taken[a] = True
+            seen = {int(which[idx[a]])}
+            for b in range(a + 1, len(idx)):
+                if taken[b] or int(which[idx[b]]) in seen or iou[a, b] <= group_iou:
+                    continue
+                members.append(b)
+                seen.add(int(which[idx[b]]))
+                taken[b] = True
+            rows = idx[members]
+            out_l.append(int(cls))
+            out_s.append(float(scores[rows].sum() / n))
+            out_p.append(probs[rows].mean(0))
+    p = np.stack(out_p).astype(np.float32)
+    return Detections(np.asarray(out_l, np.int64), np.asarray(out_s, np.float32), p, _boxes(p, mask_threshold))
+
+
+@dataclass
+class TTASegmenter:
+    """A :class:`MaskRCNNSegmenter` run on several dihedral transforms of each raster, voted.
+
+    transforms: names of :data:`DIHEDRAL`; ``identity`` is always run (first), since the classes
+    that are not voted come from it. classes: the classes voted ("room", "transition").
+    candidate_score: detections kept from each pass before voting (the final threshold is the
+    base segmenter's ``score_threshold``); group_iou: mask IoU above which two detections of one
+    class are the same instance.
+    """
+
+    base: MaskRCNNSegmenter
+    transforms: tuple[str, ...] = ("identity", "flip", "rot180", "flip_rot180")
+    classes: tuple[str, ...] = ("room",)
+    candidate_score: float = 0.3
+    group_iou: float = 0.5
+
+    def __post_init__(self) -> None:
+        unknown = [t for t in self.transforms if t not in DIHEDRAL]
+        if unknown or not self.transforms:
+            raise InputError(f"unknown test-time transforms {unknown} (known: {', '.join(DIHEDRAL)})")
+        bad = [c for c in self.classes if c not in CLASS_IDS]
+        if bad:
+            raise InputError(f"unknown classes to vote {bad} (known: room, transition)")
+        if not 0 < self.group_iou < 1 or not 0 <= self.candidate_score <= 1:
+            raise InputError(f"group_iou must be in (0, 1) and candidate_score in [0, 1], got "
+                             f"{self.group_iou}, {self.candidate_score}")
+        self.transforms = ("identity",) + tuple(t for t in dict.fromkeys(self.transforms) if t != "identity")
+        self.classes = tuple(self.classes)
+
+    @classmethod
+    def from_params(cls, base: MaskRCNNSegmenter, params: dict) -> TTASegmenter:
+        """From params.yaml ``segmenter.tta`` (its ``enabled`` key is the caller's business)."""
+        kw = {k: v for k, v in dict(params).items() if k != "enabled"}
+        known = {"transforms", "classes", "candidate_score", "group_iou"}
+        if set(kw) - known:
+            raise InputError(f"unknown segmenter.tta keys {sorted(set(kw) - known)} (known: {sorted(known)})")
+        for k in ("transforms", "classes"):
+            if k in kw:
+                kw[k] = tuple(kw[k])
+        return cls(base, **kw)
+
+    @property
+    def name(self) -> str:
+        return f"{self.base.name}+tta{len(self.transforms)}"
+
+    def segment(self, raster: Raster) -> Segmentation:
+        base = self.base
+        channels = np.asarray(raster.channels(base.mode), np.float32)
+        grid = raster.grid
+        if channels.ndim != 3 or channels[0].max() <= 0 or not np.isfinite(channels).all():
+            # the base segmenter's own message (no transform can see more)
+            return base.segment_channels(channels, grid=grid, level=raster.level)
+        keep = base.score_threshold
+        passes, note = [], ""
+        try:
+            base.score_threshold = min(keep, self.candidate_score)
+            for t in self.transforms:
+                det, n = base.detect(np.ascontiguousarray(forward(channels, t)), cell=grid.cell)
+                note = note or n
+                probs = np.ascontiguousarray(inverse(det.probs, t)) if len(det.labels) else \
+                    np.zeros((0, *grid.shape), np.float32)
+                passes.append(Detections(det.labels, det.scores, probs, np.zeros((len(det.labels), 4), np.float32)))
+        finally:
+            base.score_threshold = keep
+        parts = []
+        for name, cls in CLASS_IDS.items():
+            if name in self.classes:
+                parts.append(vote([_select(p, p.labels == cls) for p in passes], mask_threshold=base.mask_threshold,
+                                  group_iou=self.group_iou))
+            else:
+                parts.append(_select(passes[0], (passes[0].labels == cls) & (passes[0].scores >= keep)))
+        merged = _concat(parts, grid.shape)
+        voted = " and ".join(self.classes) or "nothing"
+        notes = [f"{note}; test-time augmentation: {len(self.transforms)} transforms, {voted} voted"]
+        return postprocess(merged, grid=grid, level=raster.level, method=self.name, notes=notes,
+                           score_threshold=keep, mask_threshold=base.mask_threshold,
+                           min_room_m2=base.min_room_m2, min_transition_m2=base.min_transition_m2)

@@ -1,0 +1,166 @@
+"""Test-time augmentation: dihedral transforms and their inverses, voting, the wrapped segmenter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from questmaps.errors import InputError
+from questmaps.raster import GridSpec, Raster
+from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
+from questmaps.segment.predict import Detections
+from questmaps.segment.tta import DIHEDRAL, TTASegmenter, forward, inverse, vote
+
+
+@pytest.mark.parametrize("name", sorted(DIHEDRAL))
+def test_inverse_undoes_forward_on_non_square_stacks(name):
+    a = np.arange(2 * 5 * 7).reshape(2, 5, 7)
+    assert np.array_equal(inverse(forward(a, name), name), a)
+
+
+def test_the_eight_transforms_are_distinct():
+    a = np.arange(12).reshape(3, 4)
+    seen = {forward(a, n).tobytes() + bytes(forward(a, n).shape) for n in DIHEDRAL}
+    assert len(seen) == 8
+    assert np.array_equal(forward(a, "flip"), a[:, ::-1])
+    assert np.array_equal(forward(a, "rot180"), a[::-1, ::-1])
+
+
+def _det(shape, items):
+    """Detections from (label, score, (r0, r1, c0, c1)) boxes of probability 1."""
+    probs = np.zeros((len(items), *shape), np.float32)
+    for k, (_, _, (r0, r1, c0, c1)) in enumerate(items):
+        probs[k, r0:r1, c0:c1] = 1.0
+    return Detections(np.array([i[0] for i in items], np.int64), np.array([i[1] for i in items], np.float32),
+                      probs, np.zeros((len(items), 4), np.float32))
+
+
+def test_vote_groups_one_detection_per_pass_and_averages():
+    shape = (20, 20)
+    a = _det(shape, [(ROOM_CLASS, 0.9, (0, 10, 0, 10)), (ROOM_CLASS, 0.8, (10, 20, 10, 20))])
+    b = _det(shape, [(ROOM_CLASS, 0.7, (0, 10, 1, 10)), (ROOM_CLASS, 0.6, (0, 10, 0, 9))])
+    out = vote([a, b])
+    order = np.argsort(-out.scores)
+    scores = out.scores[order]
+    # the top-left room: 0.9 (pass a) + 0.7 (pass b, best of b's two overlapping ones) over 2 passes
+    assert scores[0] == pytest.approx(0.8)
+    # pass b's second top-left detection may not join the group pass b already has a member in
+    assert sorted(np.round(out.scores, 3)) == [0.3, 0.4, 0.8]
+    # the bottom-right room only pass a found: half its score, its own mask
+    lone = out.probs[np.argmin(np.abs(out.scores - 0.4))]
+    assert lone[15, 15] == 1.0 and lone[5, 5] == 0.0
+    # member masks are averaged: column 0 is in a's mask, not in b's best one
+    top = out.probs[order[0]]
+    assert top[5, 0] == pytest.approx(0.5) and top[5, 5] == pytest.approx(1.0)
+
+
+def test_vote_keeps_classes_apart_and_handles_empty_passes():
+    shape = (10, 10)
+    a = _det(shape, [(ROOM_CLASS, 0.9, (0, 5, 0, 5)), (TRANSITION_CLASS, 0.9, (0, 5, 0, 5))])
+    empty = _det(shape, [])
+    out = vote([a, empty])
+    assert sorted(out.labels.tolist()) == [ROOM_CLASS, TRANSITION_CLASS]
+    assert np.allclose(out.scores, 0.45)
+    assert len(vote([empty, empty]).labels) == 0
+    with pytest.raises(ValueError):
+        vote([])
+
+
+class FakeBase:
+    """Stands in for MaskRCNNSegmenter: finds the lit rectangle of channel 0 as a room and, where
+    ``biased``, only when it sits in the top rows of what it is shown (not rotation-invariant)."""
+
+    name = "fake"
+    mode = "multi"
+    mask_threshold = 0.5
+    min_room_m2 = 0.0
+    min_transition_m2 = 0.0
+
+    def __init__(self, *, biased=False):
+        self.score_threshold = 0.5
+        self.biased = biased
+        self.thresholds_seen = []
+
+    def detect(self, channels, *, cell):
+        self.thresholds_seen.append(self.score_threshold)
+        lit = channels[0] > 0.5
+        h = lit.shape[0]
+        items = []
+        if lit.any() and (not self.biased or np.nonzero(lit)[0].mean() < h / 2):
+            probs = lit[None].astype(np.float32)
+            items.append((ROOM_CLASS, 0.9, probs))
+        door = channels[1] > 0.5
+        if door.any():
+            items.append((TRANSITION_CLASS, 0.8, door[None].astype(np.float32)))
+        if not items:
+            return _det(lit.shape, []), "as is"
+        return (Detections(np.array([i[0] for i in items]), np.array([i[1] for i in items], np.float32),
+                           np.concatenate([i[2] for i in items]), np.zeros((len(items), 4), np.float32)), "as is")
+
+    def segment_channels(self, channels, *, grid, level=0):
+        raise AssertionError("not reached for observed rasters")
+
+
+def _raster(room, door=None):
+    h, w = 12, 16
+    d = np.zeros((h, w), np.float32)
+    r0, r1, c0, c1 = room
+    d[r0:r1, c0:c1] = 1.0
+    oc = np.zeros((h, w), bool)
+    if door is not None:
+        a0, a1, b0, b1 = door
+        oc[a0:a1, b0:b1] = True
+    return Raster(density=d, o_ceiling=oc, o_floor=np.zeros((h, w), bool), grid=GridSpec(0, 0, 0.1, w, h),
+                  level=0, floor_z=0.0, ceiling_z=2.5)
+
+
+def test_an_orientation_invariant_network_gives_the_single_pass_answer():
+    base = FakeBase()
+    seg = TTASegmenter(base, transforms=tuple(DIHEDRAL)).segment(_raster((2, 6, 3, 9), door=(6, 7, 5, 7)))
+    assert len(seg.rooms) == 1 and seg.rooms[0].score == pytest.approx(0.9)
+    assert seg.rooms[0].mask[2:6, 3:9].all() and seg.rooms[0].mask.sum() == 24
+    assert len(seg.transitions) == 1 and seg.transitions[0].score == pytest.approx(0.8)
+    assert "8 transforms, room voted" in seg.notes[0]
+    assert base.thresholds_seen == [0.3] * 8 and base.score_threshold == 0.5  # restored
+
+
+def test_a_room_seen_in_only_some_orientations_is_demoted():
+    # top rows: the biased network sees it untransformed and flipped, not turned upside down
+    raster = _raster((1, 4, 3, 9))
+    two = TTASegmenter(FakeBase(biased=True), transforms=("identity", "flip")).segment(raster)
+    assert len(two.rooms) == 1 and two.rooms[0].score == pytest.approx(0.9)
+    four = TTASegmenter(FakeBase(biased=True)).segment(raster)  # + rot180, flip_rot180: 2 of 4 passes
+    assert four.rooms == []  # score 0.45 < 0.5
+
+
+def test_unvoted_classes_come_from_the_identity_pass():
+    raster = _raster((2, 6, 3, 9), door=(6, 7, 5, 7))
+    seg = TTASegmenter(FakeBase(), transforms=("rot90", "flip"), classes=()).segment(raster)
+    assert seg.rooms[0].score == pytest.approx(0.9) and len(seg.transitions) == 1
+    assert "3 transforms, nothing voted" in seg.notes[0]  # identity added in front
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(InputError, match="unknown test-time transforms"):
+        TTASegmenter(FakeBase(), transforms=("mirror",))
+    with pytest.raises(InputError, match="unknown classes"):
+        TTASegmenter(FakeBase(), classes=("door",))
+    with pytest.raises(InputError, match="unknown segmenter.tta keys"):
+        TTASegmenter.from_params(FakeBase(), {"enabled": True, "passes": 4})
+    seg = TTASegmenter.from_params(FakeBase(), {"enabled": True, "transforms": ["flip"], "classes": ["room"]})
+    assert seg.transforms == ("identity", "flip")
+
+
+def test_registry_wraps_the_network_only_when_enabled():
+    from pathlib import Path
+
+    from questmaps.segment.predict import MaskRCNNSegmenter
+    from questmaps.segment.registry import build_segmenter
+
+    ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
+    off = build_segmenter("maskrcnn", checkpoint=ckpt, tta={"enabled": False, "classes": ["room"]})
+    assert isinstance(off, MaskRCNNSegmenter)
+    on = build_segmenter("maskrcnn", checkpoint=ckpt, tta={"enabled": True, "transforms": ["flip"]})
+    assert isinstance(on, TTASegmenter) and on.name == "maskrcnn:compact:multi+tta2"
+    hybrid = build_segmenter("hybrid", checkpoint=ckpt, tta={"enabled": True})
+    assert isinstance(hybrid.network, TTASegmenter)

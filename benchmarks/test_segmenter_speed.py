@@ -55,3 +55,13 @@ def test_compact_inference_per_scene(benchmark, segmenter):
     assert max(raster.grid.shape) <= 280
     seg = benchmark.pedantic(segmenter.segment, args=(raster,), rounds=5, warmup_rounds=1)
     assert seg.method.startswith("maskrcnn:compact")
+
+
+def test_compact_inference_with_tta_per_scene(benchmark, segmenter):
+    """The same level with params.yaml's test-time augmentation (4 transforms, rooms voted)."""
+    from questmaps.params import load_section
+    from questmaps.segment.tta import TTASegmenter
+
+    tta = TTASegmenter.from_params(segmenter, load_section(None, "segmenter").get("tta") or {})
+    seg = benchmark.pedantic(tta.segment, args=(grid_house(),), rounds=5, warmup_rounds=1)
+    assert "test-time augmentation" in seg.notes[0]

@@ -123,3 +123,37 @@ def test_cli_evaluate_segmenter(dataset, tmp_path):
         app, ["evaluate-segmenter", str(dataset), "--out", str(out), "--params", str(params)]
     )
     assert typo.exit_code == 2 and "unknown geometric segmenter parameter" in typo.output
+
+
+def test_visible_transition_scores_ignore_hidden_doorways():
+    import numpy as np
+    from shapely.geometry import box
+
+    from questmaps.metrics.segmentation import SceneMasks
+    from questmaps.raster import GridSpec
+    from questmaps.segment.evaluate import visible_transition_metrics
+    from questmaps.segment.types import TransitionInstance
+
+    grid = GridSpec(0, 0, 0.1, 30, 10)
+
+    def m(c0, c1):
+        a = np.zeros(grid.shape, bool)
+        a[2:6, c0:c1] = True
+        return a
+
+    gt = SceneMasks(grid=grid, transitions=[m(0, 5), m(10, 15)], transition_ids=[0, 1])
+    kinds = [["door_open,lintel", "door_closed,lintel"]]
+    pred = Segmentation(grid=grid, level=0, transitions=[
+        TransitionInstance(0, 0, m(0, 5), box(0, 0, 1, 1), 0.9),    # the open door: a hit
+        TransitionInstance(1, 0, m(10, 15), box(0, 0, 1, 1), 0.8),  # the closed door: ignored
+        TransitionInstance(2, 0, m(20, 25), box(0, 0, 1, 1), 0.7),  # nothing there: a false positive
+    ])
+    v = visible_transition_metrics([gt], [pred], kinds)
+    assert v["n_ignored_gt"] == 1 and v["transition_gt"] == 1 and v["transition_pred"] == 2
+    assert v["transition_recall"] == 1.0 and v["transition_precision"] == 0.5
+    assert v["transition_ap50"] == pytest.approx(1.0)  # the hit ranks first
+    # counting the closed door, its hit counts too
+    from questmaps.metrics.segmentation import prf1
+
+    full = prf1([gt], [pred])
+    assert full["transition_recall"] == 1.0 and full["transition_precision"] == pytest.approx(2 / 3)

@@ -5,12 +5,15 @@ segmenter runs on each level's raster, GT masks are drawn from the GT polygons o
 and the predictions are scored with COCO AP@0.5 and RoomFormer-style P/R/F1
 (``questmaps.metrics.segmentation``). The metrics JSON holds the overall numbers, the same numbers
 per scene tag (wall style, footprint, open plan, closed doors, unscanned room, ceiling holes, ...),
-per held-out style, and the recall of GT transitions by kind (door open/closed, opening, stairs,
-with/without lintel). With ``out_dir``, a PNG per scene level and ``per_scene.csv`` are written.
+per held-out style, the recall of GT transitions by kind (door open/closed, opening, stairs,
+with/without lintel), and the transition scores restricted to the doorways the occupancy channels
+can show (``visible_transitions``: see :func:`visible_transition_metrics`). With ``out_dir``, a
+PNG per scene level and ``per_scene.csv`` are written.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from collections import defaultdict
@@ -26,6 +29,7 @@ from questmaps.io.atomic import atomic_path
 from questmaps.io.scene_folder import is_scene_folder, read_scene
 from questmaps.metrics.segmentation import (
     SceneMasks,
+    coco_ap50,
     gt_masks,
     mask_iou,
     match_greedy,
@@ -108,6 +112,39 @@ def _kind_recall(gts: list[SceneMasks], preds: list[Segmentation], kinds: list[l
                 found[tag][0] += int(i in matched)
                 found[tag][1] += 1
     return {k: {"recall": v[0] / v[1], "n_gt": v[1]} for k, v in sorted(found.items())}
+
+
+#: Transition kinds the occupancy slices cannot show: a closed door fills its doorway like the
+#: wall around it in both slices, an opening without a lintel leaves no mark in either (two
+#: hallway pieces, an open-plan living room and kitchen), a staircase is not a doorway.
+HIDDEN_TRANSITIONS = ("door_closed", "no_lintel", "stairs")
+
+
+def visible_transition_metrics(gts: list[SceneMasks], preds: list[Segmentation], kinds: list[list[str]], *,
+                               iou: float = 0.5) -> dict:
+    """Transition AP@0.5 and P/R/F1 with the GT transitions of :data:`HIDDEN_TRANSITIONS` ignored.
+
+    As COCO treats ignored ground truth: the hidden GT instances are removed, and so is every
+    prediction matched (one-to-one, IoU > ``iou``, best first) to one of them rather than to a
+    visible one; other predictions still count as false positives. kinds[i][j]: the comma-joined
+    kind tags of GT transition j of level i (as ``evaluate_segmenter`` builds them).
+    """
+    g2, p2 = [], []
+    n_hidden = 0
+    for g, p, ks in zip(gts, preds, kinds):
+        hidden = [any(tag in HIDDEN_TRANSITIONS for tag in k.split(",")) for k in ks]
+        n_hidden += sum(hidden)
+        pm = [t.mask for t in p.transitions]
+        matched = dict((pi, gi) for gi, pi in match_greedy(mask_iou(g.transitions, pm), threshold=iou))
+        keep_p = [t for pi, t in enumerate(p.transitions) if not (pi in matched and hidden[matched[pi]])]
+        keep_g = [i for i, h in enumerate(hidden) if not h]
+        g2.append(dataclasses.replace(g, transitions=[g.transitions[i] for i in keep_g],
+                                      transition_ids=[g.transition_ids[i] for i in keep_g]))
+        p2.append(dataclasses.replace(p, transitions=keep_p))
+    ap = coco_ap50(g2, p2)
+    f = prf1(g2, p2, iou=iou)
+    return {"ignored_kinds": list(HIDDEN_TRANSITIONS), "n_ignored_gt": n_hidden,
+            **{k: v for k, v in {**ap, **f}.items() if k.startswith("transition")}}
 
 
 def _round(d: object) -> object:
@@ -244,6 +281,7 @@ def evaluate_segmenter(
             **{h: subset(lambda s, h=h: heldout_of[s] == h) for h in held_names},
         }
     metrics["transition_recall_by_kind"] = _kind_recall(gts, preds, kinds, iou=iou)
+    metrics["visible_transitions"] = visible_transition_metrics(gts, preds, kinds, iou=iou)
     metrics["failures"] = failures
     metrics = _round(metrics)
 

@@ -21,8 +21,13 @@ configure_environment()
 from prefect import flow, task
 
 from questmaps.params import load_section
-from questmaps.segment.evaluate import evaluate_segmenter
+from questmaps.segment.evaluate import AP_FLOOR, evaluate_segmenter
 from questmaps.tracking import log_run
+
+
+def operating_threshold(name: str, segmenter: dict) -> float | None:
+    """The threshold P/R/F1 apply to this segmenter's output (None: it returns only what it keeps)."""
+    return float(segmenter.get("score_threshold", 0.5)) if name in ("multi", "single", "tta") else None
 
 
 def build(name: str, segmenter: dict, models: Path):
@@ -44,13 +49,9 @@ def build(name: str, segmenter: dict, models: Path):
     if name == "tta":
         from questmaps.segment.tta import TTASegmenter
 
-        base = load_segmenter(models / f"segmenter-{profile}-multi.pt",
-                              score_threshold=float(segmenter.get("score_threshold", 0.5)))
+        base = load_segmenter(models / f"segmenter-{profile}-multi.pt", score_threshold=AP_FLOOR)
         return TTASegmenter.from_params(base, segmenter.get("tta") or {})
-    return load_segmenter(
-        models / f"segmenter-{profile}-{name}.pt",
-        score_threshold=float(segmenter.get("score_threshold", 0.5)),
-    )
+    return load_segmenter(models / f"segmenter-{profile}-{name}.pt", score_threshold=AP_FLOOR)
 
 
 @task
@@ -58,7 +59,7 @@ def evaluate(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict, r
     seg = build(name, segmenter, ROOT / "models")
     return evaluate_segmenter(
         scenes_dir=scenes, out_metrics=out, segmenter=seg, out_dir=plots, split="test",
-        raster_params=raster, name=name,
+        raster_params=raster, name=name, operating_threshold=operating_threshold(name, segmenter),
     )
 
 

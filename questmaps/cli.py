@@ -114,12 +114,17 @@ def evaluate_segmenter(
             from questmaps.segment.geometric import GeometricSegmenter
 
             seg = GeometricSegmenter.from_params(dict(_params(params, "segmenter").get("geometric") or {}))
+            operating = None
         else:
-            seg = build_segmenter(segmenter, checkpoint=checkpoint)
+            # AP ranks every detection (COCO); P/R/F1 use the params.yaml operating threshold.
+            from questmaps.segment.evaluate import AP_FLOOR
+
+            operating = float(_params(params, "segmenter").get("score_threshold", 0.5))
+            seg = build_segmenter(segmenter, checkpoint=checkpoint, score_threshold=AP_FLOOR)
         res = run_evaluation(
             segmenter=seg, scenes_dir=scenes_dir, out_metrics=out, out_dir=pictures,
             split=None if split == "all" else split, raster_params=_params(params, "raster"),
-            max_scenes=max_scenes, name=segmenter,
+            max_scenes=max_scenes, name=segmenter, operating_threshold=operating,
         )
         keys = ("room_ap50", "transition_ap50", "room_f1", "transition_f1")
         typer.echo(f"wrote {out}: " + ", ".join(f"{k} {res[k]}" for k in keys) + f" ({res['n_scenes']} scenes)")

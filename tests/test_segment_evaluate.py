@@ -48,6 +48,33 @@ def test_ground_truth_segmenter_scores_perfectly(dataset, tmp_path):
     assert res["transition_recall_by_kind"]["lintel"]["recall"] == pytest.approx(1.0)
 
 
+def test_operating_threshold_keeps_low_scores_for_ap_only(dataset, tmp_path):
+    import dataclasses
+
+    from questmaps.segment.types import RoomInstance
+
+    gt_fn = _gt_fn()
+
+    def with_extras(raster):
+        """The GT rooms at score 1, plus one misplaced room at 0.2 that covers the first GT room."""
+        seg = gt_fn(raster)
+        bogus = seg.rooms[0].mask.copy()
+        bogus[:, : bogus.shape[1] // 2] = False
+        extra = RoomInstance(room_id=99, level=seg.level, mask=bogus, polygon=seg.rooms[0].polygon, score=0.2)
+        return dataclasses.replace(seg, rooms=[*seg.rooms, extra])
+
+    every = evaluate_segmenter(segment_fn=with_extras, scenes_dir=dataset, out_metrics=tmp_path / "a.json")
+    kept = evaluate_segmenter(segment_fn=with_extras, scenes_dir=dataset, out_metrics=tmp_path / "b.json",
+                              operating_threshold=0.5, out_dir=tmp_path / "pics")
+    # AP ranks the low-score room after every true one either way: still 1
+    assert every["room_ap50"] == pytest.approx(1.0) and kept["room_ap50"] == pytest.approx(1.0)
+    # P/R/F1 count it only without an operating threshold
+    assert every["room_precision"] < 1.0 and kept["room_precision"] == pytest.approx(1.0)
+    assert kept["room_ap50_operating"] == pytest.approx(1.0) and kept["room_pred_operating"] == kept["room_gt"]
+    assert kept["room_pred"] == kept["room_gt"] + 2 and kept["operating_threshold"] == 0.5
+    assert list(pd.read_csv(tmp_path / "pics" / "per_scene.csv")["room_pred"]) == [2, 2]
+
+
 def test_geometric_segmenter_on_scans_with_pictures(dataset, tmp_path):
     pics = tmp_path / "pics"
     res = evaluate_segmenter(

@@ -3,7 +3,14 @@
 For each scene of the chosen split: every level is rasterised (``questmaps.rasterize_scenes``), the
 segmenter runs on each level's raster, GT masks are drawn from the GT polygons on the same grid,
 and the predictions are scored with COCO AP@0.5 and RoomFormer-style P/R/F1
-(``questmaps.metrics.segmentation``). The metrics JSON holds the overall numbers, the same numbers
+(``questmaps.metrics.segmentation``).
+
+With ``operating_threshold`` the segmenter is expected to return its low-score detections too
+(e.g. a Mask R-CNN built with ``score_threshold`` 0.05): AP then ranks all of them, as COCO
+does, while P/R/F1, the pictures, the per-kind recall and ``*_ap50_operating`` (AP of the kept
+ones) use only the instances scoring at least ``operating_threshold`` -- the ones a map keeps.
+Dropping low-score instances after the fact gives the same rooms as a segmenter run at that
+threshold, since overlaps are resolved in favour of the higher score. The metrics JSON holds the overall numbers, the same numbers
 per scene tag (wall style, footprint, open plan, closed doors, unscanned room, ceiling holes, ...),
 per held-out style, the recall of GT transitions by kind (door open/closed, opening, stairs,
 with/without lintel), and the transition scores restricted to the doorways the occupancy channels
@@ -34,13 +41,17 @@ from questmaps.metrics.segmentation import (
     mask_iou,
     match_greedy,
     prf1,
-    segmentation_metrics,
 )
 from questmaps.raster import Raster
 from questmaps.scene import Scene
 from questmaps.segment.types import Segmentation
 
 SegmentFn = Callable[[Raster], Segmentation]
+
+#: Mask R-CNN segmenters are evaluated with every detection down to this score (torchvision's
+#: ``box_score_thresh``, the lowest the network reports): AP ranks them all, as COCO does, and
+#: P/R/F1 use those at the operating threshold (params.yaml ``segmenter.score_threshold``).
+AP_FLOOR = 0.05
 
 
 def scene_tags(scene: Scene) -> list[str]:
@@ -120,29 +131,54 @@ def _kind_recall(gts: list[SceneMasks], preds: list[Segmentation], kinds: list[l
 HIDDEN_TRANSITIONS = ("door_closed", "no_lintel", "stairs")
 
 
+def at_threshold(seg: Segmentation, threshold: float | None) -> Segmentation:
+    """``seg`` with only the rooms and transitions scoring at least ``threshold`` (None: as is)."""
+    if threshold is None:
+        return seg
+    return dataclasses.replace(seg, rooms=[r for r in seg.rooms if r.score >= threshold],
+                               transitions=[t for t in seg.transitions if t.score >= threshold])
+
+
+def scores(gts: list[SceneMasks], ranked: list[Segmentation], kept: list[Segmentation], *, iou: float = 0.5,
+           operating: bool = False) -> dict:
+    """COCO AP@0.5 of ``ranked`` and P/R/F1 of ``kept`` (the same predictions above the operating
+    threshold); with ``operating``, also the AP of ``kept`` as ``room_ap50_operating`` / ..."""
+    out = {**coco_ap50(gts, ranked), **prf1(gts, kept, iou=iou)}
+    if operating:
+        ap = coco_ap50(gts, kept)
+        out.update({f"{c}_ap50_operating": ap[f"{c}_ap50"] for c in ("room", "transition")})
+        out.update({f"{c}_pred_operating": ap[f"{c}_pred"] for c in ("room", "transition")})
+    return out
+
+
 def visible_transition_metrics(gts: list[SceneMasks], preds: list[Segmentation], kinds: list[list[str]], *,
-                               iou: float = 0.5) -> dict:
+                               iou: float = 0.5, kept: list[Segmentation] | None = None) -> dict:
     """Transition AP@0.5 and P/R/F1 with the GT transitions of :data:`HIDDEN_TRANSITIONS` ignored.
 
     As COCO treats ignored ground truth: the hidden GT instances are removed, and so is every
     prediction matched (one-to-one, IoU > ``iou``, best first) to one of them rather than to a
     visible one; other predictions still count as false positives. kinds[i][j]: the comma-joined
-    kind tags of GT transition j of level i (as ``evaluate_segmenter`` builds them).
+    kind tags of GT transition j of level i (as ``evaluate_segmenter`` builds them). AP ranks
+    ``preds``; P/R/F1 use ``kept`` (default: ``preds``).
     """
-    g2, p2 = [], []
+    g2: list[SceneMasks] = []
+    p2: list[Segmentation] = []
+    k2: list[Segmentation] = []
     n_hidden = 0
-    for g, p, ks in zip(gts, preds, kinds):
+    kept = preds if kept is None else kept
+    for g, p, q, ks in zip(gts, preds, kept, kinds):
         hidden = [any(tag in HIDDEN_TRANSITIONS for tag in k.split(",")) for k in ks]
         n_hidden += sum(hidden)
-        pm = [t.mask for t in p.transitions]
-        matched = dict((pi, gi) for gi, pi in match_greedy(mask_iou(g.transitions, pm), threshold=iou))
-        keep_p = [t for pi, t in enumerate(p.transitions) if not (pi in matched and hidden[matched[pi]])]
         keep_g = [i for i, h in enumerate(hidden) if not h]
         g2.append(dataclasses.replace(g, transitions=[g.transitions[i] for i in keep_g],
                                       transition_ids=[g.transition_ids[i] for i in keep_g]))
-        p2.append(dataclasses.replace(p, transitions=keep_p))
+        for seg, dest in ((p, p2), (q, k2)):
+            pm = [t.mask for t in seg.transitions]
+            matched = dict((pi, gi) for gi, pi in match_greedy(mask_iou(g.transitions, pm), threshold=iou))
+            dest.append(dataclasses.replace(seg, transitions=[
+                t for pi, t in enumerate(seg.transitions) if not (pi in matched and hidden[matched[pi]])]))
     ap = coco_ap50(g2, p2)
-    f = prf1(g2, p2, iou=iou)
+    f = prf1(g2, k2, iou=iou)
     return {"ignored_kinds": list(HIDDEN_TRANSITIONS), "n_ignored_gt": n_hidden,
             **{k: v for k, v in {**ap, **f}.items() if k.startswith("transition")}}
 
@@ -167,6 +203,7 @@ def evaluate_segmenter(
     max_scenes: int | None = None,
     iou: float = 0.5,
     name: str = "",
+    operating_threshold: float | None = None,
 ) -> dict:
     """Score a segmenter on the scenes of ``split`` under ``scenes_dir``; write the metrics JSON.
 
@@ -177,6 +214,7 @@ def evaluate_segmenter(
     split: the split to evaluate (None: every scene of the table).
     raster_params: keyword arguments of ``rasterize_scene`` (the ``raster`` section of params.yaml).
     max_scenes: evaluate only the first n scenes (quick checks).
+    operating_threshold: see the module docstring (None: every returned instance counts everywhere).
 
     A level the segmenter refuses with ``InputError`` (e.g. nothing observed) counts as an empty
     prediction and is listed under ``failures``. Returns the metrics dict that was written.
@@ -194,6 +232,7 @@ def evaluate_segmenter(
 
     gts: list[SceneMasks] = []
     preds: list[Segmentation] = []
+    kept: list[Segmentation] = []
     level_scene: list[int] = []
     kinds: list[list[str]] = []
     per_scene: list[dict] = []
@@ -228,6 +267,8 @@ def evaluate_segmenter(
                 )
             gts.append(gt)
             preds.append(pred)
+            kept.append(at_threshold(pred, operating_threshold))
+            pred = kept[-1]
             level_scene.append(si)
             one = prf1([gt], [pred], iou=iou)
             per_scene.append(
@@ -258,7 +299,7 @@ def evaluate_segmenter(
 
     def subset(keep: Callable[[int], bool]) -> dict:
         idx = [i for i, s in enumerate(level_scene) if keep(s)]
-        res = segmentation_metrics([gts[i] for i in idx], [preds[i] for i in idx], iou=iou)
+        res = scores([gts[i] for i in idx], [preds[i] for i in idx], [kept[i] for i in idx], iou=iou)
         return {"n_scenes": len({level_scene[i] for i in idx}), **res}
 
     metrics: dict = {
@@ -266,11 +307,12 @@ def evaluate_segmenter(
         "split": split,
         "n_scenes": len(folders),
         "n_levels": len(gts),
-        **segmentation_metrics(gts, preds, iou=iou),
+        "operating_threshold": operating_threshold,
+        **scores(gts, preds, kept, iou=iou, operating=operating_threshold is not None),
         "seconds_per_level": float(np.mean(seconds)) if seconds else None,
         "n_failed_levels": len(failures),
     }
-    micro = prf1(gts, preds, iou=iou, average="micro")
+    micro = prf1(gts, kept, iou=iou, average="micro")
     metrics.update({f"micro_{k}": v for k, v in micro.items() if not k.endswith("_tp")})
     all_tags = sorted({t for ts in tags_of for t in ts})
     metrics["per_style"] = {tag: subset(lambda s, tag=tag: tag in tags_of[s]) for tag in all_tags}
@@ -280,8 +322,8 @@ def evaluate_segmenter(
             "in_distribution": subset(lambda s: heldout_of[s] is None),
             **{h: subset(lambda s, h=h: heldout_of[s] == h) for h in held_names},
         }
-    metrics["transition_recall_by_kind"] = _kind_recall(gts, preds, kinds, iou=iou)
-    metrics["visible_transitions"] = visible_transition_metrics(gts, preds, kinds, iou=iou)
+    metrics["transition_recall_by_kind"] = _kind_recall(gts, kept, kinds, iou=iou)
+    metrics["visible_transitions"] = visible_transition_metrics(gts, preds, kinds, iou=iou, kept=kept)
     metrics["failures"] = failures
     metrics = _round(metrics)
 

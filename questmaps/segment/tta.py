@@ -19,7 +19,8 @@ doorway is a few pixels thick, and the passes disagree on it more than they agre
 only rooms are voted.
 
 Candidates are collected down to ``candidate_score`` (below the final threshold), so an instance
-found with a moderate score in most passes can still pass the final threshold. Whether this helps,
+found with a moderate score in most passes can still pass the final threshold; the voted
+instances are then kept down to the base segmenter's ``score_threshold``. Whether this helps,
 and by how much it slows inference, is measured: ``dvc repro evaluate_segmenter`` (params.yaml
 ``segmenter.tta``) and ``make bench``.
 """
@@ -180,7 +181,7 @@ class TTASegmenter:
         keep = base.score_threshold
         passes, note = [], ""
         try:
-            base.score_threshold = min(keep, self.candidate_score)
+            base.score_threshold = self.candidate_score
             for t in self.transforms:
                 det, n = base.detect(np.ascontiguousarray(forward(channels, t)), cell=grid.cell)
                 note = note or n

@@ -212,6 +212,7 @@ stages:
       - metrics/labeler.json
       - metrics/segmenter-multi.json
       - metrics/segmenter-single.json
+      - metrics/segmenter-tta.json
       - questmaps/label/model_card.py
       - questmaps/segment/model_card.py
       - questmaps/cards.py

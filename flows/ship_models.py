@@ -43,7 +43,7 @@ def ship_labeler(trained: Path, shipped: Path, metrics: Path) -> str:
 
 
 @task
-def segmenter_card(checkpoint: Path, metrics: Path, mode: str) -> str:
+def segmenter_card(checkpoint: Path, metrics: Path, mode: str, tta_metrics: Path | None = None) -> str:
     evaluations = {}
     if metrics.is_file():
         doc = json.loads(metrics.read_text())
@@ -51,6 +51,10 @@ def segmenter_card(checkpoint: Path, metrics: Path, mode: str) -> str:
         for key, sub in sorted(doc.get("heldout", {}).items()):
             if isinstance(sub, dict):
                 evaluations[f"test, {key.replace('_', ' ')}"] = sub
+        if isinstance(doc.get("visible_transitions"), dict):
+            evaluations["test, visible doorways only"] = doc["visible_transitions"]
+    if tta_metrics is not None and tta_metrics.is_file():
+        evaluations["test, with test-time augmentation"] = json.loads(tta_metrics.read_text())
     card = write_model_card(checkpoint, checkpoint.with_suffix(".md"), evaluations=evaluations,
                             notes=SEGMENTER_NOTES, reproduce=f"dvc repro train_segmenter@{mode} evaluate_segmenter@{mode}")
     return str(card)
@@ -63,7 +67,8 @@ def ship_models_flow(models: Path, metrics: Path) -> list[str]:
     for mode in ("multi", "single"):
         ck = models / f"segmenter-compact-{mode}.pt"
         if ck.is_file():
-            done.append(segmenter_card(ck, metrics / f"segmenter-{mode}.json", mode))
+            tta = metrics / "segmenter-tta.json" if mode == "multi" else None
+            done.append(segmenter_card(ck, metrics / f"segmenter-{mode}.json", mode, tta))
     return done
 
 

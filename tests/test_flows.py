@@ -170,7 +170,9 @@ def test_ship_models_writes_checkpoints_and_cards(harness, tmp_path):
     (metrics / "labeler.json").write_text(json.dumps(
         {"variants": ["contrastive"], "n_rooms": 8, "contrastive": {"precision": 0.5, "recall": 0.25, "f1": 0.3,
                                                                    "map": 0.4}}))
-    (metrics / "segmenter-multi.json").write_text(json.dumps({"n_scenes": 2, "room_ap50": 0.125}))
+    (metrics / "segmenter-multi.json").write_text(json.dumps(
+        {"n_scenes": 2, "room_ap50": 0.125, "visible_transitions": {"transition_ap50": 0.375}}))
+    (metrics / "segmenter-tta.json").write_text(json.dumps({"n_scenes": 2, "room_ap50": 0.625}))
 
     done = ship_models_flow(models, metrics)
     assert len(done) == 2  # no single-channel checkpoint: no card for it
@@ -180,6 +182,8 @@ def test_ship_models_writes_checkpoints_and_cards(harness, tmp_path):
     assert "0.2500" in card and "dvc repro" in card  # the measured recall, the command
     seg_card = (models / "segmenter-compact-multi.md").read_text()
     assert "0.1250" in seg_card and "train_segmenter@multi" in seg_card
+    assert "| test, visible doorways only | n/a | 0.3750 |" in seg_card
+    assert "| test, with test-time augmentation | 0.6250 |" in seg_card
 
 
 def test_evaluate_labeler_names_missing_checkpoints(tmp_path):

@@ -13,8 +13,8 @@ from questmaps.cards import metric_table
 from questmaps.io.atomic import atomic_path
 from questmaps.segment.checkpoint import read_checkpoint
 
-_KEYS = ("room_ap50", "transition_ap50", "room_f1", "transition_f1", "room_precision", "room_recall",
-         "transition_precision", "transition_recall", "n_images")
+_KEYS = ("room_ap50", "transition_ap50", "room_ap50_operating", "transition_ap50_operating", "room_f1",
+         "transition_f1", "room_precision", "room_recall", "transition_precision", "transition_recall", "n_images")
 
 
 def write_model_card(checkpoint: Path, out: Path, *, evaluations: dict[str, dict] | None = None,
@@ -42,6 +42,9 @@ def write_model_card(checkpoint: Path, out: Path, *, evaluations: dict[str, dict
         "from questmaps.segment.predict import load_segmenter",
         f"seg = load_segmenter('models/{Path(checkpoint).name}')",
         "segmentation = seg.segment(raster)  # questmaps.raster.Raster of one level",
+        "# with test-time augmentation (mirrored / turned rasters, rooms voted):",
+        "from questmaps.segment.tta import TTASegmenter",
+        "segmentation = TTASegmenter(seg).segment(raster)",
         "```",
         "",
         "## Training data and seeds",
@@ -67,7 +70,12 @@ def write_model_card(checkpoint: Path, out: Path, *, evaluations: dict[str, dict
         "",
         "## Metrics (measured)",
         "",
-        "AP@0.5 is COCO mask AP at IoU 0.5 (pycocotools); P/R/F1 are RoomFormer-style greedy matches at IoU 0.5.",
+        ("AP@0.5 is COCO mask AP at IoU 0.5 (pycocotools) over every detection down to score 0.05, as COCO "
+         "ranks them; `*_ap50_operating` is the AP of the instances kept at the operating threshold "
+         "(params.yaml `segmenter.score_threshold`, what a map keeps), and P/R/F1 (RoomFormer-style greedy "
+         "matches at IoU 0.5) count those. The validation row was measured during training on the kept "
+         "instances only. 'Visible doorways' ignores the GT doorways the occupancy channels cannot show "
+         "(closed doors, openings without a lintel, stairs)."),
         "",
         *metric_table({"val (best epoch, during training)": meta.get("metrics", {}).get("val", {}),
                        **(evaluations or {})}, _KEYS, "split / model"),

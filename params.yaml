@@ -87,10 +87,12 @@ segmenter:
       box_nms_thresh: 0.5
   # Test-time augmentation (questmaps.segment.tta): the Mask R-CNN also sees mirrored / turned
   # rasters and the rooms found are voted. evaluate_tta measures it; map and hybrid use it when enabled.
+  # Chosen on the validation houses (all 8 transforms, both classes voted: room AP 0.887 -> 0.906,
+  # doorway AP 0.702 -> 0.802, room F1 0.896 -> 0.937, doorway F1 0.735 -> 0.744).
   tta:
-    enabled: false
-    transforms: [identity, flip, rot180, flip_rot180]   # of the 8 dihedral ones (identity always runs)
-    classes: [room]           # voted classes; the others come from the identity pass
+    enabled: true
+    transforms: [identity, rot90, rot180, rot270, flip, flip_rot90, flip_rot180, flip_rot270]
+    classes: [room, transition]   # voted classes; the others come from the identity pass
     candidate_score: 0.3      # detections each pass contributes to the vote
     group_iou: 0.5            # mask IoU that makes two detections one instance
   # The training-free segmenter (questmaps.segment.geometric); lengths in m, areas in m2.

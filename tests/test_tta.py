@@ -116,11 +116,14 @@ def _raster(room, door=None):
 
 def test_an_orientation_invariant_network_gives_the_single_pass_answer():
     base = FakeBase()
-    seg = TTASegmenter(base, transforms=tuple(DIHEDRAL)).segment(_raster((2, 6, 3, 9), door=(6, 7, 5, 7)))
+    seg = TTASegmenter(base, classes=("room",)).segment(_raster((2, 6, 3, 9), door=(6, 7, 5, 7)))
     assert len(seg.rooms) == 1 and seg.rooms[0].score == pytest.approx(0.9)
     assert seg.rooms[0].mask[2:6, 3:9].all() and seg.rooms[0].mask.sum() == 24
     assert len(seg.transitions) == 1 and seg.transitions[0].score == pytest.approx(0.8)
     assert "8 transforms, room voted" in seg.notes[0]
+    both = TTASegmenter(FakeBase()).segment(_raster((2, 6, 3, 9), door=(6, 7, 5, 7)))  # the defaults
+    assert "8 transforms, room and transition voted" in both.notes[0]
+    assert both.transitions[0].score == pytest.approx(0.8) and both.transitions[0].mask[6, 5:7].all()
     assert base.thresholds_seen == [0.3] * 8 and base.score_threshold == 0.5  # restored
 
 
@@ -129,7 +132,8 @@ def test_a_room_seen_in_only_some_orientations_is_demoted():
     raster = _raster((1, 4, 3, 9))
     two = TTASegmenter(FakeBase(biased=True), transforms=("identity", "flip")).segment(raster)
     assert len(two.rooms) == 1 and two.rooms[0].score == pytest.approx(0.9)
-    four = TTASegmenter(FakeBase(biased=True)).segment(raster)  # + rot180, flip_rot180: 2 of 4 passes
+    four = TTASegmenter(FakeBase(biased=True), transforms=("identity", "flip", "rot180", "flip_rot180")).segment(
+        raster)  # + rot180, flip_rot180: 2 of 4 passes
     assert four.rooms == []  # score 0.45 < 0.5
 
 

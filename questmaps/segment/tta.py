@@ -12,11 +12,13 @@ find it counts as score 0), so an instance only some orientations find is demote
 kept at its best score. The result goes through the same post-processing as a
 single pass (score and mask thresholds, disjoint rooms, polygons, linked transitions).
 
-Only the classes in ``classes`` are voted; the others are taken from the untransformed pass. On the
-validation houses voting rooms raised room F1 (0.833 -> 0.874 with four transforms, the compact
-model of 45 epochs) while voting doorways lowered both doorway AP and F1 (0.452 -> 0.400 AP): a
-doorway is a few pixels thick, and the passes disagree on it more than they agree, so by default
-only rooms are voted.
+Only the classes in ``classes`` are voted; the others are taken from the untransformed pass.
+Measured on the validation houses with the shipped compact model (AP over every detection, F1 at
+the operating threshold 0.5): plain room / doorway AP 0.887 / 0.702, F1 0.896 / 0.735; four
+transforms, rooms voted 0.896 / 0.702, F1 0.936 / 0.735; all eight, both classes voted 0.906 /
+0.802, F1 0.937 / 0.744 (params.yaml's setting). With the first, weaker model of 45 epochs on 70
+houses, voting doorways had lowered doorway AP (0.452 -> 0.400 at the operating threshold): a
+doorway is a few pixels thick, and a weak network's passes disagree on it.
 
 Candidates are collected down to ``candidate_score`` (below the final threshold), so an instance
 found with a moderate score in most passes can still pass the final threshold; the voted
@@ -137,8 +139,8 @@ class TTASegmenter:
     """
 
     base: MaskRCNNSegmenter
-    transforms: tuple[str, ...] = ("identity", "flip", "rot180", "flip_rot180")
-    classes: tuple[str, ...] = ("room",)
+    transforms: tuple[str, ...] = tuple(DIHEDRAL)
+    classes: tuple[str, ...] = ("room", "transition")
     candidate_score: float = 0.3
     group_iou: float = 0.5
 
@@ -181,7 +183,9 @@ class TTASegmenter:
         keep = base.score_threshold
         passes, note = [], ""
         try:
-            base.score_threshold = self.candidate_score
+            # Down to the final threshold where that is lower: the classes not voted keep the
+            # identity pass's low-score detections (AP ranks them); voting sees only candidates.
+            base.score_threshold = min(keep, self.candidate_score)
             for t in self.transforms:
                 det, n = base.detect(np.ascontiguousarray(forward(channels, t)), cell=grid.cell)
                 note = note or n
@@ -193,8 +197,8 @@ class TTASegmenter:
         parts = []
         for name, cls in CLASS_IDS.items():
             if name in self.classes:
-                parts.append(vote([_select(p, p.labels == cls) for p in passes], mask_threshold=base.mask_threshold,
-                                  group_iou=self.group_iou))
+                cands = [_select(p, (p.labels == cls) & (p.scores >= self.candidate_score)) for p in passes]
+                parts.append(vote(cands, mask_threshold=base.mask_threshold, group_iou=self.group_iou))
             else:
                 parts.append(_select(passes[0], (passes[0].labels == cls) & (passes[0].scores >= keep)))
         merged = _concat(parts, grid.shape)

@@ -12,13 +12,15 @@ Geometric doorways with a lintel join likewise when no predicted transition over
 Transitions are then linked to the two rooms they join again.
 
 Whether this helps is measured, not assumed: ``dvc repro evaluate_hybrid`` (metrics JSON beside
-the Mask R-CNN and geometric ones). The defaults were chosen on the validation houses (rooms
-only: adding geometric doorways raised transition AP there but lowered transition F1; the
-unclaimed remainder rather than whole uncovered rooms: room F1 0.836 vs 0.829, AP 0.828 vs 0.820;
-an opening radius of 0.5 m scored alike but erases hallways under 1 m wide, 0.3 m keeps them).
-On the test houses the AP gain held (0.764 vs 0.749) but room F1 fell (0.777 vs 0.793: more
-false rooms), so ``questmaps map`` keeps the plain Mask R-CNN by default; ``--segmenter hybrid``
-is there for maps where recall matters more (routes through missed hallways).
+the Mask R-CNN and geometric ones). The defaults were chosen on the validation houses with the
+first compact model (rooms only: adding geometric doorways raised transition AP there but
+lowered transition F1; the unclaimed remainder rather than whole uncovered rooms: room F1 0.836
+vs 0.829, AP 0.828 vs 0.820; an opening radius of 0.5 m scored alike but erases hallways under
+1 m wide, 0.3 m keeps them). With the retrained model and test-time augmentation the fill-in
+raises room recall on the test houses (0.914 vs 0.901) but adds more false rooms than it finds
+(room AP 0.889 vs 0.906, F1 0.919 vs 0.937), so ``questmaps map`` uses the Mask R-CNN alone by
+default; ``--segmenter hybrid`` is there for maps where recall matters more (routes through
+missed hallways).
 """
 
 from __future__ import annotations

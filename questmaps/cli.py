@@ -63,6 +63,8 @@ def rasterize(
 def train_segmenter(
     scenes: Path = typer.Option(..., "--scenes", help="Folder of scene folders (+ scenes.parquet with a split column)"),
     out: Path = typer.Option(..., "--out", help="Checkpoint file to write, e.g. models/segmenter-compact-multi.pt"),
+    extra_scenes: list[Path] = typer.Option(
+        [], "--extra-scenes", help="Another dataset whose train scenes are added (repeatable; validation stays on --scenes)"),
     profile: str | None = typer.Option(None, "--profile", help="compact | paper (default: params.yaml)"),
     mode: str | None = typer.Option(None, "--mode", help="multi | single (default: params.yaml)"),
     epochs: int | None = typer.Option(None, "--epochs", min=1),
@@ -88,6 +90,7 @@ def train_segmenter(
             profile=profile, mode=mode, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
             image_size=image_size, time_limit_s=time_limit, num_threads=threads, max_scenes=max_scenes,
             weights=weights, backbone_weights=backbone_weights, resume=resume, mlflow_run=mlflow,
+            extra_scenes_dirs=list(extra_scenes),
         )
         typer.echo(f"wrote {path}")
     except QuestmapsError as exc:

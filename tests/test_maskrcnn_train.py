@@ -104,3 +104,25 @@ def test_extra_dataset_holding_a_validation_scene_is_refused(scenes, tmp_path):
     pq.write_table(pa.Table.from_pylist([{"scene_id": val_id, "split": "train"}]), extra / "scenes.parquet")
     with pytest.raises(InputError, match="validation scene is also a training scene"):
         _train(scenes, tmp_path / "m.pt", extra_scenes_dirs=[extra])
+
+
+def test_cli_trains_with_an_extra_dataset(scenes, tmp_path):
+    from typer.testing import CliRunner
+
+    from questmaps.cli import app
+
+    extra = tmp_path / "extra"
+    sc = two_room_scene(points_target=20_000, seed=9)
+    write_scene(sc, extra / sc.scene_id)
+    out = tmp_path / "cli.pt"
+    params = tmp_path / "params.yaml"
+    params.write_text("segmenter:\n  profile: compact\n  mode: multi\n  epochs: 1\n  batch_size: 2\n  lr: 0.001\n"
+                      "  seed: 0\n  image_size: 64\n  warmup_steps: 1\nraster: {}\n")
+    res = CliRunner().invoke(app, ["train-segmenter", "--scenes", str(scenes), "--extra-scenes", str(extra),
+                                   "--out", str(out), "--no-mlflow", "--params", str(params)])
+    assert res.exit_code == 0, res.output
+    _, meta = read_checkpoint(out)
+    assert meta["trained_on"]["n_scenes"] == 3  # no scenes.parquet there: every scene folder of it
+    bad = CliRunner().invoke(app, ["train-segmenter", "--scenes", str(scenes), "--extra-scenes",
+                                   str(tmp_path / "nowhere"), "--out", str(out), "--no-mlflow", "--params", str(params)])
+    assert bad.exit_code != 0 and "scenes folder not found" in bad.output

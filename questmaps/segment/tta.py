@@ -40,8 +40,8 @@ from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
 from questmaps.segment.predict import Detections, MaskRCNNSegmenter, postprocess
 from questmaps.segment.types import Segmentation
 
-# (k quarter turns, then mirror left-right) for the eight symmetries of the square.
 CLASS_IDS = {"room": ROOM_CLASS, "transition": TRANSITION_CLASS}
+# (k quarter turns, then mirror left-right) for the eight symmetries of the square.
 DIHEDRAL = {
     "identity": (0, False), "rot90": (1, False), "rot180": (2, False), "rot270": (3, False),
     "flip": (0, True), "flip_rot90": (1, True), "flip_rot180": (2, True), "flip_rot270": (3, True),

@@ -168,3 +168,23 @@ def test_registry_wraps_the_network_only_when_enabled():
     assert isinstance(on, TTASegmenter) and on.name == "maskrcnn:compact:multi+tta2"
     hybrid = build_segmenter("hybrid", checkpoint=ckpt, tta={"enabled": True})
     assert isinstance(hybrid.network, TTASegmenter)
+
+
+def test_the_shipped_network_with_tta_on_a_non_square_raster():
+    from pathlib import Path
+
+    from test_geometric import D_AB, A, B, scan_raster
+
+    from questmaps.segment.registry import build_segmenter
+
+    ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
+    raster = scan_raster([A, B], [(D_AB, "lintel")])
+    assert raster.grid.shape[0] != raster.grid.shape[1]
+    seg = build_segmenter("maskrcnn", checkpoint=ckpt, tta={"enabled": True}).segment(raster)
+    assert "8 transforms, room and transition voted" in seg.notes[0]
+    for inst in [*seg.rooms, *seg.transitions]:
+        assert inst.mask.shape == raster.grid.shape and 0.5 <= inst.score <= 1.0
+    covered = np.zeros(raster.grid.shape, int)
+    for r in seg.rooms:
+        covered += r.mask
+    assert covered.max() <= 1  # rooms stay disjoint after voting

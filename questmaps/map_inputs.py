@@ -93,13 +93,17 @@ def build_segmenter_for(
             )
             raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
         tta = dict(params.get("tta") or {})
-        extra = f", test-time augmentation x{len(tta.get('transforms') or ()) or 4}" if tta.get("enabled") else ""
+
+        def augmentation(network) -> str:
+            passes = getattr(network, "transforms", None)  # a TTASegmenter's, identity included
+            return f", test-time augmentation x{len(passes)}" if passes else ""
+
         if name == "hybrid":
             seg = build_segmenter("hybrid", checkpoint=path, geometric=geometric, score_threshold=threshold,
                                   tta=tta, **dict(params.get("hybrid") or {}))
-            return seg, f"hybrid ({path.name}{extra} + geometric fill-in)"
+            return seg, f"hybrid ({path.name}{augmentation(seg.network)} + geometric fill-in)"
         seg = build_segmenter("maskrcnn", checkpoint=path, score_threshold=threshold, tta=tta)
-        return seg, f"maskrcnn ({path.name}{extra})"
+        return seg, f"maskrcnn ({path.name}{augmentation(seg)})"
     raise InputError(f"unknown segmenter {name!r} (maskrcnn | hybrid | geometric | gt)")
 
 

@@ -188,3 +188,18 @@ def test_the_shipped_network_with_tta_on_a_non_square_raster():
     for r in seg.rooms:
         covered += r.mask
     assert covered.max() <= 1  # rooms stay disjoint after voting
+
+
+def test_a_map_says_how_many_passes_it_runs():
+    from pathlib import Path
+
+    from questmaps.map_inputs import build_segmenter_for
+
+    ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
+    kw = {"checkpoint": ckpt, "scene": None, "default_checkpoint": ckpt}
+    _, plain = build_segmenter_for("maskrcnn", params={"tta": {"enabled": False}}, **kw)
+    assert plain == f"maskrcnn ({ckpt.name})"
+    _, default = build_segmenter_for("maskrcnn", params={"tta": {"enabled": True}}, **kw)
+    assert default.endswith("test-time augmentation x8)")  # the class defaults: all eight
+    _, two = build_segmenter_for("hybrid", params={"tta": {"enabled": True, "transforms": ["flip"]}}, **kw)
+    assert "test-time augmentation x2 + geometric fill-in" in two  # identity is always run

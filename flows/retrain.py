@@ -2,7 +2,9 @@
 
 DVC decides what reruns (only stages whose deps or params changed); this flow adds the schedule
 and the model registry: each new checkpoint becomes a version of its MLflow registered model and
-takes the ``champion`` alias when its headline metric beats the current champion's.
+takes the ``champion`` alias when its headline metric beats the current champion's. A metrics
+file's ``protocol`` (how its figures were measured) is tagged on the version; a champion measured
+by another protocol is not compared on the number: the new version takes the alias.
 
     python -m flows.retrain                       # once, now
     python -m flows.retrain --serve --cron "0 3 * * 1"   # every Monday 03:00 (keeps running)
@@ -59,13 +61,17 @@ def register(name: str, checkpoint: str, metrics_file: str, metric: str) -> dict
     ck, mf = ROOT / checkpoint, ROOT / metrics_file
     if not ck.is_file() or not mf.is_file():
         return {"model": name, "registered": False, "why": "checkpoint or metrics missing"}
-    value = _lookup(json.loads(mf.read_text()), metric)
+    doc = json.loads(mf.read_text())
+    value = _lookup(doc, metric)
     if value is None:
         return {"model": name, "registered": False, "why": f"{metric} not in {metrics_file}"}
+    protocol = doc.get("protocol")
     with start_run(experiment="retraining", run_name=name, tags={"stage": "retrain"}) as run:
         run.log_metrics({metric: value})
-        version, promoted = register_checkpoint(name=name, checkpoint=ck, metric=metric, value=value)
-    return {"model": name, "version": version, "champion": promoted, metric: value}
+        version, promoted = register_checkpoint(
+            name=name, checkpoint=ck, metric=metric, value=value, protocol=protocol
+        )
+    return {"model": name, "version": version, "champion": promoted, metric: value, "protocol": protocol}
 
 
 @flow(name="retrain")

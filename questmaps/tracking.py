@@ -72,6 +72,23 @@ class Run:
             mlflow.set_tags({k: str(v) for k, v in tags.items()})
 
 
+def _store_lock(uri: str) -> contextlib.AbstractContextManager:
+    """An inter-process lock beside a local sqlite store (no-op for other stores).
+
+    Two processes opening a new sqlite store at once (e.g. the multi- and single-channel trainings
+    started side by side) would both run MLflow's table creation and one would fail with "table ...
+    already exists"; so would two creating the same experiment.
+    """
+    prefix = "sqlite:///"
+    if not uri.startswith(prefix):
+        return contextlib.nullcontext()
+    from filelock import FileLock
+
+    db = Path(uri[len(prefix):])
+    db.parent.mkdir(parents=True, exist_ok=True)
+    return FileLock(str(db) + ".lock", timeout=600)
+
+
 @contextlib.contextmanager
 def start_run(
     *,
@@ -88,8 +105,10 @@ def start_run(
     import mlflow
 
     os.environ.setdefault("MLFLOW_ALLOW_FILE_STORE", "true")
-    mlflow.set_tracking_uri(tracking_uri())
-    mlflow.set_experiment(experiment)
+    uri = tracking_uri()
+    mlflow.set_tracking_uri(uri)
+    with _store_lock(uri):  # the first process to touch a new store creates its tables
+        mlflow.set_experiment(experiment)
     with mlflow.start_run(run_name=run_name, nested=nested, tags=dict(tags or {})):
         yield Run(True)
 
@@ -120,12 +139,17 @@ def register_checkpoint(
     value: float,
     higher_is_better: bool = True,
     alias: str = "champion",
+    protocol: str | None = None,
 ) -> tuple[int, bool]:
     """Register ``checkpoint`` as a new version of model ``name`` inside the active run.
 
     The checkpoint file travels as an artefact of a pyfunc model (the library loads it with its
     own loader; the pyfunc wrapper only carries it). The version gets the ``alias`` when its
-    ``metric`` beats the current alias holder's (or there is none). Returns (version, promoted).
+    ``metric`` beats the current alias holder's (or there is none). ``protocol`` names how
+    ``value`` was measured (the metrics JSON's ``protocol``; tagged on the version): when the alias
+    holder's was measured another way the two numbers are not comparable, so the new version, the
+    only one measured the current way, takes the alias and its ``promoted_because`` tag says why.
+    Returns (version, promoted).
     """
     import mlflow
     from mlflow.tracking import MlflowClient
@@ -143,12 +167,23 @@ def register_checkpoint(
     version = int(info.registered_model_version)
     client = MlflowClient()
     client.set_model_version_tag(name, str(version), metric, str(value))
+    if protocol is not None:
+        client.set_model_version_tag(name, str(version), "protocol", protocol)
     try:
         current = client.get_model_version_by_alias(name, alias)
         best = float(current.tags.get(metric, "nan"))
+        held_protocol = current.tags.get("protocol")
     except Exception:  # noqa: BLE001 - no alias holder yet (mlflow raises several types)
-        best = float("nan")
-    better = math.isnan(best) or (value > best if higher_is_better else value < best)
+        best, held_protocol = float("nan"), protocol
+    if held_protocol != protocol:
+        better = True
+        client.set_model_version_tag(
+            name, str(version), "promoted_because",
+            f"{metric} of version {current.version} was measured by protocol {held_protocol or '(none)'}, "
+            f"this one by {protocol or '(none)'}: not comparable",
+        )
+    else:
+        better = math.isnan(best) or (value > best if higher_is_better else value < best)
     if better:
         client.set_registered_model_alias(name, alias, str(version))
     return version, better

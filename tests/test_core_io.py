@@ -95,3 +95,47 @@ def test_register_checkpoint_promotes_only_better_versions(tmp_path, monkeypatch
     from mlflow.tracking import MlflowClient
 
     assert str(MlflowClient().get_model_version_by_alias("seg", "champion").version) == "3"
+
+
+def test_register_checkpoint_does_not_compare_across_protocols(tmp_path, monkeypatch):
+    from mlflow.tracking import MlflowClient
+
+    from questmaps.tracking import register_checkpoint, start_run
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'm.db'}")
+    monkeypatch.chdir(tmp_path)
+    ck = tmp_path / "model.pt"
+    ck.write_bytes(b"weights")
+    results = []
+    # v1 measured the old way (no protocol) scores high; v2 measured by protocol "b" scores lower
+    # but the numbers are not comparable, so v2 takes the alias; v3 (same protocol, lower) does not.
+    for value, protocol in ((0.9, None), (0.6, "b"), (0.5, "b"), (0.7, "b")):
+        with start_run(experiment="reg", run_name=f"v{value}"):
+            results.append(register_checkpoint(name="seg", checkpoint=ck, metric="ap", value=value, protocol=protocol))
+    assert [r[1] for r in results] == [True, True, False, True]
+    client = MlflowClient()
+    assert str(client.get_model_version_by_alias("seg", "champion").version) == "4"
+    tags = client.get_model_version("seg", "2").tags
+    assert tags["protocol"] == "b" and "not comparable" in tags["promoted_because"]
+    assert "promoted_because" not in client.get_model_version("seg", "4").tags
+
+
+def test_runs_started_side_by_side_on_a_new_store_all_succeed(tmp_path):
+    # Processes opening a new sqlite store at once used to race on MLflow's table creation.
+    import subprocess
+    import sys
+
+    code = (
+        "from questmaps.tracking import start_run\n"
+        "with start_run(experiment='side', run_name='r') as run:\n"
+        "    run.log_metrics({'m': 1.0})\n"
+    )
+    env = {**__import__("os").environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'new.db'}"}
+    procs = [subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
+             for _ in range(3)]
+    errors = [p.communicate(timeout=300)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], "\n".join(e[-500:] for e in errors)
+    import mlflow
+
+    mlflow.set_tracking_uri(env["MLFLOW_TRACKING_URI"])
+    assert len(mlflow.search_runs(experiment_names=["side"])) == 3

@@ -53,6 +53,12 @@ SegmentFn = Callable[[Raster], Segmentation]
 #: P/R/F1 use those at the operating threshold (params.yaml ``segmenter.score_threshold``).
 AP_FLOOR = 0.05
 
+#: Names the way the metrics are computed; written into every metrics JSON as ``protocol`` so that
+#: figures measured another way (e.g. the model registry's champion, scored before AP ranked every
+#: detection) are not compared with these as if they were the same measurement. Change it whenever
+#: a change to this module or ``questmaps.metrics.segmentation`` moves the numbers.
+PROTOCOL = "coco-ap50-ranked-detections/2"
+
 
 def scene_tags(scene: Scene) -> list[str]:
     """Tags that group scenes for the per-style metrics, from the generator's ``scene.meta``.
@@ -308,6 +314,7 @@ def evaluate_segmenter(
         "n_scenes": len(folders),
         "n_levels": len(gts),
         "operating_threshold": operating_threshold,
+        "protocol": PROTOCOL,
         **scores(gts, preds, kept, iou=iou, operating=operating_threshold is not None),
         "seconds_per_level": float(np.mean(seconds)) if seconds else None,
         "n_failed_levels": len(failures),

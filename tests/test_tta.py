@@ -144,6 +144,20 @@ def test_unvoted_classes_come_from_the_identity_pass():
     assert "3 transforms, nothing voted" in seg.notes[0]  # identity added in front
 
 
+def test_passes_paste_only_what_the_vote_uses():
+    # At the evaluation floor (final threshold 0.05) only the identity pass needs its low-score
+    # detections, and only when some class is not voted.
+    raster = _raster((2, 6, 3, 9), door=(6, 7, 5, 7))
+    all_voted = FakeBase()
+    all_voted.score_threshold = 0.05
+    TTASegmenter(all_voted, transforms=("identity", "flip", "rot90")).segment(raster)
+    assert all_voted.thresholds_seen == [0.3, 0.3, 0.3] and all_voted.score_threshold == 0.05
+    rooms_only = FakeBase()
+    rooms_only.score_threshold = 0.05
+    seg = TTASegmenter(rooms_only, transforms=("identity", "flip"), classes=("room",)).segment(raster)
+    assert rooms_only.thresholds_seen == [0.05, 0.3] and len(seg.transitions) == 1
+
+
 def test_bad_settings_are_refused():
     with pytest.raises(InputError, match="unknown test-time transforms"):
         TTASegmenter(FakeBase(), transforms=("mirror",))

@@ -182,11 +182,17 @@ class TTASegmenter:
             return base.segment_channels(channels, grid=grid, level=raster.level)
         keep = base.score_threshold
         passes, note = [], ""
+        # Voting sees only candidates, so a pass pastes (full-raster masks: the costly part, in
+        # time and memory) only those; the identity pass goes down to the final threshold where
+        # that is lower and some class is not voted, since those classes keep its low-score
+        # detections (AP ranks them).
+        unvoted = len(self.classes) < len(CLASS_IDS)
+        thresholds = {t: self.candidate_score for t in self.transforms}
+        if unvoted:
+            thresholds["identity"] = min(keep, self.candidate_score)
         try:
-            # Down to the final threshold where that is lower: the classes not voted keep the
-            # identity pass's low-score detections (AP ranks them); voting sees only candidates.
-            base.score_threshold = min(keep, self.candidate_score)
             for t in self.transforms:
+                base.score_threshold = thresholds[t]
                 det, n = base.detect(np.ascontiguousarray(forward(channels, t)), cell=grid.cell)
                 note = note or n
                 probs = np.ascontiguousarray(inverse(det.probs, t)) if len(det.labels) else \

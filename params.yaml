@@ -36,7 +36,7 @@ synth:
 # seed .. seed + scenes - 1 (after the benchmark's), every house in the train split.
 synth_extra:
   out: data/scenes-extra
-  scenes: 150
+  scenes: 450
   seed: 100
 
 raster:
@@ -55,13 +55,13 @@ segmenter:
   mode: multi           # multi {D, O_ceiling, O_floor} | single (D only: the paper's ablation)
   image_size: 256       # px, square model input
   max_cell_m: 0.1       # coarsest model cell: larger rasters are tiled rather than shrunk further
-  epochs: 60            # ~75 s an epoch on one core for the 220 training houses: fits time_limit_s
+  epochs: 28            # ~165 s an epoch on one core for the 520 training houses: fits time_limit_s
   batch_size: 2
   lr: 0.001             # AdamW; the paper's 2e-4 learns too slowly from scratch on the CPU budget
   warmup_steps: 100
   seed: 0
   augment: true
-  time_limit_s: 6000    # stop after the epoch that crosses this wall-clock budget (null: none)
+  time_limit_s: 5400    # stop after the epoch that crosses this wall-clock budget (null: none)
   score_threshold: 0.5
   # Architectures (questmaps.segment.maskrcnn.PROFILES holds the same values as defaults; every
   # checkpoint stores its resolved architecture). One anchor-size tuple per FPN level.
@@ -88,7 +88,8 @@ segmenter:
   # Test-time augmentation (questmaps.segment.tta): the Mask R-CNN also sees mirrored / turned
   # rasters and the rooms found are voted. evaluate_tta measures it; map and hybrid use it when enabled.
   # Chosen on the validation houses (all 8 transforms, both classes voted: room AP 0.887 -> 0.906,
-  # doorway AP 0.702 -> 0.802, room F1 0.896 -> 0.937, doorway F1 0.735 -> 0.744).
+  # doorway AP 0.702 -> 0.802, room F1 0.896 -> 0.937, doorway F1 0.735 -> 0.744); with the model
+  # now shipped: room AP 0.884 -> 0.906, doorway AP 0.711 -> 0.803 (benchmarks/tta_choice.py).
   tta:
     enabled: true
     transforms: [identity, rot90, rot180, rot270, flip, flip_rot90, flip_rot180, flip_rot270]

@@ -6,8 +6,10 @@
 Reads params.yaml ``segmenter`` and ``raster``. Trains on the ``train`` split of ``--scenes`` plus
 every ``--extra-scenes`` dataset, validates on ``--scenes``' ``val`` split. ``--threads``: torch CPU
 threads (on two cores one thread per training gives nearly the speed of two, so the multi- and
-single-channel trainings can run side by side). Training is one task; its resumable state and
-raster cache live in the work cache, so an interrupted ``dvc repro`` resumes from the last epoch.
+single-channel trainings can run side by side). Training is one task. Its resumable state lives
+beside the checkpoint (``<out>.state.pt``, not tracked), so an interrupted ``dvc repro`` resumes
+from the last epoch; a state left by other settings is set aside and training starts over. The
+level rasters are cached in the work cache (``work/cache/train_segmenter/<mode>/rasters``).
 The MLflow run is tagged with the ablation (``mode``).
 """
 

@@ -13,10 +13,12 @@ kept at its best score. The result goes through the same post-processing as a
 single pass (score and mask thresholds, disjoint rooms, polygons, linked transitions).
 
 Only the classes in ``classes`` are voted; the others are taken from the untransformed pass.
-Measured on the validation houses with the shipped compact model (AP over every detection, F1 at
-the operating threshold 0.5): plain room / doorway AP 0.887 / 0.702, F1 0.896 / 0.735; four
-transforms, rooms voted 0.896 / 0.702, F1 0.936 / 0.735; all eight, both classes voted 0.906 /
-0.802, F1 0.937 / 0.744 (params.yaml's setting). With the first, weaker model of 45 epochs on 70
+Measured on the validation houses (``python benchmarks/tta_choice.py``; AP over every detection,
+F1 at the operating threshold 0.5) with the compact model of 60 epochs on 220 houses: plain room /
+doorway AP 0.887 / 0.702, F1 0.896 / 0.735; four transforms, rooms voted 0.896 / 0.702, F1 0.936 /
+0.735; all eight, both classes voted 0.906 / 0.802, F1 0.937 / 0.744 (params.yaml's setting). With
+the shipped model (28 epochs on 520 houses): plain 0.884 / 0.711, F1 0.903 / 0.779; four 0.896 /
+0.711, F1 0.930 / 0.779; all eight 0.906 / 0.803, F1 0.930 / 0.800. With the first, weaker model of 45 epochs on 70
 houses, voting doorways had lowered doorway AP (0.452 -> 0.400 at the operating threshold): a
 doorway is a few pixels thick, and a weak network's passes disagree on it.
 

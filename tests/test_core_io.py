@@ -80,13 +80,20 @@ def test_flatten_and_mlflow_sqlite_run(tmp_path, monkeypatch):
     assert runs.iloc[0]["tags.ablation"] == "x"
 
 
-def test_register_checkpoint_promotes_only_better_versions(tmp_path, monkeypatch):
-    from questmaps.tracking import register_checkpoint, start_run
-
+@pytest.fixture
+def registry_checkpoint(tmp_path, monkeypatch):
+    """A checkpoint file to register, in a new sqlite store of its own."""
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'm.db'}")
     monkeypatch.chdir(tmp_path)
     ck = tmp_path / "model.pt"
     ck.write_bytes(b"weights")
+    return ck
+
+
+def test_register_checkpoint_promotes_only_better_versions(registry_checkpoint):
+    from questmaps.tracking import register_checkpoint, start_run
+
+    ck = registry_checkpoint
     results = []
     for value in (0.5, 0.4, 0.7):
         with start_run(experiment="reg", run_name=f"v{value}"):
@@ -97,15 +104,12 @@ def test_register_checkpoint_promotes_only_better_versions(tmp_path, monkeypatch
     assert str(MlflowClient().get_model_version_by_alias("seg", "champion").version) == "3"
 
 
-def test_register_checkpoint_does_not_compare_across_protocols(tmp_path, monkeypatch):
+def test_register_checkpoint_does_not_compare_across_protocols(registry_checkpoint):
     from mlflow.tracking import MlflowClient
 
     from questmaps.tracking import register_checkpoint, start_run
 
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'm.db'}")
-    monkeypatch.chdir(tmp_path)
-    ck = tmp_path / "model.pt"
-    ck.write_bytes(b"weights")
+    ck = registry_checkpoint
     results = []
     # v1 measured the old way (no protocol) scores high; v2 measured by protocol "b" scores lower
     # but the numbers are not comparable, so v2 takes the alias; v3 (same protocol, lower) does not.
@@ -130,7 +134,7 @@ def test_runs_started_side_by_side_on_a_new_store_all_succeed(tmp_path):
         "with start_run(experiment='side', run_name='r') as run:\n"
         "    run.log_metrics({'m': 1.0})\n"
     )
-    env = {**__import__("os").environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'new.db'}"}
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'new.db'}"}
     procs = [subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
              for _ in range(3)]
     errors = [p.communicate(timeout=300)[1] for p in procs]

@@ -38,6 +38,7 @@ from pycocotools import mask as mask_utils
 
 from questmaps.errors import InputError
 from questmaps.raster import Raster
+from questmaps.segment.align import mask_boxes
 from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
 from questmaps.segment.predict import Detections, MaskRCNNSegmenter, postprocess
 from questmaps.segment.types import Segmentation
@@ -75,15 +76,6 @@ def _concat(parts: list[Detections], shape: tuple[int, int]) -> Detections:
                           np.zeros((0, 4), np.float32))
     return Detections(np.concatenate([p.labels for p in parts]), np.concatenate([p.scores for p in parts]),
                       np.concatenate([p.probs for p in parts]), np.concatenate([p.boxes for p in parts]))
-
-
-def _boxes(probs: np.ndarray, thr: float) -> np.ndarray:
-    out = np.zeros((len(probs), 4), np.float32)
-    for i, p in enumerate(probs):
-        rows, cols = np.nonzero(p > thr)
-        if rows.size:
-            out[i] = (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1)
-    return out
 
 
 def vote(passes: list[Detections], *, mask_threshold: float = 0.5, group_iou: float = 0.5) -> Detections:
@@ -126,7 +118,7 @@ def vote(passes: list[Detections], *, mask_threshold: float = 0.5, group_iou: fl
             out_s.append(float(scores[rows].sum() / n))
             out_p.append(probs[rows].mean(0))
     p = np.stack(out_p).astype(np.float32)
-    return Detections(np.asarray(out_l, np.int64), np.asarray(out_s, np.float32), p, _boxes(p, mask_threshold))
+    return Detections(np.asarray(out_l, np.int64), np.asarray(out_s, np.float32), p, mask_boxes(p, mask_threshold))
 
 
 @dataclass
@@ -182,6 +174,15 @@ class TTASegmenter:
         if channels.ndim != 3 or channels[0].max() <= 0 or not np.isfinite(channels).all():
             # the base segmenter's own message (no transform can see more)
             return base.segment_channels(channels, grid=grid, level=raster.level)
+        merged, note = self.detect(channels, cell=grid.cell)
+        return postprocess(merged, grid=grid, level=raster.level, method=self.name, notes=[note],
+                           score_threshold=base.score_threshold, mask_threshold=base.mask_threshold,
+                           min_room_m2=base.min_room_m2, min_transition_m2=base.min_transition_m2)
+
+    def detect(self, channels: np.ndarray, *, cell: float) -> tuple[Detections, str]:
+        """The voted detections of float32 (C, H, W) channels (as ``MaskRCNNSegmenter.detect``)."""
+        base = self.base
+        shape = channels.shape[1:]
         keep = base.score_threshold
         passes, note = [], ""
         # Voting sees only candidates, so a pass pastes (full-raster masks: the costly part, in
@@ -195,10 +196,10 @@ class TTASegmenter:
         try:
             for t in self.transforms:
                 base.score_threshold = thresholds[t]
-                det, n = base.detect(np.ascontiguousarray(forward(channels, t)), cell=grid.cell)
+                det, n = base.detect(np.ascontiguousarray(forward(channels, t)), cell=cell)
                 note = note or n
                 probs = np.ascontiguousarray(inverse(det.probs, t)) if len(det.labels) else \
-                    np.zeros((0, *grid.shape), np.float32)
+                    np.zeros((0, *shape), np.float32)
                 passes.append(Detections(det.labels, det.scores, probs, np.zeros((len(det.labels), 4), np.float32)))
         finally:
             base.score_threshold = keep
@@ -209,9 +210,6 @@ class TTASegmenter:
                 parts.append(vote(cands, mask_threshold=base.mask_threshold, group_iou=self.group_iou))
             else:
                 parts.append(_select(passes[0], (passes[0].labels == cls) & (passes[0].scores >= keep)))
-        merged = _concat(parts, grid.shape)
+        merged = _concat(parts, shape)
         voted = " and ".join(self.classes) or "nothing"
-        notes = [f"{note}; test-time augmentation: {len(self.transforms)} transforms, {voted} voted"]
-        return postprocess(merged, grid=grid, level=raster.level, method=self.name, notes=notes,
-                           score_threshold=keep, mask_threshold=base.mask_threshold,
-                           min_room_m2=base.min_room_m2, min_transition_m2=base.min_transition_m2)
+        return merged, f"{note}; test-time augmentation: {len(self.transforms)} transforms, {voted} voted"

@@ -1,0 +1,181 @@
+"""Turning a level onto its walls' axes before the Mask R-CNN sees it, and the masks back.
+
+A scan's frame rarely lines up with its building: a house scanned at 30 degrees puts every wall
+on a diagonal of the raster. The network is trained on turned houses too, but its boxes are
+axis-aligned: a long narrow room on a diagonal (a hallway, a row of offices) gets a box that mostly
+covers its neighbours, box NMS then suppresses one of two parallel rooms, and a 28 x 28 mask
+stretched over such a box draws a thin diagonal room coarsely. On the validation houses (before
+this step existed) turned levels had room AP 0.872 against 1.0 for levels on the grid axes.
+
+:func:`wall_angle` finds the dominant wall direction from the ceiling slice (walls and lintels;
+the floor slice when the ceiling slice is nearly empty) by projection profiles: occupied cells
+projected onto a pair of perpendicular axes pile into sharp peaks when the axes run along the
+walls. :class:`AlignedSegmenter` turns the raster channels by that angle onto a new canvas cropped
+to the scanned cells, runs the wrapped detector there (a :class:`MaskRCNNSegmenter` or a
+:class:`~questmaps.segment.tta.TTASegmenter`), turns every mask probability back onto the level's
+own grid and post-processes there as a single pass would: the output lives on the input raster's
+grid, and its notes say by how much the level was turned. Levels within ``min_angle_deg`` of the
+axes go through unturned. Training-free; it works for any building whose walls mostly meet at
+right angles or run parallel (curved or angled walls only need a straight majority).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from questmaps.errors import InputError
+from questmaps.raster import Raster
+from questmaps.segment.geometric_channels import cells, observed_mask
+from questmaps.segment.predict import Detections, postprocess
+from questmaps.segment.types import Segmentation
+
+#: Fewest occupied slice cells an angle is estimated from (fewer: the level is left as it is).
+MIN_WALL_CELLS = 50
+
+
+def _profile_score(xy: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Sharpness (sum of squared bin counts) of the projections onto axes turned by ``angles`` (rad)."""
+    out = np.empty(len(angles))
+    for k, a in enumerate(angles):
+        c, s = np.cos(a), np.sin(a)
+        u = xy[:, 0] * c + xy[:, 1] * s
+        v = -xy[:, 0] * s + xy[:, 1] * c
+        hu = np.bincount(np.floor(u - u.min()).astype(np.int64))
+        hv = np.bincount(np.floor(v - v.min()).astype(np.int64))
+        out[k] = float(hu @ hu + hv @ hv)
+    return out
+
+
+def wall_angle(raster: Raster, *, coarse_deg: float = 1.0, fine_deg: float = 0.1) -> float | None:
+    """The dominant wall direction of a level, in degrees in [-45, 45), or None without walls.
+
+    Turning the raster by minus this angle (counter-clockwise in cell coordinates: column x, row y)
+    puts the walls on the grid axes. Searched every ``coarse_deg``, then every ``fine_deg`` around
+    the best coarse angle.
+    """
+    occ = raster.o_ceiling if int(raster.o_ceiling.sum()) >= MIN_WALL_CELLS else raster.o_floor
+    rows, cols = np.nonzero(occ)
+    if rows.size < MIN_WALL_CELLS:
+        return None
+    xy = np.stack([cols, rows], 1).astype(np.float64) + 0.5
+    coarse = np.radians(np.arange(-45.0, 45.0, coarse_deg))
+    best = float(coarse[int(np.argmax(_profile_score(xy, coarse)))])
+    fine = best + np.radians(np.arange(-coarse_deg, coarse_deg + 1e-9, fine_deg))
+    a = float(np.degrees(fine[int(np.argmax(_profile_score(xy, fine)))]))
+    return (a + 45.0) % 90.0 - 45.0
+
+
+@dataclass(frozen=True)
+class Turn:
+    """An affine map from a level's grid (x = column, y = row) onto a turned canvas of ``shape``."""
+
+    matrix: np.ndarray  # float64 (2, 3): canvas = matrix @ [x, y, 1]
+    shape: tuple[int, int]  # canvas (rows, cols)
+    angle_deg: float
+
+    @classmethod
+    def onto_axes(cls, seen: np.ndarray, angle_deg: float, *, margin: int = 4) -> Turn:
+        """The turn by ``-angle_deg`` with the canvas cropped to the turned ``seen`` cells plus ``margin``."""
+        h, w = seen.shape
+        rows, cols = np.nonzero(seen)
+        if rows.size == 0:
+            rows, cols = np.array([0, h - 1]), np.array([0, w - 1])
+        a = np.radians(-angle_deg)
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        # cell corners, so every seen cell lands wholly inside the canvas
+        corners = np.concatenate([np.stack([cols + dx, rows + dy], 1) for dx in (0, 1) for dy in (0, 1)])
+        turned = corners @ rot.T
+        lo = np.floor(turned.min(0)) - margin
+        hi = np.ceil(turned.max(0)) + margin
+        matrix = np.hstack([rot, -lo[:, None]])
+        shape = (int(hi[1] - lo[1]), int(hi[0] - lo[0]))
+        return cls(matrix=matrix, shape=shape, angle_deg=angle_deg)
+
+    def forward(self, image: np.ndarray, *, nearest: bool = True) -> np.ndarray:
+        """A (H, W) image of the level's grid on the turned canvas (outside: 0)."""
+        flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
+        return cv2.warpAffine(np.ascontiguousarray(image, np.float32), self.matrix, (self.shape[1], self.shape[0]),
+                              flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+    def backward(self, image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """A (rows, cols) canvas image back on a level grid of ``shape`` (bilinear; outside: 0)."""
+        return cv2.warpAffine(np.ascontiguousarray(image, np.float32), self.matrix, (shape[1], shape[0]),
+                              flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT,
+                              borderValue=0)
+
+
+def mask_boxes(probs: np.ndarray, thr: float) -> np.ndarray:
+    """float32 (N, 4) x1 y1 x2 y2 (cells) of each probability map's cells above ``thr`` (zeros if none)."""
+    out = np.zeros((len(probs), 4), np.float32)
+    for i, p in enumerate(probs):
+        rows, cols = np.nonzero(p > thr)
+        if rows.size:
+            out[i] = (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1)
+    return out
+
+
+@dataclass
+class AlignedSegmenter:
+    """Runs ``detector`` on each level turned onto its walls' axes (see the module docstring).
+
+    detector: an object with ``detect(channels, cell=...) -> (Detections, note)``, ``mode`` (or a
+    ``base`` that has it) and the thresholds of a :class:`MaskRCNNSegmenter` (on itself or its
+    ``base``). min_angle_deg: levels turned less than this from the axes are not turned. margin_m:
+    the turned canvas reaches this far past the scanned cells.
+    """
+
+    detector: object
+    min_angle_deg: float = 1.0
+    margin_m: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.min_angle_deg < 45 or self.margin_m < 0:
+            raise InputError(f"segmenter.align: min_angle_deg must be in [0, 45) and margin_m >= 0, got "
+                             f"{self.min_angle_deg}, {self.margin_m}")
+
+    @classmethod
+    def from_params(cls, detector: object, params: dict) -> AlignedSegmenter:
+        """From params.yaml ``segmenter.align`` (its ``enabled`` key is the caller's business)."""
+        kw = {k: v for k, v in dict(params).items() if k != "enabled"}
+        known = {"min_angle_deg", "margin_m"}
+        if set(kw) - known:
+            raise InputError(f"unknown segmenter.align keys {sorted(set(kw) - known)} (known: {sorted(known)})")
+        return cls(detector, **{k: float(v) for k, v in kw.items()})
+
+    @property
+    def network(self):
+        """The :class:`MaskRCNNSegmenter` whose thresholds and channel mode apply."""
+        return getattr(self.detector, "base", self.detector)
+
+    @property
+    def name(self) -> str:
+        return f"{getattr(self.detector, 'name', 'maskrcnn')}+align"
+
+    def segment(self, raster: Raster) -> Segmentation:
+        net = self.network
+        channels = np.asarray(raster.channels(net.mode), np.float32)
+        grid = raster.grid
+        if channels.ndim != 3 or channels[0].max() <= 0 or not np.isfinite(channels).all():
+            return net.segment_channels(channels, grid=grid, level=raster.level)  # its own message
+        angle = wall_angle(raster)
+        if angle is None or abs(angle) < self.min_angle_deg:
+            det, note = self.detector.detect(channels, cell=grid.cell)
+            why = "no walls to align to" if angle is None else f"walls within {self.min_angle_deg:g} deg of the axes"
+            notes = [note, f"not turned ({why})"]
+        else:
+            # The canvas holds the scanned area (stray range outliers beyond it would widen the
+            # canvas and shrink the level at the network's input size).
+            seen = observed_mask(raster.density, window_cells=cells(0.45, grid.cell, minimum=3) | 1)
+            turn = Turn.onto_axes(seen, angle, margin=cells(self.margin_m, grid.cell))
+            turned = np.stack([turn.forward(c) for c in channels])
+            det, note = self.detector.detect(turned, cell=grid.cell)
+            probs = np.stack([turn.backward(p, grid.shape) for p in det.probs]) if len(det.labels) else \
+                np.zeros((0, *grid.shape), np.float32)
+            det = Detections(det.labels, det.scores, probs, mask_boxes(probs, net.mask_threshold))
+            notes = [note, f"turned {-angle:+.1f} deg onto the walls' axes ({turn.shape[1]}x{turn.shape[0]} cells)"]
+        return postprocess(det, grid=grid, level=raster.level, method=self.name, notes=notes,
+                           score_threshold=net.score_threshold, mask_threshold=net.mask_threshold,
+                           min_room_m2=net.min_room_m2, min_transition_m2=net.min_transition_m2)

@@ -83,12 +83,15 @@ stages:
       - questmaps/segment/predict.py
       - questmaps/segment/dataset.py
       - questmaps/segment/polygons.py
+      - questmaps/segment/align.py
+      - questmaps/segment/geometric_channels.py
       - questmaps/segment/evaluate.py
       - questmaps/metrics/segmentation.py
       - questmaps/rasterize_scenes.py
     params:
       - raster
       - segmenter.score_threshold
+      - segmenter.align
     metrics:
       - metrics/segmenter-${item.mode}.json:
           cache: false
@@ -124,6 +127,7 @@ stages:
       - models/segmenter-compact-multi.pt
       - questmaps/segment/hybrid.py
       - questmaps/segment/tta.py
+      - questmaps/segment/align.py
       - questmaps/segment/registry.py
       - questmaps/segment/predict.py
       - questmaps/segment/geometric.py
@@ -139,6 +143,7 @@ stages:
       - segmenter.geometric
       - segmenter.hybrid
       - segmenter.tta
+      - segmenter.align
     metrics:
       - metrics/segmenter-hybrid.json:
           cache: false
@@ -152,6 +157,33 @@ stages:
       - data/scenes
       - models/segmenter-compact-multi.pt
       - questmaps/segment/tta.py
+      - questmaps/segment/align.py
+      - questmaps/segment/geometric_channels.py
+      - questmaps/segment/predict.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/evaluate.py
+      - questmaps/metrics/segmentation.py
+      - questmaps/rasterize_scenes.py
+    params:
+      - raster
+      - segmenter.score_threshold
+      - segmenter.tta
+      - segmenter.align
+    metrics:
+      - metrics/segmenter-tta.json:
+          cache: false
+    outs:
+      - plots/segmenter-tta
+
+  # The alignment ablation: the default segmenter with the levels left as scanned.
+  evaluate_unaligned:
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter tta --no-align --out metrics/segmenter-tta-unaligned.json --plots plots/segmenter-tta-unaligned
+    deps:
+      - flows/evaluate_segmenter.py
+      - data/scenes
+      - models/segmenter-compact-multi.pt
+      - questmaps/segment/tta.py
+      - questmaps/segment/align.py
       - questmaps/segment/predict.py
       - questmaps/segment/polygons.py
       - questmaps/segment/evaluate.py
@@ -162,10 +194,10 @@ stages:
       - segmenter.score_threshold
       - segmenter.tta
     metrics:
-      - metrics/segmenter-tta.json:
+      - metrics/segmenter-tta-unaligned.json:
           cache: false
     outs:
-      - plots/segmenter-tta
+      - plots/segmenter-tta-unaligned
 
   train_labeler:
     matrix:

@@ -96,6 +96,13 @@ segmenter:
     classes: [room, transition]   # voted classes; the others come from the identity pass
     candidate_score: 0.3      # detections each pass contributes to the vote
     group_iou: 0.5            # mask IoU that makes two detections one instance
+  # Each level turned onto its walls' axes before the Mask R-CNN sees it (questmaps.segment.align),
+  # masks turned back: axis-aligned boxes fit rooms on the axes. Validation houses, shipped model
+  # (benchmarks/align_choice.py): room AP 0.884 -> 0.966 plain, 0.906 -> 0.958 with tta.
+  align:
+    enabled: true
+    min_angle_deg: 1.0        # levels closer than this to the axes go in as they are
+    margin_m: 0.5             # the turned canvas reaches this far past the scanned cells
   # The training-free segmenter (questmaps.segment.geometric); lengths in m, areas in m2.
   geometric:
     wall_gap_m: 0.4           # thickest wall: faces closer than this are one wall band

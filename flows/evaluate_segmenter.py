@@ -6,8 +6,11 @@
 ``--segmenter``: multi | single (the Mask R-CNN checkpoints ``models/segmenter-compact-<mode>.pt``),
 geometric (training-free), hybrid (the multi-channel checkpoint with geometric fill-in; with
 test-time augmentation when ``segmenter.tta.enabled``) or tta (the multi-channel checkpoint with
-the test-time augmentation of ``segmenter.tta``, whether enabled or not). Reads params.yaml ``segmenter`` and ``raster``. The metrics go to
-the JSON file and to one MLflow run tagged with the ablation.
+the test-time augmentation of ``segmenter.tta``, whether enabled or not). Every Mask R-CNN
+segmenter sees each level turned onto its walls' axes when ``segmenter.align.enabled``
+(``questmaps.segment.align``); ``--no-align`` leaves the levels as scanned (the alignment
+ablation). Reads params.yaml ``segmenter`` and ``raster``. The metrics go to the JSON file and to
+one MLflow run tagged with the ablation.
 """
 
 from __future__ import annotations
@@ -30,7 +33,12 @@ def operating_threshold(name: str, segmenter: dict) -> float | None:
     return float(segmenter.get("score_threshold", 0.5)) if name in ("multi", "single", "tta") else None
 
 
-def build(name: str, segmenter: dict, models: Path):
+def build(name: str, segmenter: dict, models: Path, *, align: bool = True):
+    """The segmenter evaluated as ``name``; Mask R-CNN ones turned onto the walls' axes when ``align``
+    and params.yaml ``segmenter.align.enabled``."""
+    settings = dict(segmenter.get("align") or {})
+    if not align:
+        settings["enabled"] = False
     if name == "geometric":
         from questmaps.segment.geometric import GeometricSegmenter
 
@@ -42,21 +50,25 @@ def build(name: str, segmenter: dict, models: Path):
         return build_segmenter(
             "hybrid", checkpoint=models / f"segmenter-{profile}-multi.pt", geometric=segmenter.get("geometric", {}),
             score_threshold=float(segmenter.get("score_threshold", 0.5)), tta=segmenter.get("tta"),
-            **segmenter.get("hybrid", {}),
+            align=settings, **segmenter.get("hybrid", {}),
         )
+    from questmaps.segment.align import AlignedSegmenter
     from questmaps.segment.predict import load_segmenter
 
     if name == "tta":
         from questmaps.segment.tta import TTASegmenter
 
         base = load_segmenter(models / f"segmenter-{profile}-multi.pt", score_threshold=AP_FLOOR)
-        return TTASegmenter.from_params(base, segmenter.get("tta") or {})
-    return load_segmenter(models / f"segmenter-{profile}-{name}.pt", score_threshold=AP_FLOOR)
+        seg = TTASegmenter.from_params(base, segmenter.get("tta") or {})
+    else:
+        seg = load_segmenter(models / f"segmenter-{profile}-{name}.pt", score_threshold=AP_FLOOR)
+    return AlignedSegmenter.from_params(seg, settings) if settings.get("enabled") else seg
 
 
 @task
-def evaluate(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict, raster: dict) -> dict:
-    seg = build(name, segmenter, ROOT / "models")
+def evaluate(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict, raster: dict,
+             align: bool = True) -> dict:
+    seg = build(name, segmenter, ROOT / "models", align=align)
     return evaluate_segmenter(
         scenes_dir=scenes, out_metrics=out, segmenter=seg, out_dir=plots, split="test",
         raster_params=raster, name=name, operating_threshold=operating_threshold(name, segmenter),
@@ -65,18 +77,20 @@ def evaluate(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict, r
 
 @flow(name="evaluate_segmenter")
 def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict,
-                            raster: dict) -> dict:
-    metrics = evaluate(scenes, name, out, plots, segmenter, raster)
+                            raster: dict, align: bool = True) -> dict:
+    metrics = evaluate(scenes, name, out, plots, segmenter, raster, align)
     kind = {"geometric": "geometric", "hybrid": "hybrid", "tta": "maskrcnn+tta"}.get(name, "maskrcnn")
+    aligned = name != "geometric" and align and bool((segmenter.get("align") or {}).get("enabled"))
     log_run(
         experiment="segmentation",
-        run_name=f"evaluate-{name}",
+        run_name=f"evaluate-{name}" + ("" if align or name == "geometric" else "-unaligned"),
         params={"segmenter": kind, "mode": name if kind == "maskrcnn" else "multi", "raster": raster,
-                **({"tta": segmenter.get("tta")} if name in ("tta", "hybrid") else {})},
+                "align": aligned, **({"tta": segmenter.get("tta")} if name in ("tta", "hybrid") else {})},
         metrics={k: v for k, v in metrics.items() if isinstance(v, (int, float))},
         artifacts=[out],
-        tags={"ablation": {"maskrcnn": "channels", "hybrid": "fill-in", "maskrcnn+tta": "test-time augmentation"}
-              .get(kind, "baseline"), "segmenter": name},
+        tags={"ablation": "alignment" if not align else
+              {"maskrcnn": "channels", "hybrid": "fill-in", "maskrcnn+tta": "test-time augmentation"}.get(kind, "baseline"),
+              "segmenter": name},
     )
     return metrics
 
@@ -87,10 +101,12 @@ def main() -> None:
     p.add_argument("--segmenter", choices=["multi", "single", "geometric", "hybrid", "tta"], required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--plots", type=Path, required=True)
+    p.add_argument("--no-align", action="store_true",
+                   help="do not turn levels onto their walls' axes (overrides segmenter.align.enabled)")
     args = p.parse_args()
     m = evaluate_segmenter_flow(
         args.scenes, args.segmenter, args.out, args.plots,
-        load_section(args.params, "segmenter"), load_section(args.params, "raster"),
+        load_section(args.params, "segmenter"), load_section(args.params, "raster"), not args.no_align,
     )
     print({k: m[k] for k in ("room_ap50", "transition_ap50") if k in m})
 

@@ -60,8 +60,8 @@ def build_segmenter_for(
     with geometric fill-in, ``questmaps.segment.hybrid``), ``geometric`` or ``gt``.
 
     ``name`` may also be an object with ``segment(raster)``, used as is. ``params``: the
-    params.yaml ``segmenter`` section (``score_threshold``, ``geometric``, ``hybrid``, ``tta``), so a map
-    uses the settings the evaluation stages measured; defaults when None.
+    params.yaml ``segmenter`` section (``score_threshold``, ``geometric``, ``hybrid``, ``tta``,
+    ``align``), so a map uses the settings the evaluation stages measured; defaults when None.
     """
     params = params or {}
     geometric = dict(params.get("geometric") or {})
@@ -93,16 +93,20 @@ def build_segmenter_for(
             )
             raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
         tta = dict(params.get("tta") or {})
+        align = dict(params.get("align") or {})
 
         def augmentation(network) -> str:
-            passes = getattr(network, "transforms", None)  # a TTASegmenter's, identity included
-            return f", test-time augmentation x{len(passes)}" if passes else ""
+            aligned = hasattr(network, "detector")  # an AlignedSegmenter
+            inner = network.detector if aligned else network
+            passes = getattr(inner, "transforms", None)  # a TTASegmenter's, identity included
+            return (f", test-time augmentation x{len(passes)}" if passes else "") + \
+                (", turned onto the walls' axes" if aligned else "")
 
         if name == "hybrid":
             seg = build_segmenter("hybrid", checkpoint=path, geometric=geometric, score_threshold=threshold,
-                                  tta=tta, **dict(params.get("hybrid") or {}))
+                                  tta=tta, align=align, **dict(params.get("hybrid") or {}))
             return seg, f"hybrid ({path.name}{augmentation(seg.network)} + geometric fill-in)"
-        seg = build_segmenter("maskrcnn", checkpoint=path, score_threshold=threshold, tta=tta)
+        seg = build_segmenter("maskrcnn", checkpoint=path, score_threshold=threshold, tta=tta, align=align)
         return seg, f"maskrcnn ({path.name}{augmentation(seg)})"
     raise InputError(f"unknown segmenter {name!r} (maskrcnn | hybrid | geometric | gt)")
 

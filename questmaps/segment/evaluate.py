@@ -310,6 +310,8 @@ def evaluate_segmenter(
 
     metrics: dict = {
         "segmenter": name or (preds[0].method if preds else ""),
+        # what ran, e.g. maskrcnn:compact:multi+tta8+align (test-time augmentation, turned levels)
+        "method": next((p.method for p in preds if p.method), ""),
         "split": split,
         "n_scenes": len(folders),
         "n_levels": len(gts),

@@ -1,8 +1,9 @@
 """The segmenter extension point: a name from params.yaml -> an object with ``segment(raster)``.
 
 ``maskrcnn`` needs ``checkpoint`` (a file from ``train_segmenter``; ``tta``: params.yaml
-``segmenter.tta``, test-time augmentation when its ``enabled`` is true; other kwargs go to
-``load_segmenter``); ``geometric`` takes ``GeometricSegmenter``'s parameters (no training);
+``segmenter.tta``, test-time augmentation when its ``enabled`` is true; ``align``: params.yaml
+``segmenter.align``, each level turned onto its walls' axes when its ``enabled`` is true; other
+kwargs go to ``load_segmenter``); ``geometric`` takes ``GeometricSegmenter``'s parameters (no training);
 ``hybrid`` is the Mask R-CNN with geometric fill-in (``questmaps.segment.hybrid``): ``checkpoint``
 plus ``HybridSegmenter``'s parameters, and ``geometric`` (a dict of the geometric ones).
 """
@@ -31,6 +32,7 @@ def build_segmenter(name: str, **kwargs: Any) -> Segmenter:
 
         checkpoint = kwargs.pop("checkpoint", None)
         tta = dict(kwargs.pop("tta", None) or {})
+        align = dict(kwargs.pop("align", None) or {})
         if checkpoint is None:
             raise InputError("the maskrcnn segmenter needs checkpoint=<file>; "
                              + TRAIN_HINT.format(path="models/segmenter-compact-multi.pt"))
@@ -38,7 +40,11 @@ def build_segmenter(name: str, **kwargs: Any) -> Segmenter:
         if tta.get("enabled"):
             from questmaps.segment.tta import TTASegmenter
 
-            return TTASegmenter.from_params(seg, tta)
+            seg = TTASegmenter.from_params(seg, tta)
+        if align.get("enabled"):
+            from questmaps.segment.align import AlignedSegmenter
+
+            return AlignedSegmenter.from_params(seg, align)
         return seg
     if name == "geometric":
         from questmaps.segment.geometric import GeometricSegmenter
@@ -52,6 +58,7 @@ def build_segmenter(name: str, **kwargs: Any) -> Segmenter:
         checkpoint = kwargs.pop("checkpoint", None)
         score_threshold = kwargs.pop("score_threshold", 0.5)
         tta = kwargs.pop("tta", None)
+        align = kwargs.pop("align", None)
         return HybridSegmenter(build_segmenter("maskrcnn", checkpoint=checkpoint, score_threshold=score_threshold,
-                                               tta=tta), geometric, **kwargs)
+                                               tta=tta, align=align), geometric, **kwargs)
     raise InputError(f"unknown segmenter {name!r} (known: {', '.join(SEGMENTERS)})")

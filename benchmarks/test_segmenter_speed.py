@@ -20,13 +20,25 @@ from questmaps.segment.predict import MaskRCNNSegmenter, load_segmenter
 SHIPPED = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
 
 
-def grid_house(rows: int = 3, cols: int = 4, room_m: float = 3.0, wall_m: float = 0.15, cell: float = 0.05) -> Raster:
-    """rows x cols box rooms with a 0.9 m doorway (lintel above) in every inner wall; ~256 px square."""
+def grid_house(rows: int = 3, cols: int = 4, room_m: float = 3.0, wall_m: float = 0.15, cell: float = 0.05,
+               turn_deg: float = 0.0) -> Raster:
+    """rows x cols box rooms with a 0.9 m doorway (lintel above) in every inner wall; ~256 px square.
+
+    turn_deg: the house turned by this much about its centre (the grid grows to hold it).
+    """
     side_x, side_y = cols * (room_m + wall_m) + wall_m, rows * (room_m + wall_m) + wall_m
     pad = 0.5
-    grid = GridSpec(-pad, -pad, cell, int((side_x + 2 * pad) / cell), int((side_y + 2 * pad) / cell))
+    a = np.radians(turn_deg)
+    c, s = abs(np.cos(a)), abs(np.sin(a))
+    ext_x, ext_y = side_x * c + side_y * s, side_x * s + side_y * c
+    grid = GridSpec(-pad - (ext_x - side_x) / 2, -pad - (ext_y - side_y) / 2, cell, int((ext_x + 2 * pad) / cell),
+                    int((ext_y + 2 * pad) / cell))
     xs, ys = grid.cell_centers()
-    xx, yy = np.meshgrid(xs, ys)
+    gx, gy = np.meshgrid(xs, ys)
+    # house coordinates of each cell: turned back about the house centre
+    dx, dy = gx - side_x / 2, gy - side_y / 2
+    xx = dx * np.cos(a) + dy * np.sin(a) + side_x / 2
+    yy = -dx * np.sin(a) + dy * np.cos(a) + side_y / 2
     pitch = room_m + wall_m
     in_house = (xx > 0) & (xx < side_x) & (yy > 0) & (yy < side_y)
     wall_x = np.mod(xx, pitch) < wall_m
@@ -65,3 +77,20 @@ def test_compact_inference_with_tta_per_scene(benchmark, segmenter):
     tta = TTASegmenter.from_params(segmenter, load_section(None, "segmenter").get("tta") or {})
     seg = benchmark.pedantic(tta.segment, args=(grid_house(),), rounds=5, warmup_rounds=1)
     assert "test-time augmentation" in seg.notes[0]
+
+
+@pytest.mark.parametrize("how", ["as scanned", "turned", "turned, tta"])
+def test_compact_inference_on_a_turned_house(benchmark, segmenter, how):
+    """The house turned by 30 degrees (a larger grid): as scanned (the baseline), and turned onto its
+    walls' axes first (params.yaml ``segmenter.align``), without and with test-time augmentation."""
+    from questmaps.params import load_section
+    from questmaps.segment.align import AlignedSegmenter
+    from questmaps.segment.tta import TTASegmenter
+
+    section = load_section(None, "segmenter")
+    seg = segmenter
+    if how != "as scanned":
+        inner = TTASegmenter.from_params(segmenter, section.get("tta") or {}) if "tta" in how else segmenter
+        seg = AlignedSegmenter.from_params(inner, section.get("align") or {})
+    out = benchmark.pedantic(seg.segment, args=(grid_house(turn_deg=30.0),), rounds=5, warmup_rounds=1)
+    assert (how == "as scanned") != any("onto the walls' axes" in n for n in out.notes)

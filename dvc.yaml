@@ -245,6 +245,7 @@ stages:
       - metrics/segmenter-multi.json
       - metrics/segmenter-single.json
       - metrics/segmenter-tta.json
+      - metrics/segmenter-tta-unaligned.json
       - questmaps/label/model_card.py
       - questmaps/segment/model_card.py
       - questmaps/cards.py

@@ -98,7 +98,8 @@ segmenter:
     group_iou: 0.5            # mask IoU that makes two detections one instance
   # Each level turned onto its walls' axes before the Mask R-CNN sees it (questmaps.segment.align),
   # masks turned back: axis-aligned boxes fit rooms on the axes. Validation houses, shipped model
-  # (benchmarks/align_choice.py): room AP 0.884 -> 0.966 plain, 0.906 -> 0.958 with tta.
+  # (benchmarks/align_choice.py): room / doorway AP 0.884 / 0.711 -> 0.966 / 0.842 without tta,
+  # 0.906 / 0.803 -> 0.958 / 0.885 with it (tta stays on: doorways gain 4 points, rooms lose 1).
   align:
     enabled: true
     min_angle_deg: 1.0        # levels closer than this to the axes go in as they are

@@ -42,19 +42,27 @@ def ship_labeler(trained: Path, shipped: Path, metrics: Path) -> str:
     return str(shipped)
 
 
+def _turned(doc: dict) -> str:
+    """How the evaluated levels went in: turned onto their walls' axes or as scanned."""
+    return "levels turned onto their walls' axes" if "+align" in str(doc.get("method", "")) else "levels as scanned"
+
+
 @task
-def segmenter_card(checkpoint: Path, metrics: Path, mode: str, tta_metrics: Path | None = None) -> str:
+def segmenter_card(checkpoint: Path, metrics: Path, mode: str, tta_metrics: Path | None = None,
+                   unaligned_metrics: Path | None = None) -> str:
     evaluations = {}
     if metrics.is_file():
         doc = json.loads(metrics.read_text())
-        evaluations[f"test ({doc.get('n_scenes', '?')} scenes)"] = doc
+        evaluations[f"test ({doc.get('n_scenes', '?')} scenes, {_turned(doc)})"] = doc
         for key, sub in sorted(doc.get("heldout", {}).items()):
             if isinstance(sub, dict):
                 evaluations[f"test, {key.replace('_', ' ')}"] = sub
         if isinstance(doc.get("visible_transitions"), dict):
             evaluations["test, visible doorways only"] = doc["visible_transitions"]
-    if tta_metrics is not None and tta_metrics.is_file():
-        evaluations["test, with test-time augmentation"] = json.loads(tta_metrics.read_text())
+    for path in (tta_metrics, unaligned_metrics):
+        if path is not None and path.is_file():
+            doc = json.loads(path.read_text())
+            evaluations[f"test, with test-time augmentation, {_turned(doc)}"] = doc
     card = write_model_card(checkpoint, checkpoint.with_suffix(".md"), evaluations=evaluations,
                             notes=SEGMENTER_NOTES, reproduce=f"dvc repro train_segmenter@{mode} evaluate_segmenter@{mode}")
     return str(card)
@@ -68,7 +76,8 @@ def ship_models_flow(models: Path, metrics: Path) -> list[str]:
         ck = models / f"segmenter-compact-{mode}.pt"
         if ck.is_file():
             tta = metrics / "segmenter-tta.json" if mode == "multi" else None
-            done.append(segmenter_card(ck, metrics / f"segmenter-{mode}.json", mode, tta))
+            unaligned = metrics / "segmenter-tta-unaligned.json" if mode == "multi" else None
+            done.append(segmenter_card(ck, metrics / f"segmenter-{mode}.json", mode, tta, unaligned))
     return done
 
 

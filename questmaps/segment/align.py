@@ -4,8 +4,11 @@ A scan's frame rarely lines up with its building: a house scanned at 30 degrees 
 on a diagonal of the raster. The network is trained on turned houses too, but its boxes are
 axis-aligned: a long narrow room on a diagonal (a hallway, a row of offices) gets a box that mostly
 covers its neighbours, box NMS then suppresses one of two parallel rooms, and a 28 x 28 mask
-stretched over such a box draws a thin diagonal room coarsely. On the validation houses (before
-this step existed) turned levels had room AP 0.872 against 1.0 for levels on the grid axes.
+stretched over such a box draws a thin diagonal room coarsely. On the validation houses, with
+test-time augmentation and levels as scanned, the 8 turned levels had room AP 0.872 against 1.0
+for the 3 on the grid axes. Turning them first (``python benchmarks/align_choice.py``, shipped
+model): room AP 0.884 -> 0.966 and doorway AP 0.711 -> 0.842 without test-time augmentation,
+0.906 -> 0.958 and 0.803 -> 0.885 with it; on the turned levels alone 0.872 -> 0.947 (with).
 
 :func:`wall_angle` finds the dominant wall direction from the ceiling slice (walls and lintels;
 the floor slice when the ceiling slice is nearly empty) by projection profiles: occupied cells

@@ -16,11 +16,11 @@ the Mask R-CNN and geometric ones). The defaults were chosen on the validation h
 first compact model (rooms only: adding geometric doorways raised transition AP there but
 lowered transition F1; the unclaimed remainder rather than whole uncovered rooms: room F1 0.836
 vs 0.829, AP 0.828 vs 0.820; an opening radius of 0.5 m scored alike but erases hallways under
-1 m wide, 0.3 m keeps them). With the retrained model and test-time augmentation the fill-in
-raises room recall on the test houses (0.914 vs 0.901) but adds more false rooms than it finds
-(room AP 0.889 vs 0.906, F1 0.919 vs 0.937), so ``questmaps map`` uses the Mask R-CNN alone by
-default; ``--segmenter hybrid`` is there for maps where recall matters more (routes through
-missed hallways).
+1 m wide, 0.3 m keeps them). With the shipped model, test-time augmentation and levels turned
+onto their walls' axes, the fill-in adds more false rooms than it finds on the test houses (room
+AP 0.938 vs 0.957, F1 0.953 vs 0.955; ``dvc repro evaluate_hybrid evaluate_tta``), so
+``questmaps map`` uses the Mask R-CNN alone by default; ``--segmenter hybrid`` is there for maps
+where recall matters more (routes through missed hallways).
 """
 
 from __future__ import annotations

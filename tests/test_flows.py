@@ -172,7 +172,10 @@ def test_ship_models_writes_checkpoints_and_cards(harness, tmp_path):
                                                                    "map": 0.4}}))
     (metrics / "segmenter-multi.json").write_text(json.dumps(
         {"n_scenes": 2, "room_ap50": 0.125, "visible_transitions": {"transition_ap50": 0.375}}))
-    (metrics / "segmenter-tta.json").write_text(json.dumps({"n_scenes": 2, "room_ap50": 0.625}))
+    (metrics / "segmenter-tta.json").write_text(json.dumps(
+        {"n_scenes": 2, "room_ap50": 0.625, "method": "maskrcnn:compact:multi+tta8+align"}))
+    (metrics / "segmenter-tta-unaligned.json").write_text(json.dumps(
+        {"n_scenes": 2, "room_ap50": 0.5, "method": "maskrcnn:compact:multi+tta8"}))
 
     done = ship_models_flow(models, metrics)
     assert len(done) == 2  # no single-channel checkpoint: no card for it
@@ -183,7 +186,9 @@ def test_ship_models_writes_checkpoints_and_cards(harness, tmp_path):
     seg_card = (models / "segmenter-compact-multi.md").read_text()
     assert "0.1250" in seg_card and "train_segmenter@multi" in seg_card
     assert "| test, visible doorways only | n/a | 0.3750 |" in seg_card
-    assert "| test, with test-time augmentation | 0.6250 |" in seg_card
+    assert "| test (2 scenes, levels as scanned) | 0.1250 |" in seg_card  # no method: not turned
+    assert "| test, with test-time augmentation, levels turned onto their walls' axes | 0.6250 |" in seg_card
+    assert "| test, with test-time augmentation, levels as scanned | 0.5000 |" in seg_card
 
 
 def test_evaluate_labeler_names_missing_checkpoints(tmp_path):

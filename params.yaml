@@ -90,16 +90,20 @@ segmenter:
   # Chosen on the validation houses (all 8 transforms, both classes voted: room AP 0.887 -> 0.906,
   # doorway AP 0.702 -> 0.802, room F1 0.896 -> 0.937, doorway F1 0.735 -> 0.744); with the model
   # now shipped: room AP 0.884 -> 0.906, doorway AP 0.711 -> 0.803 (benchmarks/tta_choice.py).
+  # With levels turned onto their walls' axes (align below), the four quarter turns score as all
+  # eight at half the passes (room / doorway AP 0.957 / 0.882 vs 0.958 / 0.885, F1 0.968 / 0.855
+  # vs 0.968 / 0.848; benchmarks/align_choice.py), so the default runs four.
   tta:
     enabled: true
-    transforms: [identity, rot90, rot180, rot270, flip, flip_rot90, flip_rot180, flip_rot270]
+    transforms: [identity, rot90, rot180, rot270]
     classes: [room, transition]   # voted classes; the others come from the identity pass
     candidate_score: 0.3      # detections each pass contributes to the vote
     group_iou: 0.5            # mask IoU that makes two detections one instance
   # Each level turned onto its walls' axes before the Mask R-CNN sees it (questmaps.segment.align),
   # masks turned back: axis-aligned boxes fit rooms on the axes. Validation houses, shipped model
   # (benchmarks/align_choice.py): room / doorway AP 0.884 / 0.711 -> 0.966 / 0.842 without tta,
-  # 0.906 / 0.803 -> 0.958 / 0.885 with it (tta stays on: doorways gain 4 points, rooms lose 1).
+  # 0.906 / 0.803 -> 0.958 / 0.885 with all eight tta transforms, 0.887 / 0.787 -> 0.957 / 0.882
+  # with the four of tta above (tta stays on: doorways gain 4 points, rooms lose 1).
   align:
     enabled: true
     min_angle_deg: 1.0        # levels closer than this to the axes go in as they are

@@ -3,8 +3,9 @@
     python benchmarks/align_choice.py [--checkpoint models/segmenter-compact-multi.pt] [--out FILE]
 
 Evaluates the multi-channel Mask R-CNN on the ``val`` split of ``data/scenes`` (``dvc repro synth``
-makes it) four ways: as scanned and turned onto the walls' axes (``questmaps.segment.align``),
-each without and with the test-time augmentation of params.yaml ``segmenter.tta``. AP ranks every
+makes it) as scanned and turned onto the walls' axes (``questmaps.segment.align``), each without
+and with the test-time augmentation of params.yaml ``segmenter.tta``, and turned with all eight
+dihedral transforms voted. AP ranks every
 detection down to score 0.05, P/R/F1 count those at ``segmenter.score_threshold``, as the
 ``evaluate_*`` stages do; the room AP of the turned levels (``rotated``: the generator's turn is
 not a multiple of 90 degrees) is listed apart. The test houses are not looked at. Prints a table
@@ -47,6 +48,7 @@ def main() -> None:
         "turned": AlignedSegmenter.from_params(base, align),
         "as scanned, tta": tta,
         "turned, tta": AlignedSegmenter.from_params(tta, align),
+        "turned, tta x8": AlignedSegmenter.from_params(TTASegmenter(base, classes=tta.classes), align),
     }
     results = {}
     with tempfile.TemporaryDirectory() as tmp:

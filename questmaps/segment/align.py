@@ -8,7 +8,8 @@ stretched over such a box draws a thin diagonal room coarsely. On the validation
 test-time augmentation and levels as scanned, the 8 turned levels had room AP 0.872 against 1.0
 for the 3 on the grid axes. Turning them first (``python benchmarks/align_choice.py``, shipped
 model): room AP 0.884 -> 0.966 and doorway AP 0.711 -> 0.842 without test-time augmentation,
-0.906 -> 0.958 and 0.803 -> 0.885 with it; on the turned levels alone 0.872 -> 0.947 (with).
+0.906 -> 0.958 and 0.803 -> 0.885 with all eight of its transforms; on the turned levels alone
+0.872 -> 0.947 (with).
 
 :func:`wall_angle` finds the dominant wall direction from the ceiling slice (walls and lintels;
 the floor slice when the ceiling slice is nearly empty) by projection profiles: occupied cells

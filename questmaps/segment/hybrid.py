@@ -18,7 +18,7 @@ lowered transition F1; the unclaimed remainder rather than whole uncovered rooms
 vs 0.829, AP 0.828 vs 0.820; an opening radius of 0.5 m scored alike but erases hallways under
 1 m wide, 0.3 m keeps them). With the shipped model, test-time augmentation and levels turned
 onto their walls' axes, the fill-in adds more false rooms than it finds on the test houses (room
-AP 0.938 vs 0.957, F1 0.953 vs 0.955; ``dvc repro evaluate_hybrid evaluate_tta``), so
+AP 0.957 vs 0.967, F1 0.966 vs 0.968; ``dvc repro evaluate_hybrid evaluate_tta``), so
 ``questmaps map`` uses the Mask R-CNN alone by default; ``--segmenter hybrid`` is there for maps
 where recall matters more (routes through missed hallways).
 """

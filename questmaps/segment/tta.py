@@ -16,14 +16,15 @@ Only the classes in ``classes`` are voted; the others are taken from the untrans
 Measured on the validation houses (``python benchmarks/tta_choice.py``; AP over every detection,
 F1 at the operating threshold 0.5) with the compact model of 60 epochs on 220 houses: plain room /
 doorway AP 0.887 / 0.702, F1 0.896 / 0.735; four transforms, rooms voted 0.896 / 0.702, F1 0.936 /
-0.735; all eight, both classes voted 0.906 / 0.802, F1 0.937 / 0.744 (params.yaml's setting). With
+0.735; all eight, both classes voted 0.906 / 0.802, F1 0.937 / 0.744 (then params.yaml's setting). With
 the shipped model (28 epochs on 520 houses): plain 0.884 / 0.711, F1 0.903 / 0.779; four 0.896 /
 0.711, F1 0.930 / 0.779; all eight 0.906 / 0.803, F1 0.930 / 0.800. With the first, weaker model
 of 45 epochs on 70 houses, voting doorways had lowered doorway AP (0.452 -> 0.400 at the
 operating threshold): a doorway is a few pixels thick, and a weak network's passes disagree on
-it. With each level turned onto its walls' axes first (``questmaps.segment.align``) all eight
-give room / doorway AP 0.966 / 0.842 -> 0.958 / 0.885 (``benchmarks/align_choice.py``): doorways
-gain, rooms lose a little.
+it. With each level turned onto its walls' axes first (``questmaps.segment.align``), plain room /
+doorway AP 0.966 / 0.842 becomes 0.958 / 0.885 with all eight and 0.957 / 0.882 with the four
+quarter turns (F1 0.968 / 0.855), at half the passes: params.yaml now runs those four
+(``benchmarks/align_choice.py``). Doorways gain, rooms lose a little.
 
 Candidates are collected down to ``candidate_score`` (below the final threshold), so an instance
 found with a moderate score in most passes can still pass the final threshold; the voted

@@ -3,8 +3,9 @@
 DVC decides what reruns (only stages whose deps or params changed); this flow adds the schedule
 and the model registry: each new checkpoint becomes a version of its MLflow registered model and
 takes the ``champion`` alias when its headline metric beats the current champion's. A metrics
-file's ``protocol`` (how its figures were measured) is tagged on the version; a champion measured
-by another protocol is not compared on the number: the new version takes the alias.
+file's ``protocol`` (how its figures were measured), with the inference ``method`` it names, is
+tagged on the version; a champion measured another way is not compared on the number: the new
+version takes the alias.
 
     python -m flows.retrain                       # once, now
     python -m flows.retrain --serve --cron "0 3 * * 1"   # every Monday 03:00 (keeps running)
@@ -56,6 +57,16 @@ def dvc_repro(stages: tuple[str, ...]) -> str:
     return proc.stdout
 
 
+def measured_by(doc: dict) -> str | None:
+    """What a version's figure is compared by: the metrics file's ``protocol`` and, where it names
+    one, the inference ``method`` (e.g. with levels turned onto their walls' axes), since a change
+    of inference moves the figure as much as a better checkpoint does."""
+    protocol, method = doc.get("protocol"), doc.get("method")
+    if protocol is None:
+        return None
+    return f"{protocol} ({method})" if method else str(protocol)
+
+
 @task
 def register(name: str, checkpoint: str, metrics_file: str, metric: str) -> dict:
     ck, mf = ROOT / checkpoint, ROOT / metrics_file
@@ -65,7 +76,7 @@ def register(name: str, checkpoint: str, metrics_file: str, metric: str) -> dict
     value = _lookup(doc, metric)
     if value is None:
         return {"model": name, "registered": False, "why": f"{metric} not in {metrics_file}"}
-    protocol = doc.get("protocol")
+    protocol = measured_by(doc)
     with start_run(experiment="retraining", run_name=name, tags={"stage": "retrain"}) as run:
         run.log_metrics({metric: value})
         version, promoted = register_checkpoint(

@@ -199,3 +199,14 @@ def test_evaluate_labeler_names_missing_checkpoints(tmp_path):
     assert checkpoints_for(tmp_path, ["contrastive"]) == [tmp_path / "labeler-contrastive.pt"]
     with pytest.raises(InputError, match="labeler-gnn.pt"):
         checkpoints_for(tmp_path, ["contrastive", "gnn"])
+
+
+def test_retraining_compares_versions_measured_the_same_way():
+    from flows.retrain import measured_by
+
+    base = {"protocol": "coco-ap50-ranked-detections/2"}
+    turned = measured_by({**base, "method": "maskrcnn:compact:multi+align"})
+    assert turned == "coco-ap50-ranked-detections/2 (maskrcnn:compact:multi+align)"
+    assert turned != measured_by({**base, "method": "maskrcnn:compact:multi"})  # inference changed
+    assert measured_by(base) == "coco-ap50-ranked-detections/2"
+    assert measured_by({"method": "maskrcnn:compact:multi"}) is None

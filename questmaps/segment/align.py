@@ -25,6 +25,7 @@ right angles or run parallel (curved or angled walls only need a straight majori
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -121,6 +122,23 @@ def mask_boxes(probs: np.ndarray, thr: float) -> np.ndarray:
     return out
 
 
+def segment_detected(net, raster: Raster, *, method: str,
+                      detect: Callable[[np.ndarray, float], tuple[Detections, list[str]]]) -> Segmentation:
+    """A level's Segmentation from ``detect(channels, cell) -> (detections, notes)`` on the raster's
+    channels for ``net`` (a :class:`MaskRCNNSegmenter`), post-processed with ``net``'s thresholds.
+
+    Rasters with nothing observed or bad values go to ``net`` itself, for its own message.
+    """
+    channels = np.asarray(raster.channels(net.mode), np.float32)
+    grid = raster.grid
+    if channels.ndim != 3 or channels[0].max() <= 0 or not np.isfinite(channels).all():
+        return net.segment_channels(channels, grid=grid, level=raster.level)
+    det, notes = detect(channels, grid.cell)
+    return postprocess(det, grid=grid, level=raster.level, method=method, notes=notes,
+                       score_threshold=net.score_threshold, mask_threshold=net.mask_threshold,
+                       min_room_m2=net.min_room_m2, min_transition_m2=net.min_transition_m2)
+
+
 @dataclass
 class AlignedSegmenter:
     """Runs ``detector`` on each level turned onto its walls' axes (see the module docstring).
@@ -159,27 +177,25 @@ class AlignedSegmenter:
         return f"{getattr(self.detector, 'name', 'maskrcnn')}+align"
 
     def segment(self, raster: Raster) -> Segmentation:
-        net = self.network
-        channels = np.asarray(raster.channels(net.mode), np.float32)
-        grid = raster.grid
-        if channels.ndim != 3 or channels[0].max() <= 0 or not np.isfinite(channels).all():
-            return net.segment_channels(channels, grid=grid, level=raster.level)  # its own message
+        return segment_detected(self.network, raster, method=self.name,
+                                detect=lambda channels, cell: self.detect_turned(raster, channels, cell))
+
+    def detect_turned(self, raster: Raster, channels: np.ndarray, cell: float) -> tuple[Detections, list[str]]:
+        """The detector's detections of ``raster`` (its ``channels``), turned onto the walls' axes
+        and back; and notes on how it went in."""
+        shape = channels.shape[1:]
         angle = wall_angle(raster)
         if angle is None or abs(angle) < self.min_angle_deg:
-            det, note = self.detector.detect(channels, cell=grid.cell)
+            det, note = self.detector.detect(channels, cell=cell)
             why = "no walls to align to" if angle is None else f"walls within {self.min_angle_deg:g} deg of the axes"
-            notes = [note, f"not turned ({why})"]
-        else:
-            # The canvas holds the scanned area (stray range outliers beyond it would widen the
-            # canvas and shrink the level at the network's input size).
-            seen = observed_mask(raster.density, window_cells=cells(0.45, grid.cell, minimum=3) | 1)
-            turn = Turn.onto_axes(seen, angle, margin=cells(self.margin_m, grid.cell))
-            turned = np.stack([turn.forward(c) for c in channels])
-            det, note = self.detector.detect(turned, cell=grid.cell)
-            probs = np.stack([turn.backward(p, grid.shape) for p in det.probs]) if len(det.labels) else \
-                np.zeros((0, *grid.shape), np.float32)
-            det = Detections(det.labels, det.scores, probs, mask_boxes(probs, net.mask_threshold))
-            notes = [note, f"turned {-angle:+.1f} deg onto the walls' axes ({turn.shape[1]}x{turn.shape[0]} cells)"]
-        return postprocess(det, grid=grid, level=raster.level, method=self.name, notes=notes,
-                           score_threshold=net.score_threshold, mask_threshold=net.mask_threshold,
-                           min_room_m2=net.min_room_m2, min_transition_m2=net.min_transition_m2)
+            return det, [note, f"not turned ({why})"]
+        # The canvas holds the scanned area (stray range outliers beyond it would widen the
+        # canvas and shrink the level at the network's input size).
+        seen = observed_mask(raster.density, window_cells=cells(0.45, cell, minimum=3) | 1)
+        turn = Turn.onto_axes(seen, angle, margin=cells(self.margin_m, cell))
+        turned = np.stack([turn.forward(c) for c in channels])
+        det, note = self.detector.detect(turned, cell=cell)
+        probs = np.stack([turn.backward(p, shape) for p in det.probs]) if len(det.labels) else \
+            np.zeros((0, *shape), np.float32)
+        det = Detections(det.labels, det.scores, probs, mask_boxes(probs, self.network.mask_threshold))
+        return det, [note, f"turned {-angle:+.1f} deg onto the walls' axes ({turn.shape[1]}x{turn.shape[0]} cells)"]

@@ -42,9 +42,9 @@ from pycocotools import mask as mask_utils
 
 from questmaps.errors import InputError
 from questmaps.raster import Raster
-from questmaps.segment.align import mask_boxes
+from questmaps.segment.align import mask_boxes, segment_detected
 from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
-from questmaps.segment.predict import Detections, MaskRCNNSegmenter, postprocess
+from questmaps.segment.predict import Detections, MaskRCNNSegmenter
 from questmaps.segment.types import Segmentation
 
 CLASS_IDS = {"room": ROOM_CLASS, "transition": TRANSITION_CLASS}
@@ -172,16 +172,12 @@ class TTASegmenter:
         return f"{self.base.name}+tta{len(self.transforms)}"
 
     def segment(self, raster: Raster) -> Segmentation:
-        base = self.base
-        channels = np.asarray(raster.channels(base.mode), np.float32)
-        grid = raster.grid
-        if channels.ndim != 3 or channels[0].max() <= 0 or not np.isfinite(channels).all():
-            # the base segmenter's own message (no transform can see more)
-            return base.segment_channels(channels, grid=grid, level=raster.level)
-        merged, note = self.detect(channels, cell=grid.cell)
-        return postprocess(merged, grid=grid, level=raster.level, method=self.name, notes=[note],
-                           score_threshold=base.score_threshold, mask_threshold=base.mask_threshold,
-                           min_room_m2=base.min_room_m2, min_transition_m2=base.min_transition_m2)
+        def detect(channels: np.ndarray, cell: float) -> tuple[Detections, list[str]]:
+            det, note = self.detect(channels, cell=cell)
+            return det, [note]
+
+        # nothing observed or bad values: the base segmenter's own message (no transform sees more)
+        return segment_detected(self.base, raster, method=self.name, detect=detect)
 
     def detect(self, channels: np.ndarray, *, cell: float) -> tuple[Detections, str]:
         """The voted detections of float32 (C, H, W) channels (as ``MaskRCNNSegmenter.detect``)."""

@@ -155,3 +155,18 @@ map:
   voxel_m: 0.05         # voxel size (m) of the cloud copy stored in the bundle (pictures, PLY)
   tagger_seed: 0        # synthetic scene folders: seed of the tagger that captions GT objects
   demo_seed: 7          # the house `questmaps demo` builds
+
+frames:                 # questmaps.synth.render: posed RGB-D frames filmed in generated houses
+  width: 320            # px
+  height: 240
+  fov_deg: 60.0         # horizontal field of view
+  frames_per_room: 24
+  camera_height_m: 1.45 # above the room's floor (hand-held)
+  pitch_deg: -20.0      # mean downward tilt; +-8 deg as the walker looks round
+  depth_noise_sigma: 0.005  # m at 1 m, growing with depth squared
+  missing_depth_share: 0.02 # pixels per frame with no depth (grazing surfaces first); glass, misses and > max_depth_m also none
+  max_depth_m: 8.0
+  depth_scale: 1000.0   # depth PNG units per metre (mm)
+  pose_drift_m: 0.01    # reported-pose error std per sqrt(m walked): translation (z at a third)
+  pose_drift_deg: 0.2   # ... rotation about the camera (yaw; roll/pitch at a quarter)
+  seed: 0

@@ -1,0 +1,237 @@
+"""``import_dataset``: real datasets -> the same scene folders as ``questmaps synth`` writes.
+
+::
+
+    <out>/
+      <scene_id>/            a scene folder (questmaps.io.scene_folder) + frames/ when converted
+      scenes.parquet         one row per scene: SCENES_SCHEMA (scene_id, split, source, counts)
+      import_params.json     the settings of the run (kind, density, ...; no absolute paths)
+
+Splits: Matterport3D's official benchmark lists (``questmaps/data/mp3d_splits.csv``; scans
+not listed are ``train``), Structured3D's by scene id, ScanNet's from
+``scannetv2_{train,val,test}.txt`` in the dataset root when they are there (else ``unsplit``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+from rich.progress import track
+
+from questmaps.errors import InputError
+from questmaps.io.atomic import atomic_path
+from questmaps.io.scene_folder import write_scene
+
+KINDS = ("matterport3d", "structured3d", "scannet")
+SOURCES = ("synth",) + KINDS
+
+SCENES_SCHEMA = pa.schema(
+    [
+        ("scene_id", pa.string()),
+        ("split", pa.string()),
+        ("source", pa.string()),
+        ("n_rooms", pa.int32()),
+        ("n_levels", pa.int32()),
+        ("n_transitions", pa.int32()),
+        ("n_objects", pa.int32()),
+        ("n_points", pa.int64()),
+        ("n_frames", pa.int32()),
+        ("transitions_source", pa.string()),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """params.yaml ``dataset``: where the DAG's scenes come from.
+
+    source: ``synth`` (the ``synth`` section generates them) or a dataset to import.
+    root: the dataset's folder (imports only). scenes: scene ids to import (empty: all).
+    split: import only this split (empty: all). density: points per m2 sampled from meshes.
+    voxel_m: voxel size (m) that thins back-projected / supplied clouds (0 keeps all).
+    frames: convert the posed RGB-D frames. frame_stride / max_frames: which frames.
+    annotations: folder of Matterport3D door annotations (``<scan>.geojson``).
+    """
+
+    source: str = "synth"
+    root: str = ""
+    out: str = "data/scenes"
+    scenes: tuple[str, ...] = ()
+    split: str = ""
+    density: float = 500.0
+    voxel_m: float = 0.02
+    frames: bool = True
+    frame_stride: int = 10
+    max_frames: int = 0
+    annotations: str = "data/annotations/matterport3d"
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise InputError(f"dataset.source must be one of {list(SOURCES)}, got {self.source!r}")
+        if self.source != "synth" and not self.root:
+            raise InputError(f"dataset.root is needed to import {self.source}")
+        if self.density <= 0 or self.voxel_m < 0 or self.frame_stride < 1 or self.max_frames < 0:
+            raise InputError("dataset: density must be > 0, voxel_m >= 0, frame_stride >= 1, max_frames >= 0")
+
+    @classmethod
+    def from_dict(cls, section: dict) -> DatasetConfig:
+        unknown = sorted(set(section) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise InputError(f"unknown dataset keys {unknown}")
+        sec = dict(section)
+        if "scenes" in sec:
+            sec["scenes"] = tuple(str(s) for s in (sec["scenes"] or ()))
+        return cls(**sec)
+
+
+@lru_cache(maxsize=1)
+def mp3d_split_table() -> dict[str, str]:
+    text = resources.files("questmaps.data").joinpath("mp3d_splits.csv").read_text()
+    return {r["scan"]: r["split"] for r in csv.DictReader(text.splitlines())}
+
+
+def scannet_splits(root: Path) -> dict[str, str]:
+    out = {}
+    for split in ("train", "val", "test"):
+        p = root / f"scannetv2_{split}.txt"
+        if p.is_file():
+            out |= {line.strip(): split for line in p.read_text().splitlines() if line.strip()}
+    return out
+
+
+def _list(kind: str, root: Path) -> list[str]:
+    from questmaps.datasets.mp3d_import import list_mp3d_scans
+    from questmaps.datasets.s3d_import import list_s3d_scenes
+    from questmaps.datasets.scannet import list_scannet_scenes
+
+    return {"matterport3d": list_mp3d_scans, "structured3d": list_s3d_scenes,
+            "scannet": list_scannet_scenes}[kind](root)
+
+
+def _split_of(kind: str, root: Path, scene: str) -> str:
+    if kind == "matterport3d":
+        return mp3d_split_table().get(scene, "train")
+    if kind == "structured3d":
+        from questmaps.datasets.structured3d import official_split
+
+        return official_split(scene)
+    return scannet_splits(root).get(scene, "unsplit")
+
+
+def _load(kind: str, root: Path, scene: str, *, density: float, voxel_m: float, annotations: Path | None):
+    if kind == "matterport3d":
+        from questmaps.datasets.mp3d_import import load_mp3d_scan
+
+        return load_mp3d_scan(root, scene, density=density, annotations_dir=annotations)
+    if kind == "structured3d":
+        from questmaps.datasets.s3d_import import load_s3d_scene
+
+        return load_s3d_scene(root, scene, voxel_m=voxel_m)
+    from questmaps.datasets.scannet import load_scannet_scene
+
+    return load_scannet_scene(root, scene)
+
+
+def _frames(kind: str, root: Path, scene: str, *, stride: int, max_frames: int | None):
+    """(frame iterator, depth scale) or None when the scene has no frames."""
+    from questmaps.datasets import mp3d_frames, mp3d_import, s3d_import, scannet
+
+    if kind == "matterport3d":
+        d = mp3d_import.scan_dir(root, scene)
+        if mp3d_frames.has_mp3d_frames(d, scene):
+            return mp3d_frames.iter_mp3d_frames(d, scene, stride=stride, max_frames=max_frames), mp3d_frames.MP3D_DEPTH_SCALE
+    elif kind == "structured3d":
+        if s3d_import.has_s3d_frames(root, scene):
+            return s3d_import.iter_s3d_frames(root, scene, max_frames=max_frames), 1000.0
+    elif scannet.has_scannet_frames(root, scene):
+        return scannet.iter_scannet_frames(root, scene, stride=stride, max_frames=max_frames), 1000.0
+    return None
+
+
+def _count_frames(folder: Path) -> int:
+    index = folder / "frames" / "frames.json"
+    return len(json.loads(index.read_text())["frames"]) if index.is_file() else 0
+
+
+def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, density: float = 500.0,
+                 voxel_m: float = 0.02, frames: bool = True, frame_stride: int = 10,
+                 max_frames: int | None = None, annotations: str | Path | None = None) -> dict:
+    """Import one scene into ``out/<scene>`` (scene folder, then its frames/). Returns its row
+    of scenes.parquet."""
+    if kind not in KINDS:
+        raise InputError(f"unknown dataset {kind!r} (one of {', '.join(KINDS)})")
+    root, out = Path(root), Path(out)
+    ann = Path(annotations) if annotations else None
+    scene_obj = _load(kind, root, scene, density=density, voxel_m=voxel_m, annotations=ann)
+    split = _split_of(kind, root, scene)
+    scene_obj.meta |= {"split": split, "scene_id": scene}
+    folder = write_scene(scene_obj, out / scene)
+    if frames:
+        got = _frames(kind, root, scene, stride=frame_stride, max_frames=max_frames)
+        if got is not None:
+            from questmaps.io.frames import write_frames
+
+            write_frames(folder / "frames", got[0], depth_scale=got[1])
+    return {
+        "scene_id": scene, "split": split, "source": kind, "n_rooms": len(scene_obj.rooms),
+        "n_levels": len(scene_obj.levels), "n_transitions": len(scene_obj.transitions),
+        "n_objects": len(scene_obj.objects), "n_points": len(scene_obj.points),
+        "n_frames": _count_frames(folder),
+        "transitions_source": str(scene_obj.meta.get("transitions_source", "doors" if kind == "structured3d" else "none")),
+    }
+
+
+def write_scenes_table(rows: list[dict], out: Path) -> Path:
+    table = pa.Table.from_pylist(rows, schema=SCENES_SCHEMA)
+    with atomic_path(out / "scenes.parquet") as tmp:
+        pq.write_table(table, tmp)
+    return out / "scenes.parquet"
+
+
+def import_dataset(kind: str, root: str | Path, out: str | Path, *, scenes=None, split: str | None = None,
+                   density: float = 500.0, voxel_m: float = 0.02, frames: bool = True,
+                   frame_stride: int = 10, max_frames: int | None = None,
+                   annotations: str | Path | None = None, progress: bool = True) -> list[dict]:
+    """Import the scenes of a dataset (all, or ``scenes``; only ``split`` when given) into
+    ``out`` and write ``out/scenes.parquet``. Returns one summary dict per scene."""
+    if kind not in KINDS:
+        raise InputError(f"unknown dataset {kind!r} (one of {', '.join(KINDS)})")
+    root, out = Path(root), Path(out)
+    available = _list(kind, root)
+    wanted = list(scenes) if scenes else available
+    missing = [s for s in wanted if s not in available]
+    if missing:
+        raise InputError(f"{len(missing)} scene(s) not found, e.g. {missing[0]!r}", root)
+    if split:
+        wanted = [s for s in wanted if _split_of(kind, root, s) == split]
+    if not wanted:
+        raise InputError(f"no {kind} scenes to import" + (f" in split {split!r}" if split else ""), root)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {"kind": kind, "scenes": wanted, "split": split or "", "density": density, "voxel_m": voxel_m,
+                "frames": frames, "frame_stride": frame_stride, "max_frames": max_frames or 0,
+                "annotations": str(annotations) if annotations else ""}
+    with atomic_path(out / "import_params.json") as tmp:
+        tmp.write_text(json.dumps(settings, indent=2, sort_keys=True))
+    rows = [import_scene(kind, root, s, out, density=density, voxel_m=voxel_m, frames=frames,
+                         frame_stride=frame_stride, max_frames=max_frames, annotations=annotations)
+            for s in track(wanted, description=f"import {kind}", disable=not progress)]
+    write_scenes_table(rows, out)
+    return rows
+
+
+def import_from_config(cfg: DatasetConfig, *, out: str | Path | None = None, progress: bool = True) -> list[dict]:
+    """``import_dataset`` with the settings of a ``DatasetConfig`` (source must not be synth)."""
+    if cfg.source == "synth":
+        raise InputError("dataset.source is synth: generate the scenes with the synth stage")
+    return import_dataset(cfg.source, cfg.root, out or cfg.out, scenes=cfg.scenes or None, split=cfg.split or None,
+                          density=cfg.density, voxel_m=cfg.voxel_m, frames=cfg.frames,
+                          frame_stride=cfg.frame_stride, max_frames=cfg.max_frames or None,
+                          annotations=cfg.annotations if cfg.source == "matterport3d" else None,
+                          progress=progress)

@@ -170,3 +170,23 @@ frames:                 # questmaps.synth.render: posed RGB-D frames filmed in g
   pose_drift_m: 0.01    # reported-pose error std per sqrt(m walked): translation (z at a third)
   pose_drift_deg: 0.2   # ... rotation about the camera (yaw; roll/pitch at a quarter)
   seed: 0
+
+# The 3D object map from posed RGB-D frames (questmaps.objects.map_config.ObjectMapConfig):
+# ConceptGraphs' mapping defaults. Lengths in m, areas in px.
+object_map:
+  min_mask_px: 25         # smaller masks are dropped
+  max_box_ratio: 0.5      # masks whose 2D box covers more of the image are dropped
+  min_confidence: 0.25    # lower-scored masks are dropped (user-given masks score 1)
+  max_depth_m: null       # ignore depth beyond this (null: all depth)
+  voxel_m: 0.025          # voxel size of every downsampling
+  dbscan_eps: 0.1         # DBSCAN keeping the largest cluster of a detection / object
+  dbscan_min_points: 10
+  min_points: 16          # detections with fewer 3D points are dropped
+  spatial_radius_m: 0.025 # a detection point overlaps an object with an object point this close
+  phys_bias: 0.0          # score = (1 + bias) * spatial + (1 - bias) * visual
+  sim_threshold: 1.2      # merge into the best object above this score, else a new object
+  denoise_interval: 20    # frames between denoising passes (0: never)
+  min_detections: 3       # final filter
+  min_object_points: 0
+  merge_overlap: 0.7      # final post-merge: point overlap above this ...
+  merge_cosine: 0.7       # ... and feature cosine above this

@@ -91,12 +91,13 @@ def write_objects_table(
     captions: list[str],
     embeddings: np.ndarray,
     embedder: str,
-    extra: dict[str, list] | None = None,
+    extra: dict[str, list | pa.Array] | None = None,
 ) -> Path:
     """Write an objects table to ``path`` (Parquet, atomically). Returns ``path``.
 
     centroids: float (n, 3) metres; embeddings: float (n, D), stored as given after a unit-norm
-    check (rows must have norm 1 +- 1e-3); extra: more columns by name, each of length n.
+    check (rows must have norm 1 +- 1e-3); extra: more columns by name, each of length n (a
+    pyarrow array keeps its type, e.g. a fixed-size list).
     Raises ``InputError`` on length mismatches, NaN, duplicate ids or non-unit embeddings.
     """
     path = Path(path)
@@ -133,7 +134,8 @@ def write_objects_table(
             raise InputError(f"extra column {name!r} clashes with a standard column", path)
         if len(values) != n:
             raise InputError(f"extra column {name!r} has {len(values)} rows, expected {n}", path)
-        table = table.append_column(name, pa.array(list(values)))
+        column = values if isinstance(values, (pa.Array, pa.ChunkedArray)) else pa.array(list(values))
+        table = table.append_column(name, column)
     table = table.replace_schema_metadata(schema.metadata)
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)

@@ -1,0 +1,374 @@
+"""The 3D object map from posed RGB-D detections, as ConceptGraphs builds it (paper, Method B.1).
+
+Per frame: every ``Detection2D`` that passes the mask filters (area, box size, confidence) is lifted
+to world points (``questmaps.objects.lift``: back-project, voxel downsample, largest DBSCAN
+cluster). Each detection is then scored against every map object:
+
+- spatial similarity: the share of the detection's points that have an object point within
+  ``spatial_radius_m`` (a scipy cKDTree per object; only pairs whose padded bounds overlap are
+  searched, which leaves every score unchanged: a pair farther apart scores 0 anyway);
+- visual similarity: cosine of the unit features;
+- score = (1 + phys_bias) * spatial + (1 - phys_bias) * visual.
+
+A detection whose best score exceeds ``sim_threshold`` merges into that object (points
+concatenated and downsampled, feature = detection-count-weighted mean, re-normalised); otherwise it
+starts a new object. Scores are computed against the map as it was before the frame, as in
+ConceptGraphs. Every ``denoise_interval`` frames each object keeps its largest DBSCAN cluster. At
+the end: a last denoise, objects seen fewer than ``min_detections`` times are dropped, and pairs
+whose overlap exceeds ``merge_overlap`` with feature cosine above ``merge_cosine`` are merged.
+Captions are the majority vote of the detections' captions.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from questmaps.errors import InputError
+from questmaps.io.frames import pose_problem
+from questmaps.objects.boxes import OrientedBox, fit_gravity_box
+from questmaps.objects.detections import Detection2D
+from questmaps.objects.lift import largest_cluster, lift_mask, voxel_downsample
+from questmaps.objects.map_config import ObjectMapConfig
+
+log = logging.getLogger(__name__)
+
+_D = ObjectMapConfig()
+_MIN_DENOISED = 4  # denoising that leaves fewer points keeps the object's points (ConceptGraphs)
+
+
+class PosedDepth(Protocol):
+    """What fusion reads from a frame (``questmaps.io.frames.Frame`` has it).
+
+    depth_m: float32 (H, W) metres, NaN where missing. pose: float64 (4, 4) camera-to-world
+    (OpenCV camera, world z up). K: float64 (3, 3) pinhole intrinsics (pixels). id: frame name.
+    """
+
+    id: str
+    depth_m: np.ndarray
+    pose: np.ndarray
+    K: np.ndarray
+
+
+@dataclass(frozen=True)
+class FusedObject:
+    """One object of the map.
+
+    points: float32 (n, 3) world metres (voxel-downsampled, denoised).
+    feature: float32 (D,) unit-norm mean feature of its detections.
+    caption: the most frequent caption of its detections ("" if none had one).
+    detections: how many detections merged into it.
+    centroid: float64 (3,) mean of ``points`` (m).
+    box: gravity-aligned oriented box around ``points``.
+    sources: histogram {source_id: detections} of the instance ids its masks came from.
+    captions: histogram {caption: detections}.
+    """
+
+    points: np.ndarray
+    feature: np.ndarray
+    caption: str
+    detections: int
+    centroid: np.ndarray
+    box: OrientedBox
+    sources: dict[int, int]
+    captions: dict[str, int]
+
+    @property
+    def source_id(self) -> int:
+        """The most frequent source id (-1 when none is known)."""
+        known = {k: v for k, v in self.sources.items() if k >= 0}
+        return max(known, key=known.get) if known else -1
+
+
+@dataclass(frozen=True)
+class ObjectMap:
+    """The fused objects and what happened on the way.
+
+    objects: the kept objects, in order of creation.
+    dim: feature width D (0 when nothing was detected).
+    stats: counters (frames, detections used, detections and frames skipped by reason, objects
+        before filtering, merges).
+    """
+
+    objects: list[FusedObject]
+    dim: int
+    stats: dict[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.objects)
+
+
+@dataclass
+class _Obj:
+    """A map object while the map is being built (mutable)."""
+
+    points: np.ndarray
+    feature: np.ndarray
+    n_det: int
+    captions: Counter
+    sources: Counter
+    _tree: cKDTree | None = None
+    denoised: bool = False  # unchanged since its last denoise: the next one would change nothing
+    lo: np.ndarray = field(init=False)
+    hi: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.set_points(self.points)
+
+    def set_points(self, points: np.ndarray) -> None:
+        self.points = points
+        self.lo, self.hi = points.min(axis=0), points.max(axis=0)
+        self._tree = None
+        self.denoised = False
+
+    @property
+    def tree(self) -> cKDTree:
+        if self._tree is None:
+            self._tree = cKDTree(self.points)
+        return self._tree
+
+
+def _count(stats: dict[str, int], key: str, n: int = 1) -> None:
+    stats[key] = stats.get(key, 0) + n
+
+
+def _frame_problem(frame: PosedDepth) -> str | None:
+    pose = np.asarray(frame.pose, np.float64)
+    if pose.shape != (4, 4):
+        return "bad_pose"
+    problem = pose_problem(pose)
+    if problem:
+        return problem
+    K = np.asarray(frame.K, np.float64)
+    depth = frame.depth_m
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        return "bad_intrinsics"
+    if depth.ndim != 2:
+        return "bad_depth"
+    h, w = depth.shape
+    if not (0 <= K[0, 2] <= w and 0 <= K[1, 2] <= h):
+        return "bad_intrinsics"
+    if not np.any(depth > 0):
+        return "no_depth"
+    return None
+
+
+def _mask_problem(det: Detection2D, shape: tuple[int, int], *, min_mask_px: int, max_box_ratio: float,
+                  min_confidence: float) -> str | None:
+    mask = det.mask
+    if mask.shape != shape:
+        return "mask_shape"
+    if not np.isfinite(det.confidence) or det.confidence < min_confidence:
+        return "low_confidence"
+    area = int(np.count_nonzero(mask))
+    if area < min_mask_px:
+        return "small_mask"
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    box_area = (rows[-1] - rows[0] + 1) * (cols[-1] - cols[0] + 1)
+    if box_area > max_box_ratio * mask.size:
+        return "large_box"
+    return None
+
+
+def _unit_feature(det: Detection2D, dim: int | None, where: str) -> np.ndarray | None:
+    feat = np.asarray(det.feature, np.float32).reshape(-1)
+    if dim is not None and feat.shape[0] != dim:
+        raise InputError(f"frame {where}: a detection feature has width {feat.shape[0]}, earlier ones {dim}")
+    norm = float(np.linalg.norm(feat))
+    if not np.isfinite(norm) or norm < 1e-12:
+        return None
+    return feat / norm
+
+
+def _spatial_similarity(det_pts: list[np.ndarray], objs: list[_Obj], radius: float) -> np.ndarray:
+    """float64 (M, N): share of detection m's points within ``radius`` of object n's points."""
+    sim = np.zeros((len(det_pts), len(objs)))
+    if not det_pts or not objs:
+        return sim
+    d_lo = np.stack([p.min(axis=0) for p in det_pts])
+    d_hi = np.stack([p.max(axis=0) for p in det_pts])
+    o_lo = np.stack([o.lo for o in objs])
+    o_hi = np.stack([o.hi for o in objs])
+    near = np.all((d_lo[:, None] <= o_hi[None] + radius) & (d_hi[:, None] >= o_lo[None] - radius), axis=2)
+    for m, n in zip(*np.nonzero(near)):
+        dist, _ = objs[n].tree.query(det_pts[m], k=1, distance_upper_bound=radius)
+        sim[m, n] = np.count_nonzero(dist < radius) / len(det_pts[m])
+    return sim
+
+
+def _merge(into: _Obj, other: _Obj, *, voxel_m: float) -> None:
+    """Merge ``other`` into ``into`` (ConceptGraphs ``merge_obj2_into_obj1`` without DBSCAN)."""
+    n1, n2 = into.n_det, other.n_det
+    feat = into.feature * n1 + other.feature * n2
+    into.feature = (feat / max(float(np.linalg.norm(feat)), 1e-12)).astype(np.float32)
+    into.n_det = n1 + n2
+    into.captions.update(other.captions)
+    into.sources.update(other.sources)
+    into.set_points(voxel_downsample(np.concatenate([into.points, other.points]), voxel_m))
+
+
+def _denoise(objs: list[_Obj], *, voxel_m: float, eps: float, min_points: int) -> None:
+    for o in objs:
+        if len(o.points) <= 1 or o.denoised:
+            continue
+        kept = largest_cluster(voxel_downsample(o.points, voxel_m), eps=eps, min_points=min_points)
+        if len(kept) >= _MIN_DENOISED and len(kept) != len(o.points):
+            o.set_points(kept)
+        o.denoised = True
+
+
+def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: float, voxel_m: float) -> tuple[list[_Obj], int]:
+    """Merge pairs with point overlap > ``overlap`` and feature cosine > ``cosine``, most overlap first.
+
+    overlap[i, j] = share of j's points within ``radius`` of i's (ConceptGraphs'
+    ``compute_overlap_matrix_general``); computed once on the map before merging.
+    """
+    n = len(objs)
+    if n < 2 or overlap <= 0:
+        return objs, 0
+    ov = _spatial_similarity([o.points for o in objs], objs, radius).T  # [i, j]: j's points near i
+    np.fill_diagonal(ov, 0.0)
+    feats = np.stack([o.feature for o in objs])
+    cos = feats @ feats.T
+    ii, jj = np.nonzero((ov > overlap) & (cos > cosine))
+    order = np.argsort(-ov[ii, jj], kind="stable")
+    kept = np.ones(n, bool)
+    merges = 0
+    for i, j in zip(ii[order], jj[order]):
+        if kept[i] and kept[j]:
+            _merge(objs[j], objs[i], voxel_m=voxel_m)
+            kept[i] = False
+            merges += 1
+    return [o for o, k in zip(objs, kept) if k], merges
+
+
+def _majority(counter: Counter) -> str:
+    named = Counter({k: v for k, v in counter.items() if k})
+    return named.most_common(1)[0][0] if named else ""
+
+
+def _finish(o: _Obj) -> FusedObject:
+    pts = o.points.astype(np.float32, copy=False)
+    return FusedObject(
+        points=pts,
+        feature=o.feature.astype(np.float32),
+        caption=_majority(o.captions),
+        detections=int(o.n_det),
+        centroid=pts.mean(axis=0).astype(np.float64),
+        box=fit_gravity_box(pts),
+        sources={int(k): int(v) for k, v in o.sources.items()},
+        captions={str(k): int(v) for k, v in o.captions.items()},
+    )
+
+
+def fuse(
+    detections_per_frame: Iterable[tuple[PosedDepth, Sequence[Detection2D]]],
+    *,
+    min_mask_px: int = _D.min_mask_px,
+    max_box_ratio: float = _D.max_box_ratio,
+    min_confidence: float = _D.min_confidence,
+    max_depth_m: float | None = _D.max_depth_m,
+    voxel_m: float = _D.voxel_m,
+    dbscan_eps: float = _D.dbscan_eps,
+    dbscan_min_points: int = _D.dbscan_min_points,
+    min_points: int = _D.min_points,
+    spatial_radius_m: float = _D.spatial_radius_m,
+    phys_bias: float = _D.phys_bias,
+    sim_threshold: float = _D.sim_threshold,
+    denoise_interval: int = _D.denoise_interval,
+    min_detections: int = _D.min_detections,
+    min_object_points: int = _D.min_object_points,
+    merge_overlap: float = _D.merge_overlap,
+    merge_cosine: float = _D.merge_cosine,
+    on_frame: Callable[[int], None] | None = None,
+) -> ObjectMap:
+    """Fuse per-frame 2D detections into 3D objects (see the module docstring; defaults: ConceptGraphs').
+
+    detections_per_frame: (frame, detections) pairs in capture order; a frame needs ``depth_m``,
+        ``pose``, ``K`` and ``id`` (``PosedDepth``); masks must be on the depth grid.
+    on_frame: called with the number of frames seen so far after each frame (a progress bar).
+    Frames with a NaN / non-rigid pose, bad intrinsics or no depth, and detections failing a filter,
+    are skipped and counted in ``stats`` (a warning sums the skips up). Features of different
+    widths raise ``InputError``.
+    """
+    stats: dict[str, int] = {"frames": 0, "frames_used": 0, "detections": 0, "detections_used": 0}
+    objs: list[_Obj] = []
+    dim: int | None = None
+    for frame, dets in detections_per_frame:
+        stats["frames"] += 1
+        problem = _frame_problem(frame)
+        dets = list(dets)
+        stats["detections"] += len(dets)
+        if problem:
+            _count(stats, f"frame_skipped_{problem}")
+            _count(stats, "detection_skipped_frame", len(dets))
+        else:
+            stats["frames_used"] += 1
+            new: list[_Obj] = []
+            for det in dets:
+                why = _mask_problem(det, frame.depth_m.shape, min_mask_px=min_mask_px,
+                                    max_box_ratio=max_box_ratio, min_confidence=min_confidence)
+                feat = None if why else _unit_feature(det, dim, frame.id)
+                if why is None and feat is None:
+                    why = "bad_feature"
+                if why is None:
+                    pts = lift_mask(frame.depth_m, det.mask, frame.K, frame.pose, voxel_m=voxel_m,
+                                    dbscan_eps=dbscan_eps, dbscan_min_points=dbscan_min_points,
+                                    max_depth_m=max_depth_m)
+                    if len(pts) < max(min_points, 1):
+                        why = "few_points"
+                if why:
+                    _count(stats, f"detection_skipped_{why}")
+                    continue
+                dim = feat.shape[0]
+                new.append(_Obj(pts, feat, 1, Counter([det.caption]), Counter([int(det.source_id)])))
+            stats["detections_used"] += len(new)
+            _associate(objs, new, radius=spatial_radius_m, phys_bias=phys_bias,
+                       sim_threshold=sim_threshold, voxel_m=voxel_m, stats=stats)
+        if denoise_interval > 0 and stats["frames"] % denoise_interval == 0:
+            _denoise(objs, voxel_m=voxel_m, eps=dbscan_eps, min_points=dbscan_min_points)
+        if on_frame is not None:
+            on_frame(stats["frames"])
+
+    _denoise(objs, voxel_m=voxel_m, eps=dbscan_eps, min_points=dbscan_min_points)
+    stats["objects_before_filter"] = len(objs)
+    objs = [o for o in objs if o.n_det >= min_detections and len(o.points) >= min_object_points]
+    objs, merges = _post_merge(objs, radius=spatial_radius_m, overlap=merge_overlap,
+                               cosine=merge_cosine, voxel_m=voxel_m)
+    stats["post_merges"] = merges
+    stats["objects"] = len(objs)
+    skipped = {k: v for k, v in stats.items() if "skipped" in k and v}
+    if skipped:
+        log.warning("object map: skipped %s", ", ".join(f"{v} {k}" for k, v in sorted(skipped.items())))
+    return ObjectMap(objects=[_finish(o) for o in objs], dim=dim or 0, stats=stats)
+
+
+def _associate(objs: list[_Obj], new: list[_Obj], *, radius: float, phys_bias: float,
+               sim_threshold: float, voxel_m: float, stats: dict[str, int]) -> None:
+    """Merge each new detection into its best-scoring map object, or add it (in place)."""
+    if not new:
+        return
+    if not objs:
+        objs.extend(new)
+        _count(stats, "new_objects", len(new))
+        return
+    spatial = _spatial_similarity([d.points for d in new], objs, radius)
+    visual = np.stack([d.feature for d in new]) @ np.stack([o.feature for o in objs]).T
+    score = (1 + phys_bias) * spatial + (1 - phys_bias) * visual
+    best = score.argmax(axis=1)
+    ok = score[np.arange(len(new)), best] > sim_threshold
+    targets = list(objs)  # the map before this frame
+    for det, b, merge in zip(new, best, ok):
+        if merge:
+            _merge(targets[b], det, voxel_m=voxel_m)
+            _count(stats, "merged_detections")
+        else:
+            objs.append(det)
+            _count(stats, "new_objects")

@@ -1,0 +1,212 @@
+"""The ConceptGraphs-style 3D object map: lifting, boxes, association, merging, filtering."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from object_fixtures import (
+    TWO_BOXES,
+    class_feature,
+    detections_from_instances,
+    gt_boxes,
+    look_at,
+    render_frames,
+)
+
+from questmaps.errors import InputError
+from questmaps.io.frames import Frame, intrinsics_matrix
+from questmaps.objects.boxes import OrientedBox, box_from_corners, box_iou_matrix, fit_gravity_box
+from questmaps.objects.detections import Detection2D
+from questmaps.objects.fusion import _Obj, _post_merge, fuse
+from questmaps.objects.lift import backproject, largest_cluster, voxel_downsample
+from questmaps.objects.map_config import ObjectMapConfig
+
+
+@pytest.fixture(scope="module")
+def frames() -> list[Frame]:
+    return render_frames(n_views=8)
+
+
+def _pairs(frames, **kw):
+    return [(f, detections_from_instances(f, **kw)) for f in frames]
+
+
+# --- lifting ---------------------------------------------------------------------------------
+
+def test_backproject_puts_a_wall_at_its_depth_in_the_world():
+    K = intrinsics_matrix(50.0, 50.0, 20.0, 15.0)
+    depth = np.full((30, 40), 2.0, np.float32)
+    depth[0, :] = np.nan  # missing depth gives no point
+    depth[1, :] = 0.0
+    pose = look_at([0.0, 0.0, 1.0], [0.0, 5.0, 1.0])  # looking along +y
+    pts = backproject(depth, np.ones_like(depth, bool), K, pose)
+    assert len(pts) == 28 * 40
+    assert np.allclose(pts[:, 1], 2.0, atol=1e-5)  # the wall is 2 m ahead
+    centre = backproject(depth, _pixel(30, 40, 15, 20), K, pose)
+    assert np.allclose(centre, [[0.0, 2.0, 1.0]], atol=1e-5)  # principal point -> the optical axis
+
+
+def _pixel(h, w, r, c):
+    m = np.zeros((h, w), bool)
+    m[r, c] = True
+    return m
+
+
+def test_voxel_downsample_averages_each_voxel():
+    pts = np.array([[0.01, 0.01, 0.01], [0.02, 0.02, 0.02], [0.5, 0.5, 0.5]], np.float32)
+    out = voxel_downsample(pts, 0.025)
+    assert len(out) == 2
+    assert np.allclose(sorted(out[:, 0]), [0.015, 0.5])
+    assert voxel_downsample(np.zeros((0, 3), np.float32), 0.025).shape == (0, 3)
+
+
+def test_largest_cluster_drops_a_far_blob():
+    rng = np.random.default_rng(0)
+    big = rng.uniform(0, 0.3, (400, 3)).astype(np.float32)
+    small = rng.uniform(2, 2.1, (40, 3)).astype(np.float32)
+    kept = largest_cluster(np.concatenate([big, small]), eps=0.1, min_points=10)
+    assert len(kept) == 400 and kept.max() < 1.0
+    noise = rng.uniform(0, 100, (30, 3)).astype(np.float32)  # all noise: unchanged
+    assert len(largest_cluster(noise, eps=0.1, min_points=10)) == 30
+
+
+# --- boxes -----------------------------------------------------------------------------------
+
+def test_gravity_box_recovers_a_turned_box():
+    box = OrientedBox.from_yaw([1.0, 2.0, 0.5], [1.2, 0.4, 1.0], 0.6)
+    fit = fit_gravity_box(box.corners())
+    assert np.allclose(fit.extent, [1.2, 0.4, 1.0], atol=1e-6)
+    assert np.allclose(fit.center, box.center, atol=1e-6)
+    assert box_iou_matrix([fit], [box])[0, 0] == pytest.approx(1.0, abs=1e-6)
+    again = box_from_corners(box.corners()[::-1])
+    assert box_iou_matrix([again], [box])[0, 0] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_box_iou_values_and_degenerate_cases():
+    a = OrientedBox.from_yaw([0, 0, 0], [2, 2, 2])
+    b = OrientedBox.from_yaw([1, 0, 0], [2, 2, 2])
+    far = OrientedBox.from_yaw([10, 0, 0], [2, 2, 2])
+    iou = box_iou_matrix([a], [b, far])
+    assert iou[0, 0] == pytest.approx(1 / 3)
+    assert iou[0, 1] == 0.0
+    assert box_iou_matrix([], [a]).shape == (0, 1)
+    flat = fit_gravity_box(np.array([[0.0, 0.0, 0.0]]))  # one point still gets a box
+    assert flat.volume > 0
+    with pytest.raises(InputError):
+        fit_gravity_box(np.zeros((0, 3)))
+    with pytest.raises(InputError):
+        box_from_corners(np.random.default_rng(0).normal(size=(8, 3)))
+
+
+# --- fusion ----------------------------------------------------------------------------------
+
+def test_two_boxes_seen_from_eight_poses_fuse_into_two_objects(frames):
+    omap = fuse(_pairs(frames))
+    assert len(omap) == 2 and omap.dim == 16
+    by_caption = {o.caption: o for o in omap.objects}
+    assert set(by_caption) == {"table", "chair"}
+    iou = box_iou_matrix([by_caption[c].box for c, *_ in TWO_BOXES], gt_boxes())
+    assert np.diag(iou).min() > 0.85 and iou[0, 1] == iou[1, 0] == 0.0
+    for i, (cat, centre, *_rest) in enumerate(TWO_BOXES):
+        obj = by_caption[cat]
+        assert obj.detections == 8
+        assert obj.source_id == i + 1 and obj.sources == {i + 1: 8}
+        assert np.linalg.norm(obj.centroid[:2] - np.asarray(centre)[:2]) < 0.1
+        assert abs(np.linalg.norm(obj.feature) - 1) < 1e-5
+    assert omap.stats["new_objects"] == 2 and omap.stats["merged_detections"] == 14
+
+
+def test_empty_inputs_give_an_empty_map(frames):
+    assert len(fuse([])) == 0 and fuse([]).dim == 0
+    omap = fuse([(f, []) for f in frames])
+    assert len(omap) == 0 and omap.stats["frames"] == len(frames)
+
+
+def test_bad_frames_and_detections_are_skipped_and_counted(frames):
+    f0 = frames[0]
+    nan_pose = replace(f0, pose=np.full((4, 4), np.nan))
+    sheared = f0.pose.copy()
+    sheared[:3, :3] *= 1.5
+    non_rigid = replace(f0, pose=sheared)
+    no_depth = replace(f0, depth_m=np.full_like(f0.depth_m, np.nan))
+    bad_k = replace(f0, K=intrinsics_matrix(100.0, 100.0, 5000.0, 60.0))
+    good = detections_from_instances(f0)
+    wrong_shape = Detection2D(mask=np.ones((5, 5), bool), confidence=1.0, feature=class_feature(0), caption="x")
+    zero_feat = Detection2D(mask=good[0].mask, confidence=1.0, feature=np.zeros(16, np.float32))
+    low_conf = replace(good[0], confidence=0.1)
+    tiny = replace(good[0], mask=np.zeros_like(good[0].mask))
+    omap = fuse([(nan_pose, good), (non_rigid, good), (no_depth, good), (bad_k, good),
+                 (f0, [wrong_shape, zero_feat, low_conf, tiny])], min_detections=1)
+    s = omap.stats
+    assert len(omap) == 0
+    assert s["frame_skipped_nan_pose"] == 1 and s["frame_skipped_non_rigid_pose"] == 1
+    assert s["frame_skipped_no_depth"] == 1 and s["frame_skipped_bad_intrinsics"] == 1
+    assert s["detection_skipped_mask_shape"] == 1 and s["detection_skipped_bad_feature"] == 1
+    assert s["detection_skipped_low_confidence"] == 1 and s["detection_skipped_small_mask"] == 1
+
+
+def test_features_of_another_width_are_refused(frames):
+    a = detections_from_instances(frames[0])
+    b = detections_from_instances(frames[1], dim=8)
+    with pytest.raises(InputError, match="width 8"):
+        fuse([(frames[0], a), (frames[1], b)])
+
+
+def test_objects_seen_too_rarely_are_dropped(frames):
+    pairs = _pairs(frames[:2])
+    assert len(fuse(pairs)) == 0  # two detections each, three needed
+    assert len(fuse(pairs, min_detections=2)) == 2
+
+
+def test_unlike_features_do_not_merge_and_captions_are_voted(frames):
+    rng = np.random.default_rng(1)
+    pairs = []
+    for k, f in enumerate(frames):
+        dets = detections_from_instances(f, rng=rng)
+        # the table's caption is wrong once in four views; the vote keeps "table"
+        dets = [replace(d, caption="desk") if d.caption == "table" and k % 4 == 0 else d for d in dets]
+        pairs.append((f, dets))
+    omap = fuse(pairs)
+    table = next(o for o in omap.objects if o.source_id == 1)
+    assert table.caption == "table" and table.captions == {"table": 6, "desk": 2}
+    # with a feature orthogonal to the map's, the spatial overlap alone (<= 1) cannot reach 1.2
+    odd = [(f, [replace(d, feature=class_feature(2 * fk + k, 64)) for k, d in enumerate(dets)])
+           for fk, (f, dets) in enumerate(pairs)]
+    assert len(fuse(odd, min_detections=1)) == 16
+
+
+def test_post_merge_joins_overlapping_alike_objects_only():
+    rng = np.random.default_rng(0)
+    patch = voxel_downsample(rng.uniform(0, 0.5, (3000, 3)).astype(np.float32), 0.025)
+    part = patch[patch[:, 0] < 0.25]
+    a = _Obj(patch.copy(), class_feature(0), 5, Counter(["sofa"]), Counter([1]))
+    b = _Obj(part.copy(), class_feature(0, noise=0.2), 3, Counter(["couch"]), Counter([1]))
+    merged, n = _post_merge([a, b], radius=0.025, overlap=0.7, cosine=0.7, voxel_m=0.025)
+    assert n == 1 and len(merged) == 1 and merged[0].n_det == 8
+    c = _Obj(part.copy(), class_feature(3), 3, Counter(["lamp"]), Counter([2]))
+    kept, n = _post_merge([_Obj(patch.copy(), class_feature(0), 5, Counter(), Counter()), c],
+                          radius=0.025, overlap=0.7, cosine=0.7, voxel_m=0.025)
+    assert n == 0 and len(kept) == 2
+
+
+# --- configuration ---------------------------------------------------------------------------
+
+def test_params_section_matches_the_defaults():
+    params = yaml.safe_load((Path(__file__).parents[1] / "params.yaml").read_text())
+    assert ObjectMapConfig.from_dict(params["object_map"]) == ObjectMapConfig()
+    assert set(ObjectMapConfig().fuse_kwargs()) <= set(fuse.__kwdefaults__)
+
+
+def test_config_refuses_unknown_keys_and_wrong_types():
+    with pytest.raises(InputError, match="unknown"):
+        ObjectMapConfig.from_dict({"voxel": 0.1})
+    with pytest.raises(InputError, match="integer"):
+        ObjectMapConfig.from_dict({"min_detections": 2.5})
+    with pytest.raises(InputError, match="number"):
+        ObjectMapConfig.from_dict({"voxel_m": "fine"})
+    assert ObjectMapConfig.from_dict({"max_depth_m": None, "voxel_m": 1}).voxel_m == 1.0

@@ -50,9 +50,9 @@ class CameraConf:
     scans: tuple[ConfScan, ...]
 
 
-def _numbers(fields: list[str], n: int, path: Path, lineno: int) -> np.ndarray:
+def _numbers(cmd: str, fields: list[str], n: int, path: Path, lineno: int) -> np.ndarray:
     if len(fields) != n:
-        raise InputError(f"line {lineno}: {fields[0] if fields else 'line'} needs {n} numbers, got {len(fields)}", path)
+        raise InputError(f"line {lineno}: {cmd} needs {n} numbers, got {len(fields)}", path)
     try:
         return np.array([float(x) for x in fields], np.float64)
     except ValueError:
@@ -84,7 +84,7 @@ def read_camera_conf(path: str | Path) -> CameraConf:
         elif cmd == "color_directory" and len(f) == 2:
             color_dir = f[1]
         elif cmd == "intrinsics_matrix":
-            k = _numbers(f[1:], 9, path, lineno).reshape(3, 3)
+            k = _numbers(cmd, f[1:], 9, path, lineno).reshape(3, 3)
             if k[0, 0] <= 0 or k[1, 1] <= 0:
                 raise InputError(f"line {lineno}: focal lengths must be > 0", path)
             K = k
@@ -93,7 +93,7 @@ def read_camera_conf(path: str | Path) -> CameraConf:
                 raise InputError(f"line {lineno}: scan needs 2 file names and 16 numbers, got {len(f) - 1} fields", path)
             if K is None:
                 raise InputError(f"line {lineno}: scan before any intrinsics_matrix", path)
-            m = _numbers(f[3:], 16, path, lineno).reshape(4, 4)
+            m = _numbers(cmd, f[3:], 16, path, lineno).reshape(4, 4)
             scans.append(ConfScan(f[1], f[2], m @ OPENGL_TO_OPENCV, K, lineno))
         else:
             raise InputError(f"line {lineno}: unknown or malformed command {cmd!r}", path)

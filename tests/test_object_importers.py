@@ -119,7 +119,7 @@ def test_conceptgraphs_save_becomes_objects(tmp_path, embedder):
 def test_conceptgraphs_pickle_cannot_run_code(tmp_path):
     class Evil:
         def __reduce__(self):
-            return (exec, ("open(%r, 'w').write('x')" % str(tmp_path / "pwned"),))
+            return (exec, (f"open({str(tmp_path / 'pwned')!r}, 'w').write('x')",))
 
     path = _write_cg(tmp_path / "evil.pkl.gz", [_cg_object([0, 0, 0], [1, 1, 1], "box")], payload=Evil())
     recs = read_conceptgraphs_map(path)

@@ -161,8 +161,10 @@ function drawPlan() {
     p.append(el("svg:title", {}, `#${r.room_id} ${r.label} · ${r.area_m2.toFixed(1)} m² · ${r.num_objects} objects`));
     roomFrag.append(p);
     const [x, y] = r.centroid;
-    const size = Math.max(0.18, Math.min(0.45, Math.sqrt(r.area_m2) / 9));
-    const t = el("svg:text", { x, y: -y, "font-size": size, "stroke-width": size / 5, "data-room-id": r.room_id, "data-size": Math.sqrt(r.area_m2) });
+    const ring = r.geometry.type === "Polygon" ? r.geometry.coordinates[0] : [[x, y]];
+    let x0 = Infinity, x1 = -Infinity;
+    for (const c of ring) { x0 = Math.min(x0, c[0]); x1 = Math.max(x1, c[0]); }
+    const t = el("svg:text", { x, y: -y, "data-room-id": r.room_id, "data-w": x1 - x0 });
     t.append(el("svg:tspan", { x, dy: "-0.55em" }, r.label));
     t.append(el("svg:tspan", { x, dy: "1.2em", class: "rid" }, `#${r.room_id}` + (state.query && state.query.scores[r.room_id] !== undefined ? ` · ${state.query.scores[r.room_id].toFixed(2)}` : "")));
     labelFrag.append(t);
@@ -208,7 +210,10 @@ function applyView() {
   svg.setAttribute("viewBox", `${x} ${y} ${w} ${h}`);
   state.pxPerM = 1 / s;
   // labels only where a room is wide enough on screen
-  for (const t of $("labels-layer").children) t.classList.toggle("small", Number(t.dataset.size) * state.pxPerM < 46);
+  const labels = $("labels-layer");
+  labels.setAttribute("font-size", 13 / state.pxPerM);
+  labels.setAttribute("stroke-width", 3 / state.pxPerM);
+  for (const t of labels.children) t.classList.toggle("small", Number(t.dataset.w) * state.pxPerM < 64);
   svg.classList.add("hide-labels");
   drawScaleBar();
 }

@@ -29,7 +29,7 @@ export async function create3d(container, { state }) {
   const colors = new Float32Array(3 * n);
   geom.setAttribute("color", new THREE.BufferAttribute(colors, 3));
   geom.computeBoundingBox();
-  const mat = new THREE.PointsMaterial({ size: 0.045, vertexColors: true });
+  const mat = new THREE.PointsMaterial({ size: 0.06, vertexColors: true });
   scene.add(new THREE.Points(geom, mat));
 
   const box = geom.boundingBox, c = new THREE.Vector3(), size = new THREE.Vector3();

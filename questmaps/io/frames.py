@@ -310,6 +310,22 @@ def _read_image(path: Path) -> np.ndarray:
         raise InputError(f"not a readable image ({e})", path) from None
 
 
+def read_label_image(path: str | Path, shape: tuple[int, int]) -> np.ndarray:
+    """uint16 (H, W) ids of a one-channel 8/16-bit PNG (instance ids, 0 = none) of ``shape``;
+    ``InputError`` naming the file when it is missing, unreadable, multi-channel or another size."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("instance image does not exist", path)
+    ids = _read_image(path)
+    if ids.ndim != 2 or ids.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"instances must be a one-channel 8/16-bit PNG, got {ids.dtype} "
+                         f"{ids.shape}", path)
+    if ids.shape != tuple(shape):
+        raise InputError(f"is {ids.shape[1]}x{ids.shape[0]}, expected {shape[1]}x{shape[0]}",
+                         path)
+    return ids.astype(np.uint16, copy=False)
+
+
 def load_frame(index: FramesIndex, spec: FrameSpec) -> Frame:
     """Read one frame's images; wrong size or bit depth raises ``InputError`` naming the file."""
     folder = index.folder
@@ -339,15 +355,7 @@ def load_frame(index: FramesIndex, spec: FrameSpec) -> Frame:
     depth[raw == 0] = np.nan
     instances = None
     if spec.instances is not None:
-        ipath = folder / spec.instances
-        inst = _read_image(ipath)
-        if inst.ndim != 2 or inst.dtype not in (np.uint8, np.uint16):
-            raise InputError(f"instances must be a one-channel 8/16-bit PNG, got {inst.dtype} "
-                             f"{inst.shape}", ipath)
-        if inst.shape != expect:
-            raise InputError(f"is {inst.shape[1]}x{inst.shape[0]}, frames.json says "
-                             f"{spec.width}x{spec.height}", ipath)
-        instances = inst.astype(np.uint16, copy=False)
+        instances = read_label_image(folder / spec.instances, expect)
     return Frame(id=spec.id, color=color, depth_m=depth, pose=spec.pose.copy(), K=spec.K.copy(),
                  instances=instances, time=spec.time)
 

@@ -8,7 +8,11 @@ import numpy as np
 import pytest
 from shapely.geometry import Point
 
-from questmaps.datasets.door_annotations import annotation_path, derive_annotations, write_annotations
+from questmaps.datasets.door_annotations import (
+    annotation_path,
+    derive_annotations,
+    write_annotations,
+)
 from questmaps.datasets.importer import import_dataset
 from questmaps.datasets.matterport3d import read_house
 from questmaps.datasets.mp3d_frames import read_camera_conf

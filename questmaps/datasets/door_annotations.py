@@ -146,10 +146,12 @@ def _problems_of_feature(i: int, f, known_regions: dict[int, int] | None) -> lis
         return [f"{where}: unreadable geometry ({exc.__class__.__name__}: {exc})"]
     if geom.geom_type != "Polygon":
         out.append(f"{where}: geometry must be a Polygon, got {geom.geom_type}")
-    elif geom.is_empty or geom.area <= 0:
+    elif geom.is_empty:
         out.append(f"{where}: empty polygon")
     elif not geom.is_valid:
         out.append(f"{where}: invalid polygon ({explain_validity(geom)})")
+    elif geom.area <= 0:
+        out.append(f"{where}: polygon of zero area")
     else:
         x0, y0, x1, y1 = geom.bounds
         if max(x1 - x0, y1 - y0) > MAX_DOOR_SPAN_M:
@@ -256,4 +258,35 @@ def annotations_to_transitions(doc: dict, *, room_level: dict[int, int]) -> list
             continue
         out.append(TransitionGT(k, min(room_level[a], room_level[b]), shape(f["geometry"]), a, b,
                                 p.get("kind", "opening"), bool(p.get("has_lintel", True))))
+    return out
+
+
+def derive_file(house_file: str | Path, out_dir: str | Path, *, margin_m: float = DEFAULT_MARGIN_M) -> Path:
+    """Create or update ``<out_dir>/<scan>.geojson`` from a ``.house`` file (hand edits kept).
+    What ``questmaps annotations derive`` runs."""
+    from questmaps.datasets.matterport3d import read_house
+
+    house = read_house(house_file)
+    path = annotation_path(out_dir, house.name)
+    update_annotations(house, path, margin_m=margin_m)
+    return path
+
+
+def validate_files(paths, *, mp3d_root: str | Path | None = None) -> list[str]:
+    """Problems of several annotation files (what ``questmaps annotations validate`` prints).
+    With ``mp3d_root``, each file's regions are checked against ``<root>/<scan>/...house``."""
+    from questmaps.datasets.matterport3d import read_house
+
+    out: list[str] = []
+    for p in paths:
+        p = Path(p)
+        house = None
+        if mp3d_root is not None:
+            house_file = Path(mp3d_root) / p.stem / "house_segmentations" / f"{p.stem}.house"
+            try:
+                house = read_house(house_file)
+            except InputError as exc:
+                out.append(str(exc))
+                continue
+        out += validate_annotations(p, house=house)
     return out

@@ -1,0 +1,193 @@
+"""Rendered RGB-D frames of generated houses: geometry, instances, sensor faults, drift, walk."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from questmaps.errors import InputError
+from questmaps.io.frames import FrameStats, iter_frames, pose_problem
+from questmaps.scene import Scene
+from questmaps.synth.render import (
+    RenderConfig,
+    camera_matrix,
+    drifted_poses,
+    house_for_scene,
+    render_house_frames,
+    render_scene_frames,
+    triangle_instances,
+)
+from questmaps.synth.walk import inside_room, plan_walk, visit_order
+from tests.synth_fixtures import HEIGHT, TABLE_CENTER, TABLE_HALF, two_room_house
+
+W, H = 80, 60
+CLEAN = dict(width=W, height=H, frames_per_room=6, depth_noise_sigma=0.0, missing_depth_share=0.0,
+             pose_drift_m=0.0, pose_drift_deg=0.0, threads=1)
+
+
+@pytest.fixture(scope="module")
+def house():
+    return two_room_house()
+
+
+@pytest.fixture(scope="module")
+def clean_frames(house):
+    return list(render_house_frames(house, **CLEAN))
+
+
+def _world_points(frame):
+    v, u = np.nonzero(np.isfinite(frame.depth_m))
+    d = frame.depth_m[v, u].astype(np.float64)
+    K = frame.K
+    cam = np.c_[(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d]
+    return cam @ frame.pose[:3, :3].T + frame.pose[:3, 3], v, u
+
+
+def test_frames_cover_every_room_with_rigid_poses(house, clean_frames):
+    assert len(clean_frames) == 2 * CLEAN["frames_per_room"]
+    for f in clean_frames:
+        assert f.color.shape == (H, W, 3) and f.color.dtype == np.uint8
+        assert f.depth_m.shape == (H, W) and f.depth_m.dtype == np.float32
+        assert f.instances.dtype == np.uint16
+        assert pose_problem(f.pose) is None
+        np.testing.assert_allclose(f.K, camera_matrix(W, H, RenderConfig.fov_deg))
+
+
+def test_depth_back_projects_onto_the_house(clean_frames):
+    for f in clean_frames:
+        pts, _, _ = _world_points(f)
+        assert len(pts) > 0.9 * W * H  # a closed house: nearly every pixel has depth
+        assert pts[:, 2].min() > -0.01 and pts[:, 2].max() < HEIGHT + 0.01
+        assert pts[:, 0].min() > -0.2 and pts[:, 0].max() < 7.35
+
+
+def test_instances_mark_the_table_and_only_it(house, clean_frames):
+    table_id = house.objects[0].object_id + 1
+    seen = 0
+    for f in clean_frames:
+        assert set(np.unique(f.instances)) <= {0, table_id}
+        pts, v, u = _world_points(f)
+        on_table = f.instances[v, u] == table_id
+        seen += on_table.sum()
+        if on_table.any():
+            local = np.abs(pts[on_table] - TABLE_CENTER) - TABLE_HALF
+            assert local.max() < 0.02  # every table pixel lies on the table's box
+    assert seen > 0
+
+
+def test_triangle_instances(house):
+    ids = triangle_instances(house)
+    furn = house.triangle_class == 5
+    assert (ids[furn] == house.objects[0].object_id + 1).all() and (ids[~furn] == 0).all()
+
+
+def test_sensor_faults(house, clean_frames):
+    noisy = list(render_house_frames(house, **(CLEAN | dict(depth_noise_sigma=0.01,
+                                                            missing_depth_share=0.1))))
+    for a, b in zip(clean_frames, noisy):
+        assert np.array_equal(a.instances, b.instances)
+        np.testing.assert_allclose(a.pose, b.pose)
+        miss_a, miss_b = np.isnan(a.depth_m).mean(), np.isnan(b.depth_m).mean()
+        assert miss_b >= miss_a + 0.09
+        both = np.isfinite(a.depth_m) & np.isfinite(b.depth_m)
+        err = (b.depth_m - a.depth_m)[both]
+        assert 0.0 < np.abs(err).mean() < 0.2
+
+
+def test_pose_drift_grows_with_distance(house, clean_frames):
+    drifted = list(render_house_frames(house, **(CLEAN | dict(pose_drift_m=0.05,
+                                                              pose_drift_deg=1.0))))
+    np.testing.assert_allclose(drifted[0].pose, clean_frames[0].pose)
+    for a, b in zip(clean_frames, drifted):
+        np.testing.assert_array_equal(a.depth_m, b.depth_m)  # images come from the true pose
+        assert pose_problem(b.pose) is None
+    err = [np.linalg.norm(a.pose[:3, 3] - b.pose[:3, 3]) for a, b in zip(clean_frames, drifted)]
+    assert err[-1] > 0.0 and max(err[len(err) // 2:]) > max(err[:2])
+
+
+def test_drifted_poses_without_drift_are_the_true_ones():
+    poses = np.repeat(np.eye(4)[None], 3, axis=0)
+    out = drifted_poses(poses, np.ones(3), drift_m=0.0, drift_deg=0.0,
+                        rng=np.random.default_rng(0))
+    np.testing.assert_array_equal(out, poses)
+    with pytest.raises(InputError, match="drift must be >= 0"):
+        drifted_poses(poses, np.ones(3), drift_m=-1.0, drift_deg=0.0, rng=np.random.default_rng(0))
+
+
+def test_deterministic_per_seed(house, clean_frames):
+    again = list(render_house_frames(house, **CLEAN))
+    other = list(render_house_frames(house, **(CLEAN | dict(seed=1))))
+    assert all(np.array_equal(a.color, b.color) for a, b in zip(clean_frames, again))
+    assert not all(np.allclose(a.pose, b.pose) for a, b in zip(clean_frames, other))
+
+
+def test_walk_stays_inside_rooms_and_visits_all(house):
+    assert visit_order(house.rooms, house.transitions) == [0, 1]
+    walk = plan_walk(house.rooms, house.transitions, house.objects, house.levels,
+                     frames_per_room=10, camera_height_m=1.45, pitch_deg=-20.0,
+                     rng=np.random.default_rng(0))
+    rooms = {r.room_id: r for r in house.rooms}
+    assert [p.room_id for p in walk] == [0] * 10 + [1] * 10
+    assert all(inside_room(p, rooms[p.room_id]) for p in walk)
+    tx, ty, _ = TABLE_CENTER
+    assert all(abs(p.position[0] - tx) > TABLE_HALF[0] or abs(p.position[1] - ty) > TABLE_HALF[1]
+               for p in walk)
+    assert walk[0].walked_m == 0.0 and walk[10].walked_m > 0.5  # through the doorway
+    yaw = np.unwrap([p.yaw for p in walk[:10]])
+    assert abs(yaw[-1] - yaw[0]) > np.pi  # looks around
+
+
+def test_render_scene_frames_writes_a_readable_folder(house, tmp_path):
+    out = render_scene_frames(house, tmp_path / "scene", width=W, height=H, frames_per_room=3,
+                              progress=False, threads=1)
+    assert out == tmp_path / "scene" / "frames"
+    stats = FrameStats()
+    frames = list(iter_frames(tmp_path / "scene", stats=stats))
+    assert len(frames) == 6 and stats.read == 6
+    assert 0.0 < stats.missing_depth_share < 0.2
+    assert any((f.instances > 0).any() for f in frames)
+
+
+def test_generated_scene_is_rebuilt(tmp_path):
+    from questmaps.synth.build import build_house
+
+    built = build_house(seed=2, max_rooms=5)
+    scene = Scene(scene_id="s", points=np.zeros((0, 3), np.float32), rooms=built.rooms,
+                  objects=built.objects, meta={"seed": 2, "style": built.meta["style"]})
+    again = house_for_scene(scene, max_rooms=5)
+    np.testing.assert_array_equal(again.vertices, built.vertices)
+    wrong = dataclasses.replace(scene, meta={"seed": 4, "style": built.meta["style"]})
+    with pytest.raises(InputError, match="differs from the scene"):
+        house_for_scene(wrong, max_rooms=5)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(frames_per_room=0), "frames_per_room must be >= 1"),
+        (dict(missing_depth_share=1.0), "missing_depth_share"),
+        (dict(fov_deg=0.0), "fov_deg"),
+        (dict(width=0), "image size"),
+    ],
+)
+def test_bad_settings(house, kwargs, message):
+    with pytest.raises(InputError, match=message):
+        list(render_house_frames(house, **(CLEAN | kwargs)))
+
+
+def test_bad_inputs(house, tmp_path):
+    with pytest.raises(InputError, match="unknown frames setting"):
+        render_scene_frames(house, tmp_path, fps=3)
+    bare = Scene(scene_id="scan", points=np.zeros((1, 3), np.float32))
+    with pytest.raises(InputError, match="only be rendered for generated scenes"):
+        render_scene_frames(bare, tmp_path)
+    with pytest.raises(InputError, match="expected a Scene or a House"):
+        render_scene_frames("house", tmp_path)
+    empty = dataclasses.replace(house, rooms=[])
+    with pytest.raises(InputError, match="no rooms"):
+        list(render_house_frames(empty, **CLEAN))
+    broken = dataclasses.replace(house, triangle_class=house.triangle_class[:-1])
+    with pytest.raises(InputError, match="triangle_class"):
+        list(render_house_frames(broken, **CLEAN))

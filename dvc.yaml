@@ -28,9 +28,9 @@ stages:
     deps:
       - flows/rasterize.py
       - data/scenes
-      - questmaps/raster.py
+      - questmaps/raster/grid.py
       - questmaps/levels.py
-      - questmaps/rasterize_scenes.py
+      - questmaps/raster/scenes.py
     params:
       - raster
     outs:
@@ -44,15 +44,15 @@ stages:
       - flows/train_segmenter.py
       - data/scenes
       - data/scenes-extra
-      - questmaps/segment/maskrcnn.py
-      - questmaps/segment/dataset.py
-      - questmaps/segment/train.py
-      - questmaps/segment/checkpoint.py
-      - questmaps/segment/predict.py
+      - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/train.py
+      - questmaps/segment/maskrcnn/checkpoint.py
+      - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/polygons.py
       - questmaps/segment/types.py
       - questmaps/metrics/segmentation.py
-      - questmaps/raster.py
+      - questmaps/raster/grid.py
       - questmaps/levels.py
     params:
       - raster
@@ -80,14 +80,14 @@ stages:
       - flows/evaluate_segmenter.py
       - data/scenes
       - models/segmenter-compact-${item.mode}.pt
-      - questmaps/segment/predict.py
-      - questmaps/segment/dataset.py
+      - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/polygons.py
       - questmaps/segment/align.py
-      - questmaps/segment/geometric_channels.py
+      - questmaps/segment/geometric/channels.py
       - questmaps/segment/evaluate.py
       - questmaps/metrics/segmentation.py
-      - questmaps/rasterize_scenes.py
+      - questmaps/raster/scenes.py
     params:
       - raster
       - segmenter.score_threshold
@@ -103,13 +103,13 @@ stages:
     deps:
       - flows/evaluate_segmenter.py
       - data/scenes
-      - questmaps/segment/geometric.py
-      - questmaps/segment/geometric_channels.py
-      - questmaps/segment/geometric_necks.py
+      - questmaps/segment/geometric/segmenter.py
+      - questmaps/segment/geometric/channels.py
+      - questmaps/segment/geometric/necks.py
       - questmaps/segment/polygons.py
       - questmaps/segment/evaluate.py
       - questmaps/metrics/segmentation.py
-      - questmaps/rasterize_scenes.py
+      - questmaps/raster/scenes.py
     params:
       - raster
       - segmenter.geometric
@@ -129,14 +129,14 @@ stages:
       - questmaps/segment/tta.py
       - questmaps/segment/align.py
       - questmaps/segment/registry.py
-      - questmaps/segment/predict.py
-      - questmaps/segment/geometric.py
-      - questmaps/segment/geometric_channels.py
-      - questmaps/segment/geometric_necks.py
+      - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/geometric/segmenter.py
+      - questmaps/segment/geometric/channels.py
+      - questmaps/segment/geometric/necks.py
       - questmaps/segment/polygons.py
       - questmaps/segment/evaluate.py
       - questmaps/metrics/segmentation.py
-      - questmaps/rasterize_scenes.py
+      - questmaps/raster/scenes.py
     params:
       - raster
       - segmenter.score_threshold
@@ -158,12 +158,12 @@ stages:
       - models/segmenter-compact-multi.pt
       - questmaps/segment/tta.py
       - questmaps/segment/align.py
-      - questmaps/segment/geometric_channels.py
-      - questmaps/segment/predict.py
+      - questmaps/segment/geometric/channels.py
+      - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/polygons.py
       - questmaps/segment/evaluate.py
       - questmaps/metrics/segmentation.py
-      - questmaps/rasterize_scenes.py
+      - questmaps/raster/scenes.py
     params:
       - raster
       - segmenter.score_threshold
@@ -184,11 +184,11 @@ stages:
       - models/segmenter-compact-multi.pt
       - questmaps/segment/tta.py
       - questmaps/segment/align.py
-      - questmaps/segment/predict.py
+      - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/polygons.py
       - questmaps/segment/evaluate.py
       - questmaps/metrics/segmentation.py
-      - questmaps/rasterize_scenes.py
+      - questmaps/raster/scenes.py
     params:
       - raster
       - segmenter.score_threshold
@@ -247,7 +247,7 @@ stages:
       - metrics/segmenter-tta.json
       - metrics/segmenter-tta-unaligned.json
       - questmaps/label/model_card.py
-      - questmaps/segment/model_card.py
+      - questmaps/segment/maskrcnn/card.py
       - questmaps/cards.py
     outs:
       - models/labeler-compact-contrastive.pt:

@@ -50,7 +50,6 @@ raster:
   level_tilt: true      # level tilted scans (correct_tilt) when a scene has no given levels
 
 segmenter:
-  name: maskrcnn        # maskrcnn | geometric
   profile: compact      # compact | paper (architectures below)
   mode: multi           # multi {D, O_ceiling, O_floor} | single (D only: the paper's ablation)
   image_size: 256       # px, square model input
@@ -63,28 +62,9 @@ segmenter:
   augment: true
   time_limit_s: 5400    # stop after the epoch that crosses this wall-clock budget (null: none)
   score_threshold: 0.5
-  # Architectures (questmaps.segment.maskrcnn.PROFILES holds the same values as defaults; every
-  # checkpoint stores its resolved architecture). One anchor-size tuple per FPN level.
-  profiles:
-    paper:
-      backbone: resnet50
-      returned_layers: [1, 2, 3, 4]
-      fpn_channels: 256
-      anchor_sizes: [[32], [64], [128], [256]]
-      aspect_ratios: [0.5, 1.0, 2.0]
-      box_head_dim: 1024
-      mask_head_layers: [256, 256, 256, 256]
-      box_nms_thresh: 0.5
-    compact:
-      backbone: narrow_resnet
-      widths: [32, 48, 96, 128]
-      returned_layers: [1, 2, 3, 4]
-      fpn_channels: 64
-      anchor_sizes: [[8, 16], [32, 48], [64, 96], [128, 224]]
-      aspect_ratios: [0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0]
-      box_head_dim: 256
-      mask_head_layers: [64, 64]
-      box_nms_thresh: 0.5
+  # Architecture overrides per profile (profile name -> ArchSpec fields): the profiles themselves
+  # are questmaps.segment.maskrcnn.model.PROFILES; every checkpoint stores its resolved architecture.
+  profiles: {}
   # Test-time augmentation (questmaps.segment.tta): the Mask R-CNN also sees mirrored / turned
   # rasters and the rooms found are voted. evaluate_tta measures it; map and hybrid use it when enabled.
   # Chosen on the validation houses (all 8 transforms, both classes voted: room AP 0.887 -> 0.906,
@@ -108,7 +88,7 @@ segmenter:
     enabled: true
     min_angle_deg: 1.0        # levels closer than this to the axes go in as they are
     margin_m: 0.5             # the turned canvas reaches this far past the scanned cells
-  # The training-free segmenter (questmaps.segment.geometric); lengths in m, areas in m2.
+  # The training-free segmenter (questmaps.segment.geometric.segmenter); lengths in m, areas in m2.
   geometric:
     wall_gap_m: 0.4           # thickest wall: faces closer than this are one wall band
     line_m: 0.3               # slice occupancy counts on straight runs this long ...
@@ -172,11 +152,8 @@ frames:                 # questmaps.synth.render: posed RGB-D frames filmed in g
   seed: 0
 
 # The 3D object map from posed RGB-D frames (questmaps.objects.map_config.ObjectMapConfig):
-# ConceptGraphs' mapping defaults. Lengths in m, areas in px.
+# ConceptGraphs' mapping defaults (lengths in m); its 2D mask filters are the detect section's.
 object_map:
-  min_mask_px: 25         # smaller masks are dropped
-  max_box_ratio: 0.5      # masks whose 2D box covers more of the image are dropped
-  min_confidence: 0.25    # lower-scored masks are dropped (user-given masks score 1)
   max_depth_m: null       # ignore depth beyond this (null: all depth)
   voxel_m: 0.025          # voxel size of every downsampling
   dbscan_eps: 0.1         # DBSCAN keeping the largest cluster of a detection / object

@@ -30,25 +30,28 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=ROOT / "out" / "align_choice.json")
     args = p.parse_args()
 
+    from dataclasses import asdict
+
+    from questmaps.config import load_config
     from questmaps.io.atomic import atomic_path
-    from questmaps.params import load_section
     from questmaps.segment.align import AlignedSegmenter
     from questmaps.segment.evaluate import AP_FLOOR, evaluate_segmenter
-    from questmaps.segment.predict import load_segmenter
+    from questmaps.segment.maskrcnn.predict import load_segmenter
     from questmaps.segment.tta import TTASegmenter
 
-    section = load_section(None, "segmenter")
-    operating = float(section.get("score_threshold", 0.5))
-    align = {k: v for k, v in (section.get("align") or {}).items() if k != "enabled"}
-    raster = load_section(None, "raster")
+    config = load_config()
+    section = config.segmenter
+    operating = section.score_threshold
+    align = section.align
+    raster = asdict(config.raster)
     base = load_segmenter(args.checkpoint, score_threshold=AP_FLOOR)
-    tta = TTASegmenter.from_params(base, section.get("tta") or {})
+    tta = TTASegmenter.from_config(base, section.tta)
     settings = {
         "as scanned": base,
-        "turned": AlignedSegmenter.from_params(base, align),
+        "turned": AlignedSegmenter.from_config(base, align),
         "as scanned, tta": tta,
-        "turned, tta": AlignedSegmenter.from_params(tta, align),
-        "turned, tta x8": AlignedSegmenter.from_params(TTASegmenter(base, classes=tta.classes), align),
+        "turned, tta": AlignedSegmenter.from_config(tta, align),
+        "turned, tta x8": AlignedSegmenter.from_config(TTASegmenter(base, classes=tta.classes), align),
     }
     results = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -30,30 +30,30 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(2)
+    from questmaps.config import load_config, to_plain
     from questmaps.embed.text import build_text_embedder
     from questmaps.io.atomic import atomic_path
     from questmaps.label.evaluate import evaluate_labeler
     from questmaps.label.train import build_training_rooms, train_labeler
-    from questmaps.params import load_section
 
-    cfg = load_section(ROOT / "params.yaml", "labeler")
-    emb = build_text_embedder(cfg.get("embedder", "minilm"))
+    cfg = to_plain(load_config(ROOT / "params.yaml").labeler)
+    emb = build_text_embedder(cfg["embedder"])
     base = json.loads((ROOT / "metrics" / "labeler.json").read_text())
     runs: dict[str, dict[str, list[float]]] = {
         v: {"f1": [base[v]["f1"]], "furnished_f1": [base["furnished_test"][v]["f1"]]} for v in args.variants}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             rooms = build_training_rooms(scenes_dir=args.scenes, embedder=emb, extra_rooms=int(cfg["extra_rooms"]),
-                                         seed=seed, tagger=cfg.get("tagger"))
+                                         seed=seed, tagger=cfg["tagger"])
             paths = [train_labeler(variant=v, scenes_dir=args.scenes, out=Path(tmp) / f"{v}-{seed}.pt",
-                                   profile=cfg.get("profile", "compact"), seed=seed, tagger=cfg.get("tagger"),
-                                   temperature=float(cfg.get("temperature", 0.5)),
-                                   max_objects=int(cfg.get("max_objects", 64)), text_embedder=emb,
+                                   profile=cfg["profile"], seed=seed, tagger=cfg["tagger"],
+                                   temperature=float(cfg["temperature"]),
+                                   max_objects=int(cfg["max_objects"]), text_embedder=emb,
                                    training_rooms=rooms, track=False) for v in args.variants]
             res = evaluate_labeler(checkpoints=paths, scenes_dir=args.scenes, out_metrics=Path(tmp) / f"m{seed}.json",
-                                   out_dir=Path(tmp) / f"r{seed}", seed=int(cfg.get("seed", 0)),
-                                   furnished_test_rooms=int(cfg.get("furnished_test_rooms", 0)),
-                                   tagger=cfg.get("tagger"), text_embedder=emb, track=False)
+                                   out_dir=Path(tmp) / f"r{seed}", seed=int(cfg["seed"]),
+                                   furnished_test_rooms=int(cfg["furnished_test_rooms"]),
+                                   tagger=cfg["tagger"], text_embedder=emb, track=False)
             for v in args.variants:
                 runs[v]["f1"].append(res[v]["f1"])
                 runs[v]["furnished_f1"].append(res["furnished_test"][v]["f1"])

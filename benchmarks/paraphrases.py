@@ -36,7 +36,7 @@ def paraphrases() -> list[tuple[str, str]]:
 def text_only_accuracy(embedder, pairs) -> dict:
     """Top-1 of the nearest room phrase, for every phrase wording (``top1``: the best wording)."""
     from questmaps.embed import phrase_wordings, room_phrase_embeddings
-    from questmaps.labels import ROOM_LABELS
+    from questmaps.label.room_types import ROOM_LABELS
 
     q = embedder.encode([p for p, _ in pairs])
     by_wording = {}
@@ -48,9 +48,9 @@ def text_only_accuracy(embedder, pairs) -> dict:
 
 def map_accuracy(pairs, *, houses: int, first_seed: int, points: int, work: Path) -> dict:
     from questmaps.io.scene_folder import write_scene
-    from questmaps.mapping import map_scene
+    from questmaps.pipeline.map_scene import map_scene
     from questmaps.synth.generate import generate_scene
-    from questmaps.topomap import TopoMap
+    from questmaps.topomap.query import TopoMap
 
     per_label = defaultdict(lambda: [0, 0])
     weights = (0.0, 0.25, 0.5, 0.75, 1.0)

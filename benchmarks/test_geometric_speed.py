@@ -10,8 +10,8 @@ from scipy import ndimage
 from shapely.geometry import box
 from shapely.ops import unary_union
 
-from questmaps.raster import Raster, fit_grid
-from questmaps.segment.geometric import geometric_segment
+from questmaps.raster.grid import Raster, fit_grid
+from questmaps.segment.geometric.segmenter import geometric_segment
 from questmaps.segment.polygons import polygon_to_mask
 
 WALL = 0.15

@@ -16,10 +16,10 @@ import pytest
 import torch
 from shapely.geometry import box
 
-from questmaps.bundle import MapBundle, MapRoom
 from questmaps.objects.table import ObjectsTable
 from questmaps.scene import Level
-from questmaps.topomap import TopoMap
+from questmaps.topomap.bundle import MapBundle, MapRoom
+from questmaps.topomap.query import TopoMap
 
 N_ROOMS = 1000
 

@@ -27,7 +27,7 @@ import time
 import numpy as np
 import pytest
 
-from questmaps.raster import fit_grid, rasterize
+from questmaps.raster.grid import fit_grid, rasterize
 
 ROUNDS = 9
 

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 import torch
 
-from questmaps.raster import GridSpec, Raster
-from questmaps.segment.maskrcnn import build_maskrcnn, resolve_arch
-from questmaps.segment.predict import MaskRCNNSegmenter, load_segmenter
+from questmaps.raster.grid import GridSpec, Raster
+from questmaps.segment.maskrcnn.model import build_maskrcnn, resolve_arch
+from questmaps.segment.maskrcnn.predict import MaskRCNNSegmenter, load_segmenter
 
 SHIPPED = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
 
@@ -71,10 +71,10 @@ def test_compact_inference_per_scene(benchmark, segmenter):
 
 def test_compact_inference_with_tta_per_scene(benchmark, segmenter):
     """The same level with params.yaml's test-time augmentation (4 transforms, rooms voted)."""
-    from questmaps.params import load_section
+    from questmaps.config import load_config
     from questmaps.segment.tta import TTASegmenter
 
-    tta = TTASegmenter.from_params(segmenter, load_section(None, "segmenter").get("tta") or {})
+    tta = TTASegmenter.from_config(segmenter, load_config().segmenter.tta)
     seg = benchmark.pedantic(tta.segment, args=(grid_house(),), rounds=5, warmup_rounds=1)
     assert "test-time augmentation" in seg.notes[0]
 
@@ -83,14 +83,14 @@ def test_compact_inference_with_tta_per_scene(benchmark, segmenter):
 def test_compact_inference_on_a_turned_house(benchmark, segmenter, how):
     """The house turned by 30 degrees (a larger grid): as scanned (the baseline), and turned onto its
     walls' axes first (params.yaml ``segmenter.align``), without and with test-time augmentation."""
-    from questmaps.params import load_section
+    from questmaps.config import load_config
     from questmaps.segment.align import AlignedSegmenter
     from questmaps.segment.tta import TTASegmenter
 
-    section = load_section(None, "segmenter")
+    section = load_config().segmenter
     seg = segmenter
     if how != "as scanned":
-        inner = TTASegmenter.from_params(segmenter, section.get("tta") or {}) if "tta" in how else segmenter
-        seg = AlignedSegmenter.from_params(inner, section.get("align") or {})
+        inner = TTASegmenter.from_config(segmenter, section.tta) if "tta" in how else segmenter
+        seg = AlignedSegmenter.from_config(inner, section.align)
     out = benchmark.pedantic(seg.segment, args=(grid_house(turn_deg=30.0),), rounds=5, warmup_rounds=1)
     assert (how == "as scanned") != any("onto the walls' axes" in n for n in out.notes)

@@ -36,19 +36,24 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=ROOT / "out" / "tta_choice.json")
     args = p.parse_args()
 
+    from dataclasses import asdict, replace
+
+    from questmaps.config import load_config
     from questmaps.io.atomic import atomic_path
-    from questmaps.params import load_section
     from questmaps.segment.evaluate import AP_FLOOR, evaluate_segmenter
-    from questmaps.segment.predict import load_segmenter
+    from questmaps.segment.maskrcnn.predict import load_segmenter
     from questmaps.segment.tta import TTASegmenter
 
-    operating = float(load_section(None, "segmenter").get("score_threshold", 0.5))
-    raster = load_section(None, "raster")
+    config = load_config()
+    operating = config.segmenter.score_threshold
+    raster = asdict(config.raster)
     base = load_segmenter(args.checkpoint, score_threshold=AP_FLOOR)
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, setting in SETTINGS.items():
-            seg = base if setting is None else TTASegmenter.from_params(base, setting)
+            tta = None if setting is None else replace(config.segmenter.tta, **{
+                k: tuple(v) if isinstance(v, list) else v for k, v in setting.items() if k != "enabled"})
+            seg = base if tta is None else TTASegmenter.from_config(base, tta)
             m = evaluate_segmenter(scenes_dir=args.scenes, out_metrics=Path(tmp) / "m.json", segmenter=seg,
                                    split="val", raster_params=raster, name=name, operating_threshold=operating)
             results[name] = {k: m[k] for k in KEYS}

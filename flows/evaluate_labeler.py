@@ -19,9 +19,9 @@ configure_environment()
 
 from prefect import flow, task
 
+from questmaps.config import LabelerConfig, load_config, to_plain
 from questmaps.errors import InputError
 from questmaps.label.evaluate import evaluate_labeler
-from questmaps.params import load_section
 
 
 def checkpoints_for(models: Path, variants: list[str]) -> list[Path]:
@@ -34,17 +34,18 @@ def checkpoints_for(models: Path, variants: list[str]) -> list[Path]:
 
 
 @task
-def evaluate(scenes: Path, models: Path, out: Path, plots: Path, labeler: dict, llm_path: Path | None) -> dict:
+def evaluate(scenes: Path, models: Path, out: Path, plots: Path, labeler: LabelerConfig,
+             llm_path: Path | None) -> dict:
     return evaluate_labeler(
-        checkpoints=checkpoints_for(models, list(labeler.get("variants", ["contrastive"]))),
-        scenes_dir=scenes, out_metrics=out, out_dir=plots, split="test", seed=int(labeler.get("seed", 0)),
-        furnished_test_rooms=int(labeler.get("furnished_test_rooms", 0)), llm_path=llm_path,
-        tagger=labeler.get("tagger"),
+        checkpoints=checkpoints_for(models, list(labeler.variants)),
+        scenes_dir=scenes, out_metrics=out, out_dir=plots, split="test", seed=labeler.seed,
+        furnished_test_rooms=labeler.furnished_test_rooms, llm_path=llm_path,
+        tagger=to_plain(labeler.tagger),
     )
 
 
-@flow(name="evaluate_labeler")
-def evaluate_labeler_flow(scenes: Path, models: Path, out: Path, plots: Path, labeler: dict,
+@flow(name="evaluate_labeler", validate_parameters=False)
+def evaluate_labeler_flow(scenes: Path, models: Path, out: Path, plots: Path, labeler: LabelerConfig,
                           llm_path: Path | None = None) -> dict:
     return evaluate(scenes, models, out, plots, labeler, llm_path)
 
@@ -58,7 +59,7 @@ def main() -> None:
     p.add_argument("--llm-path", type=Path, default=None, help="local causal LM folder (zero-shot baseline)")
     args = p.parse_args()
     res = evaluate_labeler_flow(args.scenes, args.models, args.out, args.plots,
-                                load_section(args.params, "labeler"), args.llm_path)
+                                load_config(args.params).labeler, args.llm_path)
     for v in res["variants"]:
         s = res[v]
         print(v, s.get("status") or {k: round(s[k], 4) for k in ("precision", "recall", "f1", "map")})

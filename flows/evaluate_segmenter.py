@@ -17,68 +17,32 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flows.common import ROOT, configure_environment, stage_args
+from flows.common import configure_environment, stage_args
 
 configure_environment()
 
 from prefect import flow, task
 
-from questmaps.params import load_section
-from questmaps.segment.evaluate import AP_FLOOR, evaluate_segmenter
+from questmaps.config import Config, load_config, to_plain
+from questmaps.segment.build import build_evaluated_segmenter
+from questmaps.segment.evaluate import evaluate_segmenter
 from questmaps.tracking import log_run
 
 
-def operating_threshold(name: str, segmenter: dict) -> float | None:
-    """The threshold P/R/F1 apply to this segmenter's output (None: it returns only what it keeps)."""
-    return float(segmenter.get("score_threshold", 0.5)) if name in ("multi", "single", "tta") else None
-
-
-def build(name: str, segmenter: dict, models: Path, *, align: bool = True):
-    """The segmenter evaluated as ``name``; Mask R-CNN ones turned onto the walls' axes when ``align``
-    and params.yaml ``segmenter.align.enabled``."""
-    settings = dict(segmenter.get("align") or {})
-    if not align:
-        settings["enabled"] = False
-    if name == "geometric":
-        from questmaps.segment.geometric import GeometricSegmenter
-
-        return GeometricSegmenter.from_params(segmenter.get("geometric", {}))
-    profile = segmenter.get("profile", "compact")
-    if name == "hybrid":
-        from questmaps.segment.registry import build_segmenter
-
-        return build_segmenter(
-            "hybrid", checkpoint=models / f"segmenter-{profile}-multi.pt", geometric=segmenter.get("geometric", {}),
-            score_threshold=float(segmenter.get("score_threshold", 0.5)), tta=segmenter.get("tta"),
-            align=settings, **segmenter.get("hybrid", {}),
-        )
-    from questmaps.segment.align import AlignedSegmenter
-    from questmaps.segment.predict import load_segmenter
-
-    if name == "tta":
-        from questmaps.segment.tta import TTASegmenter
-
-        base = load_segmenter(models / f"segmenter-{profile}-multi.pt", score_threshold=AP_FLOOR)
-        seg = TTASegmenter.from_params(base, segmenter.get("tta") or {})
-    else:
-        seg = load_segmenter(models / f"segmenter-{profile}-{name}.pt", score_threshold=AP_FLOOR)
-    return AlignedSegmenter.from_params(seg, settings) if settings.get("enabled") else seg
-
-
 @task
-def evaluate(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict, raster: dict,
-             align: bool = True) -> dict:
-    seg = build(name, segmenter, ROOT / "models", align=align)
+def evaluate(scenes: Path, name: str, out: Path, plots: Path, config: Config, align: bool = True) -> dict:
+    seg, operating = build_evaluated_segmenter(config, name, align=align)
     return evaluate_segmenter(
         scenes_dir=scenes, out_metrics=out, segmenter=seg, out_dir=plots, split="test",
-        raster_params=raster, name=name, operating_threshold=operating_threshold(name, segmenter),
+        raster_params=to_plain(config.raster), name=name, operating_threshold=operating,
     )
 
 
-@flow(name="evaluate_segmenter")
-def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, segmenter: dict,
-                            raster: dict, align: bool = True) -> dict:
-    metrics = evaluate(scenes, name, out, plots, segmenter, raster, align)
+@flow(name="evaluate_segmenter", validate_parameters=False)
+def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, config: Config,
+                            align: bool = True) -> dict:
+    metrics = evaluate(scenes, name, out, plots, config, align)
+    segmenter, raster = to_plain(config.segmenter), to_plain(config.raster)
     kind = {"geometric": "geometric", "hybrid": "hybrid", "tta": "maskrcnn+tta"}.get(name, "maskrcnn")
     aligned = name != "geometric" and align and bool((segmenter.get("align") or {}).get("enabled"))
     log_run(
@@ -106,7 +70,7 @@ def main() -> None:
     args = p.parse_args()
     m = evaluate_segmenter_flow(
         args.scenes, args.segmenter, args.out, args.plots,
-        load_section(args.params, "segmenter"), load_section(args.params, "raster"), not args.no_align,
+        load_config(args.params), not args.no_align,
     )
     print({k: m[k] for k in ("room_ap50", "transition_ap50") if k in m})
 

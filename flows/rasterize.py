@@ -20,10 +20,10 @@ from prefect import flow, task
 from prefect.cache_policies import INPUTS, TASK_SOURCE
 from prefect.task_runners import ThreadPoolTaskRunner
 
+from questmaps.config import load_config, to_plain
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
-from questmaps.params import load_section
-from questmaps.rasterize_scenes import rasterize_dataset
+from questmaps.raster.scenes import rasterize_dataset
 
 
 def scene_fingerprint(scene_dir: Path) -> str:
@@ -65,7 +65,7 @@ def main() -> None:
     p.add_argument("--scenes", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args()
-    n = rasterize_flow(args.scenes, args.out, load_section(args.params, "raster"))
+    n = rasterize_flow(args.scenes, args.out, to_plain(load_config(args.params).raster))
     print(f"rasterize: {n} scenes into {args.out}")
 
 

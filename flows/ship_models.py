@@ -23,7 +23,7 @@ from prefect import flow, task
 
 from questmaps.io.atomic import atomic_path
 from questmaps.label.model_card import write_labeler_card
-from questmaps.segment.model_card import write_model_card
+from questmaps.segment.maskrcnn.card import write_model_card
 
 SEGMENTER_NOTES = [
     ("Trained and evaluated on generated houses only (questmaps.synth); real scans differ "

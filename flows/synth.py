@@ -15,7 +15,7 @@ so none has a held-out style.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from flows.common import WORK_CACHE, configure_environment, link_tree, stage_args
@@ -26,56 +26,20 @@ from prefect import flow, task
 from prefect.cache_policies import INPUTS, TASK_SOURCE
 from prefect.task_runners import ThreadPoolTaskRunner
 
+from questmaps.config import Config, SplitsConfig, SynthConfig, load_config, to_plain
+from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
-from questmaps.params import load_section
 from questmaps.synth.generate import dataset_plan, make_scene_folder, write_scenes_table
 
 
-@dataclass(frozen=True)
-class SynthConfig:
-    """params.yaml ``synth``."""
-
-    scenes: int = 60
-    seed: int = 0
-    splits: dict = field(default_factory=lambda: {"train": 0.7, "val": 0.1, "test": 0.2})
-    heldout_styles: tuple = ("curved_walls",)
-    heldout_share: float = 0.5
-    min_rooms: int = 3
-    max_rooms: int = 15
-    two_storey_share: float = 0.15
-    difficulty: dict = field(default_factory=dict)
-    threads: int = 1
-    workers: int = 2
-
-    @classmethod
-    def extra_from_params(cls, path: Path | None) -> SynthConfig:
-        """The ``synth`` settings with ``synth_extra``'s ``scenes`` and ``seed``, all in ``train``."""
-        from questmaps.errors import InputError
-
-        base = cls.from_params(path)
-        extra = load_section(path, "synth_extra")
-        extra.pop("out", None)
-        unknown = sorted(set(extra) - {"scenes", "seed"})
-        if unknown or not {"scenes", "seed"} <= set(extra):
-            raise InputError(f"synth_extra needs exactly the keys scenes and seed (got {sorted(extra)})", path)
-        if int(extra["seed"]) < base.seed + base.scenes and int(extra["seed"]) + int(extra["scenes"]) > base.seed:
-            raise InputError(f"synth_extra seeds {extra['seed']}..{int(extra['seed']) + int(extra['scenes']) - 1} "
-                             f"overlap the benchmark's {base.seed}..{base.seed + base.scenes - 1}", path)
-        return replace(base, scenes=int(extra["scenes"]), seed=int(extra["seed"]), splits={"train": 1.0})
-
-    @classmethod
-    def from_params(cls, path: Path | None) -> SynthConfig:
-        sec = load_section(path, "synth")
-        sec.pop("out", None)
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(sec) - known)
-        if unknown:
-            from questmaps.errors import InputError
-
-            raise InputError(f"unknown synth keys {unknown}", path)
-        if "heldout_styles" in sec:
-            sec["heldout_styles"] = tuple(sec["heldout_styles"])
-        return cls(**sec)
+def extra_config(config: Config) -> SynthConfig:
+    """The ``synth`` settings with ``synth_extra``'s ``scenes`` and ``seed``, all in ``train``."""
+    base, extra = config.synth, config.synth_extra
+    if extra.seed < base.seed + base.scenes and extra.seed + extra.scenes > base.seed:
+        raise InputError(f"synth_extra seeds {extra.seed}..{extra.seed + extra.scenes - 1} "
+                         f"overlap the benchmark's {base.seed}..{base.seed + base.scenes - 1}", config.source)
+    return replace(base, out=extra.out, scenes=extra.scenes, seed=extra.seed,
+                   splits=SplitsConfig(train=1.0, val=0.0, test=0.0))
 
 
 @task(cache_policy=INPUTS + TASK_SOURCE, persist_result=True, retries=1)
@@ -84,13 +48,14 @@ def make_scene(item: dict, cache_dir: str, threads: int) -> dict:
     return make_scene_folder(item, Path(cache_dir), threads=threads)
 
 
-@flow(name="synth", task_runner=ThreadPoolTaskRunner(max_workers=2))
+@flow(name="synth", validate_parameters=False, task_runner=ThreadPoolTaskRunner(max_workers=2))
 def synth_flow(out: Path, cfg: SynthConfig) -> int:
+    splits = {k: v for k, v in asdict(cfg.splits).items() if v > 0}
     plan, run_settings = dataset_plan(
-        n_scenes=cfg.scenes, seed=cfg.seed, splits=cfg.splits,
+        n_scenes=cfg.scenes, seed=cfg.seed, splits=splits,
         heldout_styles=list(cfg.heldout_styles), heldout_share=cfg.heldout_share,
         min_rooms=cfg.min_rooms, max_rooms=cfg.max_rooms,
-        two_storey_share=cfg.two_storey_share, difficulty=cfg.difficulty or None,
+        two_storey_share=cfg.two_storey_share, difficulty=to_plain(cfg.difficulty),
     )
     cache = WORK_CACHE / "synth"
     futures = [make_scene.submit(item, str(cache / item["key"]), cfg.threads) for item in plan]
@@ -114,7 +79,8 @@ def main() -> None:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--extra", action="store_true", help="extra training houses (params.yaml synth_extra)")
     args = p.parse_args()
-    cfg = (SynthConfig.extra_from_params if args.extra else SynthConfig.from_params)(args.params)
+    config = load_config(args.params)
+    cfg = extra_config(config) if args.extra else config.synth
     n = synth_flow(args.out, cfg)
     print(f"synth: {n} scenes in {args.out}")
 

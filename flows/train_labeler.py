@@ -17,18 +17,18 @@ configure_environment()
 
 from prefect import flow, task
 
+from questmaps.config import LabelerConfig, load_config
 from questmaps.label.registry import TRAINED_VARIANTS
-from questmaps.label.train import train_from_params
-from questmaps.params import load_section
+from questmaps.label.train import train_from_config
 
 
 @task(retries=0)
-def train(scenes: Path, out: Path, variant: str, labeler: dict) -> str:
-    return str(train_from_params(labeler, scenes_dir=scenes, out=out, overrides={"variant": variant}))
+def train(scenes: Path, out: Path, variant: str, labeler: LabelerConfig) -> str:
+    return str(train_from_config(labeler, scenes_dir=scenes, out=out, overrides={"variant": variant}))
 
 
-@flow(name="train_labeler")
-def train_labeler_flow(scenes: Path, out: Path, variant: str, labeler: dict) -> str:
+@flow(name="train_labeler", validate_parameters=False)
+def train_labeler_flow(scenes: Path, out: Path, variant: str, labeler: LabelerConfig) -> str:
     return train(scenes, out, variant, labeler)
 
 
@@ -38,7 +38,7 @@ def main() -> None:
     p.add_argument("--variant", choices=list(TRAINED_VARIANTS), required=True)
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args()
-    print(train_labeler_flow(args.scenes, args.out, args.variant, load_section(args.params, "labeler")))
+    print(train_labeler_flow(args.scenes, args.out, args.variant, load_config(args.params).labeler))
 
 
 if __name__ == "__main__":

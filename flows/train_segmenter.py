@@ -23,15 +23,15 @@ configure_environment()
 
 from prefect import flow, task
 
-from questmaps.params import load_section
-from questmaps.segment.train import train_from_params
+from questmaps.config import RasterConfig, SegmenterConfig, load_config
+from questmaps.segment.maskrcnn.train import train_from_config
 
 
 @task(retries=0)
-def train(scenes: Path, out: Path, mode: str, segmenter: dict, raster: dict, extra: list[Path],
+def train(scenes: Path, out: Path, mode: str, segmenter: SegmenterConfig, raster: RasterConfig, extra: list[Path],
           threads: int | None) -> str:
     cache = WORK_CACHE / "train_segmenter" / mode
-    path = train_from_params(
+    path = train_from_config(
         scenes_dir=scenes, out=out, segmenter=segmenter, raster=raster, mode=mode,
         extra_scenes_dirs=extra, cache_dir=cache / "rasters", num_threads=threads, stale_state="restart",
         command=f"dvc repro train_segmenter@{mode}",
@@ -39,8 +39,8 @@ def train(scenes: Path, out: Path, mode: str, segmenter: dict, raster: dict, ext
     return str(path)
 
 
-@flow(name="train_segmenter")
-def train_segmenter_flow(scenes: Path, out: Path, mode: str, segmenter: dict, raster: dict,
+@flow(name="train_segmenter", validate_parameters=False)
+def train_segmenter_flow(scenes: Path, out: Path, mode: str, segmenter: SegmenterConfig, raster: RasterConfig,
                          extra: list[Path] | None = None, threads: int | None = None) -> str:
     return train(scenes, out, mode, segmenter, raster, list(extra or []), threads)
 
@@ -54,9 +54,9 @@ def main() -> None:
                    help="another dataset whose train scenes are added (repeatable)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     args = p.parse_args()
-    seg = load_section(args.params, "segmenter")
-    ras = load_section(args.params, "raster")
-    print(train_segmenter_flow(args.scenes, args.out, args.mode, seg, ras, args.extra_scenes, args.threads))
+    config = load_config(args.params)
+    print(train_segmenter_flow(args.scenes, args.out, args.mode, config.segmenter, config.raster,
+                               args.extra_scenes, args.threads))
 
 
 if __name__ == "__main__":

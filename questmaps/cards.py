@@ -1,4 +1,4 @@
-"""Pieces shared by the model cards (``questmaps.segment.model_card``, ``questmaps.label.model_card``)."""
+"""Pieces shared by the model cards (``questmaps.segment.maskrcnn.card``, ``questmaps.label.model_card``)."""
 
 from __future__ import annotations
 

@@ -17,10 +17,12 @@ def _fail(exc: QuestmapsError) -> None:
     raise typer.Exit(exc.exit_code)
 
 
-def _params(path: Path | None, section: str) -> dict:
-    from questmaps.params import load_section
+def _config(path: Path | None):
+    """The typed params (``questmaps.config``): ``path``, else the repository's params.yaml, else
+    the built-in defaults."""
+    from questmaps.config import load_config
 
-    return load_section(path, section)
+    return load_config(path)
 
 
 @app.command()
@@ -31,13 +33,10 @@ def synth(
     params: Path | None = typer.Option(None, "--params", help="params.yaml (synth section)"),
 ) -> None:
     """Generate synthetic scanned houses with ground truth."""
-    from questmaps.synth.generate import generate_dataset
+    from questmaps.synth.generate import dataset_settings, generate_dataset
 
     try:
-        cfg = _params(params, "synth")
-        for key in ("out", "scenes", "seed"):  # given on the command line
-            cfg.pop(key, None)
-        generate_dataset(out, n_scenes=scenes, seed=seed, **cfg)
+        generate_dataset(out, n_scenes=scenes, seed=seed, **dataset_settings(_config(params).synth))
     except QuestmapsError as exc:
         _fail(exc)
 
@@ -50,11 +49,12 @@ def rasterize(
     preview: bool = typer.Option(True, help="Write a PNG preview per scene"),
 ) -> None:
     """Rasterise scenes into {D, O_ceiling, O_floor} (+ metadata and PNG previews)."""
-    from questmaps.rasterize_scenes import rasterize_dataset
+    from dataclasses import asdict
+
+    from questmaps.raster.scenes import rasterize_dataset
 
     try:
-        cfg = _params(params, "raster")
-        rasterize_dataset(scenes_dir, out=out, preview=preview, **cfg)
+        rasterize_dataset(scenes_dir, out=out, preview=preview, **asdict(_config(params).raster))
     except QuestmapsError as exc:
         _fail(exc)
 
@@ -82,11 +82,12 @@ def train_segmenter(
     params: Path | None = typer.Option(None, "--params", help="params.yaml (segmenter + raster sections)"),
 ) -> None:
     """Train the Mask R-CNN room/transition segmenter and write its checkpoint."""
-    from questmaps.segment.train import train_from_params
+    from questmaps.segment.maskrcnn.train import train_from_config
 
     try:
-        path = train_from_params(
-            scenes_dir=scenes, out=out, segmenter=_params(params, "segmenter"), raster=_params(params, "raster"),
+        config = _config(params)
+        path = train_from_config(
+            scenes_dir=scenes, out=out, segmenter=config.segmenter, raster=config.raster,
             profile=profile, mode=mode, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
             image_size=image_size, time_limit_s=time_limit, num_threads=threads, max_scenes=max_scenes,
             weights=weights, backbone_weights=backbone_weights, resume=resume, mlflow_run=mlflow,
@@ -100,33 +101,30 @@ def train_segmenter(
 @app.command("evaluate-segmenter")
 def evaluate_segmenter(
     scenes_dir: Path = typer.Argument(..., help="Dataset folder (scene folders + scenes.parquet), or one scene"),
-    segmenter: str = typer.Option("geometric", "--segmenter", help="geometric | maskrcnn"),
-    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Mask R-CNN checkpoint (maskrcnn only)"),
+    segmenter: str = typer.Option(
+        "maskrcnn", "--segmenter",
+        help="maskrcnn (what `questmaps map` runs) | multi | single | tta | hybrid | geometric "
+             "(the DVC evaluate stages of the same names)"),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Mask R-CNN checkpoint (default: the config's)"),
+    align: bool = typer.Option(True, help="Turn levels onto their walls' axes when segmenter.align.enabled"),
     out: Path = typer.Option(..., "--out", help="Metrics JSON to write, e.g. metrics/segmenter_geometric.json"),
     pictures: Path | None = typer.Option(None, "--pictures", help="Folder for per-scene PNGs and per_scene.csv"),
     split: str = typer.Option("test", "--split", help="Split of scenes.parquet to use ('all': every scene)"),
     max_scenes: int | None = typer.Option(None, "--max-scenes", min=1, help="Only the first N scenes"),
-    params: Path | None = typer.Option(None, "--params", help="params.yaml (segmenter.geometric + raster)"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (segmenter + raster sections)"),
 ) -> None:
     """Score a segmenter (AP@0.5, P/R/F1 for rooms and transitions) on a split of generated scenes."""
+    from dataclasses import asdict
+
+    from questmaps.segment.build import build_evaluated_segmenter
     from questmaps.segment.evaluate import evaluate_segmenter as run_evaluation
-    from questmaps.segment.registry import build_segmenter
 
     try:
-        if segmenter == "geometric":
-            from questmaps.segment.geometric import GeometricSegmenter
-
-            seg = GeometricSegmenter.from_params(dict(_params(params, "segmenter").get("geometric") or {}))
-            operating = None
-        else:
-            # AP ranks every detection (COCO); P/R/F1 use the params.yaml operating threshold.
-            from questmaps.segment.evaluate import AP_FLOOR
-
-            operating = float(_params(params, "segmenter").get("score_threshold", 0.5))
-            seg = build_segmenter(segmenter, checkpoint=checkpoint, score_threshold=AP_FLOOR)
+        config = _config(params)
+        seg, operating = build_evaluated_segmenter(config, segmenter, align=align, checkpoint=checkpoint)
         res = run_evaluation(
             segmenter=seg, scenes_dir=scenes_dir, out_metrics=out, out_dir=pictures,
-            split=None if split == "all" else split, raster_params=_params(params, "raster"),
+            split=None if split == "all" else split, raster_params=asdict(config.raster),
             max_scenes=max_scenes, name=segmenter, operating_threshold=operating,
         )
         keys = ("room_ap50", "transition_ap50", "room_f1", "transition_f1")
@@ -152,14 +150,14 @@ def train_labeler(
     """Train one room-labeler variant (or baseline) on tagged synthetic rooms and write its checkpoint."""
     import torch
 
-    from questmaps.label.train import train_from_params
+    from questmaps.label.train import train_from_config
 
     try:
         torch.set_num_threads(threads)
         cli = {"variant": variant, "profile": profile, "epochs": epochs, "lr": lr, "extra_rooms": extra_rooms,
                "seed": seed}
-        path = train_from_params(_params(params, "labeler"), scenes_dir=scenes, out=out, clip_weights=clip_weights,
-                                 overrides={k: v for k, v in cli.items() if v is not None})
+        path = train_from_config(_config(params).labeler, scenes_dir=scenes, out=out, clip_weights=clip_weights,
+                                 overrides=cli)
         typer.echo(f"wrote {path}")
     except QuestmapsError as exc:
         _fail(exc)
@@ -182,11 +180,13 @@ def evaluate_labeler(
     from questmaps.label.evaluate import evaluate_labeler as run_evaluation
 
     try:
-        cfg = _params(params, "labeler")
-        n_extra = furnished_test_rooms if furnished_test_rooms is not None else int(cfg.get("furnished_test_rooms", 0))
+        from dataclasses import asdict
+
+        cfg = _config(params).labeler
+        n_extra = furnished_test_rooms if furnished_test_rooms is not None else cfg.furnished_test_rooms
         res = run_evaluation(checkpoints=checkpoints, scenes_dir=scenes, out_metrics=out, out_dir=report_dir,
-                             split=split, seed=int(cfg.get("seed", 0)), furnished_test_rooms=n_extra,
-                             llm_path=llm_path, clip_weights=clip_weights, tagger=cfg.get("tagger"), track=mlflow)
+                             split=split, seed=cfg.seed, furnished_test_rooms=n_extra,
+                             llm_path=llm_path, clip_weights=clip_weights, tagger=asdict(cfg.tagger), track=mlflow)
         for v in res["variants"]:
             s = res[v]
             shown = s.get("status") or " ".join(f"{k} {s[k]:.3f}" for k in ("precision", "recall", "f1", "map"))
@@ -222,17 +222,13 @@ def map_(
     """Map one scene: levels, raster, rooms and doorways, objects, labels -> a queryable bundle."""
     from rich.console import Console
 
-    from questmaps.mapping import map_scene, summary_table
+    from questmaps.pipeline import map_scene, summary_table
 
     try:
         _quiet_model_loading()
-        cfg = _params(params, "map")
         summary = map_scene(
-            input_path, out=out, segmenter=segmenter or cfg.get("segmenter", "maskrcnn"), checkpoint=checkpoint,
-            labeler_checkpoint=labeler, objects=objects, raster_params=_params(params, "raster"),
-            segmenter_params=_params(params, "segmenter"),
-            tagger_seed=int(cfg.get("tagger_seed", 0)), voxel_m=float(cfg.get("voxel_m", 0.05)), pictures=pictures,
-            units=units,
+            input_path, out=out, config=_config(params), segmenter=segmenter, checkpoint=checkpoint,
+            labeler_checkpoint=labeler, objects=objects, pictures=pictures, units=units,
         )
         Console().print(summary_table(summary))
     except QuestmapsError as exc:
@@ -254,7 +250,7 @@ def query(
 
     from rich.console import Console
 
-    from questmaps.topomap import TopoMap, answer, answer_table
+    from questmaps.topomap.query import TopoMap, answer, answer_table
 
     try:
         _quiet_model_loading()
@@ -292,11 +288,7 @@ def demo(
 
     try:
         _quiet_model_loading()
-        cfg = _params(params, "map")
-        heldout = tuple(_params(params, "synth").get("heldout_styles", []))  # the demo shows a seen style
-        run_demo(out, seed=int(seed if seed is not None else cfg.get("demo_seed", 7)), heldout_styles=heldout,
-                 segmenter=cfg.get("segmenter"), raster_params=_params(params, "raster"),
-                 segmenter_params=_params(params, "segmenter"))
+        run_demo(out, config=_config(params), seed=seed)
     except QuestmapsError as exc:
         _fail(exc)
 

@@ -20,6 +20,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from questmaps.config import Config, load_config
 from questmaps.io.atomic import atomic_path
 
 DEMO_QUERIES = ("a place to cook", "somewhere to sleep", "where can I wash my hands")
@@ -46,40 +47,40 @@ def _slug(text: str) -> str:
 def run_demo(
     out: str | Path,
     *,
-    seed: int = 7,
+    config: Config | None = None,
+    seed: int | None = None,
     queries: tuple[str, ...] = DEMO_QUERIES,
-    heldout_styles: tuple[str, ...] = (),
     min_rooms: int = 6,
     max_rooms: int = 10,
-    segmenter: str | None = None,
-    raster_params: dict | None = None,
-    segmenter_params: dict | None = None,
     console=None,
 ) -> DemoResult:
-    """Generate house ``seed`` (one storey, ``min_rooms``..``max_rooms`` rooms, never a style in
-    ``heldout_styles``), map it, run ``queries`` (the last one routed from the first answer's
-    room), write the pictures and print where everything is.
-
-    segmenter: ``maskrcnn`` (default), ``hybrid``, ``geometric`` or ``gt``; the first two fall back
-    to ``geometric`` (and say so) when ``models/segmenter-compact-multi.pt`` is missing.
-    raster_params / segmenter_params: params.yaml sections for ``map_scene`` (defaults: None). console: a rich Console (default: a new one on stdout).
+    """Generate house ``seed`` (default ``config.map.demo_seed``; one storey, ``min_rooms``..
+    ``max_rooms`` rooms, never a style held out of training in ``config.synth.heldout_styles``),
+    map it as ``questmaps map`` does with ``config`` (``load_config()`` when None), run ``queries``
+    (the last one routed from the first answer's room), write the pictures and print where
+    everything is. A Mask R-CNN segmenter whose checkpoint is missing falls back to ``geometric``
+    (and says so). console: a rich Console (default: a new one on stdout).
     """
     from rich.console import Console
 
     from questmaps.io.scene_folder import write_scene
-    from questmaps.mapping import DEFAULT_SEGMENTER_CHECKPOINT, map_scene, summary_table
+    from questmaps.pipeline import map_scene, summary_table
+    from questmaps.segment.build import default_segmenter_checkpoint
     from questmaps.synth.generate import generate_scene
-    from questmaps.topomap import TopoMap, answer, answer_table
+    from questmaps.topomap.query import TopoMap, answer, answer_table
     from questmaps.viz.heatmap import plot_heatmap
     from questmaps.viz.ply import write_query_ply
 
     console = console or Console()
+    config = config if config is not None else load_config()
+    seed = config.map.demo_seed if seed is None else seed
     out = Path(out)
-    segmenter = segmenter or "maskrcnn"
-    if segmenter in ("maskrcnn", "hybrid") and not DEFAULT_SEGMENTER_CHECKPOINT.is_file():
+    segmenter = config.map.segmenter
+    checkpoint = default_segmenter_checkpoint(config)
+    if segmenter in ("maskrcnn", "hybrid") and not checkpoint.is_file():
         segmenter = "geometric"
         console.print(
-            f"[yellow]models/{DEFAULT_SEGMENTER_CHECKPOINT.name} not found: rooms come "
+            f"[yellow]models/{checkpoint.name} not found: rooms come "
             "from the geometric segmenter (no model)[/yellow]"
         )
     console.print(f"building synthetic house {seed} ...")
@@ -88,12 +89,11 @@ def run_demo(
         min_rooms=min_rooms,
         max_rooms=max_rooms,
         two_storey_share=0.0,
-        heldout_styles=tuple(heldout_styles),
+        heldout_styles=tuple(config.synth.heldout_styles),
         scene_id=f"demo_{seed}",
     )
     scene_dir = write_scene(scene, out / "scene")
-    summary = map_scene(scene_dir, out=out / "bundle", segmenter=segmenter, raster_params=raster_params,
-                        segmenter_params=segmenter_params)
+    summary = map_scene(scene_dir, out=out / "bundle", config=config, segmenter=segmenter)
     console.print(summary_table(summary))
 
     tm = TopoMap.load(out / "bundle")

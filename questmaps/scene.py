@@ -38,7 +38,7 @@ class Level:
 class RoomGT:
     """A ground-truth room: a prism over ``polygon`` on ``level``.
 
-    label: one of ``questmaps.labels.ROOM_LABELS``, or ``"unlabeled"``.
+    label: one of ``questmaps.label.room_types.ROOM_LABELS``, or ``"unlabeled"``.
     polygon: floor outline in world XY metres (interior, walls excluded).
     """
 

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 from shapely.geometry import box
 
-from questmaps.bundle import MapBundle, MapRoom, MapTransition
+from questmaps.topomap.bundle import MapBundle, MapRoom, MapTransition
 from questmaps.objects.table import ObjectsTable
 from questmaps.scene import Level
 

@@ -65,13 +65,13 @@ def house_bundle(embedder, *, points: bool = True, seed: int = 0) -> MapBundle:
     return b
 
 
-def grid_bundle(n_rooms: int, embedder) -> MapBundle:
-    """``n_rooms`` 3x3 m rooms on a square grid (two levels), doorways to the right and upper
+def grid_bundle(n_rooms: int, embedder, *, levels: int = 1) -> MapBundle:
+    """``n_rooms`` 3x3 m rooms on a square grid per level, doorways to the right and upper
     neighbour; labels and objects cycle through kitchen, bedroom, bathroom."""
     from map_fakes import ROOM_WORDS
 
     names = list(ROOM_WORDS)
-    side = int(np.ceil(np.sqrt(n_rooms / 2)))
+    side = int(np.ceil(np.sqrt(n_rooms / levels)))
     per_level = side * side
     rooms, doors, cents, caps, owner = [], [], [], [], []
     for i in range(n_rooms):
@@ -94,10 +94,10 @@ def grid_bundle(n_rooms: int, embedder) -> MapBundle:
     objs = objects_table(cents, caps, embedder)
     objs.frame["room_id"] = np.array(owner, np.int32)
     objs.frame["level"] = (np.array(owner) // per_level).astype(np.int16)
-    levels = sorted({r.level for r in rooms})
+    level_ids = sorted({r.level for r in rooms})
     return MapBundle(
         scene_id=f"grid_{n_rooms}",
-        levels=[Level(k, 3.0 * k, 3.0 * k + 2.6) for k in levels],
+        levels=[Level(k, 3.0 * k, 3.0 * k + 2.6) for k in level_ids],
         rooms=rooms,
         transitions=doors,
         objects=objs,

@@ -11,11 +11,11 @@ from shapely.geometry import box
 from test_geometric import scan_raster
 
 from questmaps.errors import InputError
-from questmaps.raster import GridSpec, Raster
+from questmaps.raster.grid import GridSpec, Raster
 from questmaps.segment.align import AlignedSegmenter, Turn, wall_angle
-from questmaps.segment.maskrcnn import ROOM_CLASS
+from questmaps.segment.maskrcnn.model import ROOM_CLASS
+from questmaps.segment.maskrcnn.predict import Detections
 from questmaps.segment.polygons import polygon_to_mask
-from questmaps.segment.predict import Detections
 
 # a hallway along two rooms: long narrow rooms are what axis-aligned boxes fit worst on a diagonal
 ROOMS = [box(0.0, 0.0, 4.0, 3.0), box(4.15, 0.0, 8.0, 3.0), box(0.0, 3.15, 8.0, 4.4)]
@@ -130,27 +130,33 @@ def test_levels_on_the_axes_and_levels_without_walls_go_in_as_they_are():
     assert any("no walls to align to" in n for n in seg.notes)
 
 
-def test_settings_are_checked():
-    with pytest.raises(InputError, match="unknown segmenter.align keys"):
-        AlignedSegmenter.from_params(FreeSpaceDetector(), {"enabled": True, "step": 2})
+def test_settings_are_checked(tmp_path):
+    from questmaps.config import AlignConfig, load_config
+
+    params = tmp_path / "p.yaml"
+    params.write_text("segmenter:\n  align:\n    enabled: true\n    step: 2\n")
+    with pytest.raises(InputError, match="segmenter.align.step"):
+        load_config(params)
     with pytest.raises(InputError, match="min_angle_deg"):
         AlignedSegmenter(FreeSpaceDetector(), min_angle_deg=50)
-    seg = AlignedSegmenter.from_params(FreeSpaceDetector(), {"enabled": True, "min_angle_deg": 2, "margin_m": 0.2})
+    seg = AlignedSegmenter.from_config(FreeSpaceDetector(), AlignConfig(min_angle_deg=2, margin_m=0.2))
     assert seg.min_angle_deg == 2.0 and seg.margin_m == 0.2
 
 
 def test_the_shipped_network_turned_and_voted_on_a_turned_house():
+    from dataclasses import replace
     from pathlib import Path
 
-    from questmaps.map_inputs import build_segmenter_for
+    from questmaps.config import TTAConfig, default_config
+    from questmaps.segment.build import build_segmenter
     from questmaps.segment.tta import TTASegmenter
 
     ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
-    kw = {"checkpoint": ckpt, "scene": None, "default_checkpoint": ckpt}
-    seg, about = build_segmenter_for("maskrcnn", params={"tta": {"enabled": True, "transforms": ["flip"]},
-                                                         "align": {"enabled": True}}, **kw)
+    cfg = default_config()
+    cfg = cfg.replace(segmenter=replace(cfg.segmenter, tta=TTAConfig(transforms=("flip",))))
+    seg = build_segmenter(cfg, name="maskrcnn", checkpoint=ckpt)
     assert isinstance(seg, AlignedSegmenter) and isinstance(seg.detector, TTASegmenter)
-    assert about == f"maskrcnn ({ckpt.name}, test-time augmentation x2, turned onto the walls' axes)"
+    assert seg.describe() == f"maskrcnn ({ckpt.name}, test-time augmentation x2, turned onto the walls' axes)"
     raster, _ = turned_house(33.0)
     out = seg.segment(raster)
     assert any("turned -33.0 deg" in n for n in out.notes)
@@ -160,5 +166,5 @@ def test_the_shipped_network_turned_and_voted_on_a_turned_house():
         assert inst.mask.shape == raster.grid.shape and 0.5 <= inst.score <= 1.0
         covered += inst.mask
     assert covered.max() <= 1
-    _, plain = build_segmenter_for("maskrcnn", params={"tta": {"enabled": False}, "align": {"enabled": False}}, **kw)
-    assert plain == f"maskrcnn ({ckpt.name})"
+    plain = build_segmenter(cfg, name="maskrcnn", checkpoint=ckpt, tta=False, align=False)
+    assert plain.describe() == f"maskrcnn ({ckpt.name})"

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from shapely.geometry import box
 
-from questmaps.assign import NO_ROOM, assign_objects, object_levels
+from questmaps.objects.assign import NO_ROOM, assign_objects, object_levels
 from questmaps.errors import InputError
-from questmaps.raster import GridSpec
+from questmaps.raster.grid import GridSpec
 from questmaps.scene import Level
 from questmaps.segment.polygons import polygon_to_mask
 from questmaps.segment.types import RoomInstance, Segmentation

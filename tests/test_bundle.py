@@ -8,7 +8,7 @@ import pytest
 from map_fakes import WordEmbedder, corridor_bundle
 from shapely.geometry import box
 
-from questmaps.bundle import (
+from questmaps.topomap.bundle import (
     BUNDLE_SCHEMA_VERSION,
     MapTransition,
     empty_objects,
@@ -16,7 +16,7 @@ from questmaps.bundle import (
     write_bundle,
 )
 from questmaps.errors import BundleError
-from questmaps.raster import rasterize
+from questmaps.raster.grid import rasterize
 
 
 def _with_extras(b):

@@ -5,7 +5,6 @@ import pytest
 
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_dir, atomic_path
-from questmaps.params import load_params, load_section
 from questmaps.tracking import flatten, log_run
 
 
@@ -43,22 +42,6 @@ def test_atomic_outputs_get_the_usual_permissions(tmp_path):
         os.umask(old)
     assert (tmp_path / "f.txt").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "d").stat().st_mode & 0o777 == 0o755
-
-
-def test_params_errors_name_the_file(tmp_path):
-    bad = tmp_path / "p.yaml"
-    bad.write_text("a: [1, 2\n")
-    with pytest.raises(InputError, match="p.yaml"):
-        load_params(bad)
-    with pytest.raises(InputError, match="not found"):
-        load_params(tmp_path / "missing.yaml")
-    bad.write_text("- 1\n- 2\n")
-    with pytest.raises(InputError, match="mapping"):
-        load_params(bad)
-    good = tmp_path / "g.yaml"
-    good.write_text("raster:\n  cell: 0.05\n")
-    assert load_section(good, "raster") == {"cell": 0.05}
-    assert load_section(good, "missing") == {}
 
 
 def test_flatten_and_mlflow_sqlite_run(tmp_path, monkeypatch):

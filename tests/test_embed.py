@@ -15,7 +15,7 @@ from questmaps.embed import (
     room_phrases,
 )
 from questmaps.errors import CheckpointError, InputError
-from questmaps.labels import ROOM_LABELS
+from questmaps.label.room_types import ROOM_LABELS
 
 
 @pytest.fixture(scope="module")

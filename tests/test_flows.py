@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from questmaps.params import load_params
+from questmaps.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,7 +35,7 @@ def _expand(stage: dict, text: str) -> list[str]:
 
 
 def test_every_stage_runs_a_flow_and_reads_params_that_exist():
-    params = load_params(ROOT / "params.yaml")
+    params = load_config(ROOT / "params.yaml").to_dict()
     for name, stage in _stages().items():
         module = stage["cmd"].split("python -m ", 1)[1].split()[0]
         assert (ROOT / (module.replace(".", "/") + ".py")).is_file(), f"{name}: {module} missing"
@@ -73,18 +73,18 @@ def test_extra_training_houses_take_the_benchmark_settings_and_new_seeds(tmp_pat
     params = tmp_path / "params.yaml"
     base = {"scenes": 10, "seed": 0, "max_rooms": 5, "heldout_styles": ["curved_walls"]}
     params.write_text(yaml.safe_dump({"synth": base, "synth_extra": {"out": "x", "scenes": 4, "seed": 10}}))
-    cfg = fs.SynthConfig.extra_from_params(params)
-    assert (cfg.scenes, cfg.seed, cfg.splits, cfg.max_rooms) == (4, 10, {"train": 1.0}, 5)
+    cfg = fs.extra_config(load_config(params))
+    assert (cfg.scenes, cfg.seed, cfg.splits.train, cfg.max_rooms) == (4, 10, 1.0, 5)
     # every house is a training house, so none gets a held-out style
-    plan, _ = fs.dataset_plan(n_scenes=cfg.scenes, seed=cfg.seed, splits=cfg.splits,
+    plan, _ = fs.dataset_plan(n_scenes=cfg.scenes, seed=cfg.seed, splits={"train": cfg.splits.train},
                               heldout_styles=list(cfg.heldout_styles), heldout_share=1.0)
     assert {p["split"] for p in plan} == {"train"} and not any(p["settings"]["heldout_style_name"] for p in plan)
     params.write_text(yaml.safe_dump({"synth": base, "synth_extra": {"scenes": 4, "seed": 8}}))
     with pytest.raises(InputError, match="overlap"):
-        fs.SynthConfig.extra_from_params(params)
-    params.write_text(yaml.safe_dump({"synth": base, "synth_extra": {"scenes": 4}}))
-    with pytest.raises(InputError, match="scenes and seed"):
-        fs.SynthConfig.extra_from_params(params)
+        fs.extra_config(load_config(params))
+    params.write_text(yaml.safe_dump({"synth": base, "synth_extra": {"scenes": 4, "colour": 1}}))
+    with pytest.raises(InputError, match="synth_extra.colour"):
+        load_config(params)
 
 
 # --- flows under a Prefect test server -----------------------------------------------------------
@@ -120,9 +120,13 @@ def test_synth_and_rasterize_flows_cache_each_scene(harness, work_cache, tmp_pat
         return real(item, cache_dir, threads=threads)
 
     monkeypatch.setattr(fs, "make_scene_folder", counting)
-    cfg = fs.SynthConfig(scenes=3, seed=11, min_rooms=3, max_rooms=4, two_storey_share=0.0, threads=1,
-                         heldout_share=0.0, difficulty={"points_target": 40_000},
-                         splits={"train": 1.0})  # one split: adding a house moves no other between splits
+    from dataclasses import replace
+
+    from questmaps.config import DifficultyConfig, SplitsConfig, SynthConfig
+
+    cfg = SynthConfig(scenes=3, seed=11, min_rooms=3, max_rooms=4, two_storey_share=0.0, threads=1,
+                      heldout_share=0.0, difficulty=DifficultyConfig(points_target=40_000),
+                      splits=SplitsConfig(train=1.0, val=0.0, test=0.0))  # one split: adding a house moves no other between splits
     assert fs.synth_flow(tmp_path / "a", cfg) == 3
     assert len(calls) == 3
     table = __import__("pandas").read_parquet(tmp_path / "a" / "scenes.parquet")
@@ -135,10 +139,10 @@ def test_synth_and_rasterize_flows_cache_each_scene(harness, work_cache, tmp_pat
         assert (tmp_path / "a" / sid / "scene.json").read_bytes() == (tmp_path / "b" / sid / "scene.json").read_bytes()
 
     # one more house: only that one is made
-    assert fs.synth_flow(tmp_path / "c", fs.SynthConfig(**{**cfg.__dict__, "scenes": 4})) == 4
+    assert fs.synth_flow(tmp_path / "c", replace(cfg, scenes=4)) == 4
     assert len(calls) == 4
 
-    raster = load_params(ROOT / "params.yaml")["raster"]
+    raster = load_config(ROOT / "params.yaml").to_dict()["raster"]
     assert rasterize_flow(tmp_path / "a", tmp_path / "r", raster) == 3
     index = __import__("pandas").read_parquet(tmp_path / "r" / "rasters.parquet")
     assert set(index["scene_id"]) == set(table["scene_id"])
@@ -152,8 +156,8 @@ def test_ship_models_writes_checkpoints_and_cards(harness, tmp_path):
     from flows.ship_models import ship_models_flow
     from questmaps.label.registry import load_labeler
     from questmaps.label.train import train_labeler
-    from questmaps.segment.checkpoint import save_checkpoint
-    from questmaps.segment.maskrcnn import build_maskrcnn, resolve_arch
+    from questmaps.segment.maskrcnn.checkpoint import save_checkpoint
+    from questmaps.segment.maskrcnn.model import build_maskrcnn, resolve_arch
 
     models, metrics = tmp_path / "models", tmp_path / "metrics"
     (models / "trained").mkdir(parents=True)

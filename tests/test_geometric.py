@@ -7,9 +7,9 @@ from shapely.ops import unary_union
 
 from questmaps.errors import InputError
 from questmaps.metrics.segmentation import gt_masks, mask_iou, segmentation_metrics
-from questmaps.raster import GridSpec, Raster, fit_grid
+from questmaps.raster.grid import GridSpec, Raster, fit_grid
 from questmaps.scene import RoomGT, TransitionGT
-from questmaps.segment.geometric import GeometricSegmenter, geometric_segment
+from questmaps.segment.geometric.segmenter import GeometricSegmenter, geometric_segment
 from questmaps.segment.polygons import polygon_to_mask
 
 WALL = 0.15

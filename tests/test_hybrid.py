@@ -7,8 +7,8 @@ import pytest
 from test_geometric import D_AB, A, B, scan_raster
 
 from questmaps.errors import InputError
-from questmaps.raster import GridSpec
-from questmaps.segment.geometric import GeometricSegmenter
+from questmaps.raster.grid import GridSpec
+from questmaps.segment.geometric.segmenter import GeometricSegmenter
 from questmaps.segment.hybrid import HybridSegmenter, merge_segmentations
 from questmaps.segment.polygons import link_transition, mask_to_polygon, polygon_to_mask
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
@@ -93,20 +93,21 @@ def test_merging_leaves_both_inputs_as_they_were():
 
 
 def test_map_builds_segmenters_from_the_params_section(tmp_path):
-    from questmaps.map_inputs import build_segmenter_for
-    from questmaps.mapping import DEFAULT_SEGMENTER_CHECKPOINT
+    from questmaps.config import load_config
+    from questmaps.segment.build import build_segmenter, default_segmenter_checkpoint
 
-    seg, _ = build_segmenter_for("geometric", checkpoint=None, scene=None, default_checkpoint=tmp_path / "none.pt",
-                                 params={"geometric": {"door_margin_m": 0.0, "min_room_area_m2": 2.0}})
-    assert seg.door_margin_m == 0.0 and seg.min_room_area_m2 == 2.0
-    with pytest.raises(InputError, match="unknown geometric"):
-        build_segmenter_for("geometric", checkpoint=None, scene=None, default_checkpoint=tmp_path / "none.pt",
-                            params={"geometric": {"door_width": 1.0}})
-    if not DEFAULT_SEGMENTER_CHECKPOINT.is_file():
+    params = tmp_path / "p.yaml"
+    params.write_text("segmenter:\n  geometric:\n    door_margin_m: 0.0\n    min_room_area_m2: 2.0\n")
+    seg = build_segmenter(load_config(params), name="geometric")
+    assert seg.settings.door_margin_m == 0.0 and seg.settings.min_room_area_m2 == 2.0
+    params.write_text("segmenter:\n  geometric:\n    door_width: 1.0\n")
+    with pytest.raises(InputError, match="segmenter.geometric.door_width"):
+        load_config(params)
+    params.write_text("segmenter:\n  score_threshold: 0.7\n  hybrid:\n    min_room_m2: 5.0\n"
+                      "  geometric:\n    door_margin_m: 0.1\n")
+    cfg = load_config(params)
+    if not default_segmenter_checkpoint(cfg).is_file():
         pytest.skip("no shipped segmenter checkpoint")
-    seg, name = build_segmenter_for("hybrid", checkpoint=None, scene=None,
-                                    default_checkpoint=DEFAULT_SEGMENTER_CHECKPOINT,
-                                    params={"score_threshold": 0.7, "hybrid": {"min_room_m2": 5.0},
-                                            "geometric": {"door_margin_m": 0.1}})
-    assert name.startswith("hybrid") and seg.min_room_m2 == 5.0
-    assert seg.network.score_threshold == 0.7 and seg.geometric.door_margin_m == 0.1
+    seg = build_segmenter(cfg, name="hybrid")
+    assert seg.describe().startswith("hybrid") and seg.min_room_m2 == 5.0
+    assert seg.network.network.score_threshold == 0.7 and seg.geometric.settings.door_margin_m == 0.1

@@ -18,7 +18,7 @@ from questmaps.label.model import (
     contrastive_loss,
     pool_objects,
 )
-from questmaps.labels import LABEL_INDEX, ROOM_LABELS
+from questmaps.label.room_types import LABEL_INDEX, ROOM_LABELS
 from tests.labeler_fixtures import HashEmbedder, toy_rooms
 
 torch.set_num_threads(1)

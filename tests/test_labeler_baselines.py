@@ -14,7 +14,7 @@ from questmaps.label.llm import ZeroShotLLMLabeler, room_prompt
 from questmaps.label.registry import load_classifier
 from questmaps.label.sentence_mlp import SentenceMLPLabeler, room_sentence
 from questmaps.label.statistical import StatisticalLabeler
-from questmaps.labels import LABEL_INDEX
+from questmaps.label.room_types import LABEL_INDEX
 from tests.labeler_fixtures import HashEmbedder, toy_rooms
 
 torch.set_num_threads(1)
@@ -105,7 +105,7 @@ def _tiny_causal_lm(folder):
     from tokenizers import Tokenizer, models, pre_tokenizers
     from transformers import GPT2Config, GPT2LMHeadModel, PreTrainedTokenizerFast
 
-    from questmaps.labels import ROOM_LABELS
+    from questmaps.label.room_types import ROOM_LABELS
 
     words = {"[UNK]", "[PAD]", "A", "a", "room", "containing", "This", "is", ".", ",", "and", "bed", "oven"}
     words |= {w for label in ROOM_LABELS for w in label.split()}

@@ -12,6 +12,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from questmaps.config import LabelerConfig
 from questmaps.errors import InputError
 from questmaps.label.checkpoint import read_checkpoint
 from questmaps.label.data import (
@@ -21,7 +22,7 @@ from questmaps.label.data import (
 )
 from questmaps.label.evaluate import evaluate_labeler, ordering_checks
 from questmaps.label.registry import TRAINED_VARIANTS, load_classifier
-from questmaps.label.train import choose_phrase_wording, train_from_params, train_labeler
+from questmaps.label.train import choose_phrase_wording, train_from_config, train_labeler
 from questmaps.objects.table import objects_schema, read_objects_table, write_objects_table
 from tests.labeler_fixtures import HashEmbedder, write_toy_dataset
 
@@ -121,9 +122,10 @@ def test_train_and_evaluate_every_variant(dataset, emb, tmp_path):
     assert (tmp_path / "rep" / "summary.csv").read_text().count("\n") == 2 * len(TRAINED_VARIANTS) + 2
 
 
-def test_train_from_params_refuses_unknown_keys(tmp_path):
+def test_train_from_config_refuses_unknown_keys(tmp_path):
     with pytest.raises(InputError, match="unknown labeler parameter"):
-        train_from_params({"variant": "averaged", "colour": "blue"}, scenes_dir=None, out=tmp_path / "x.pt")
+        train_from_config(LabelerConfig(variant="averaged"), scenes_dir=None, out=tmp_path / "x.pt",
+                          overrides={"colour": "blue"})
     with pytest.raises(InputError, match="unknown labeler variant"):
         train_labeler(variant="oracle", scenes_dir=None, out=tmp_path / "x.pt")
 

@@ -7,7 +7,7 @@ import pytest
 from sklearn.metrics import precision_recall_fscore_support
 
 from questmaps.errors import InputError
-from questmaps.labels import LABEL_INDEX, ROOM_LABELS
+from questmaps.label.room_types import LABEL_INDEX, ROOM_LABELS
 from questmaps.metrics.labeling import labeling_metrics, rare_labels, write_labeling_report
 
 

@@ -13,13 +13,13 @@ from shapely.geometry import box
 from synth_fixtures import two_room_scene
 
 from questmaps.errors import CheckpointError, InputError
-from questmaps.gt_segmenter import GTSegmenter
 from questmaps.io.pointcloud import write_points
 from questmaps.io.scene_folder import write_scene
-from questmaps.mapping import build_map, map_scene, renumber
-from questmaps.raster import rasterize
+from questmaps.pipeline.map_scene import build_map, map_scene, renumber
+from questmaps.raster.grid import rasterize
+from questmaps.segment.gt import GTSegmenter
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
-from questmaps.topomap import TopoMap
+from questmaps.topomap.query import TopoMap
 
 
 @pytest.fixture(scope="module")
@@ -119,10 +119,12 @@ def test_map_scene_end_to_end(tmp_path, scene):
     s = map_scene(folder, out=tmp_path / "bundle", segmenter="gt", objects=objs, progress=False)
     assert (s.rooms, s.transitions, s.objects, s.queryable_rooms) == (2, 1, 4, 2)
     assert {"load", "raster", "models", "segment", "label", "write"} <= set(s.timings_s)
-    from questmaps.mapping import DEFAULT_LABELER_CHECKPOINT
+    from questmaps.config import load_config
+    from questmaps.label.build import default_labeler_checkpoint
 
     # the shipped labeler by default; without it the untrained baseline, and the summary says which
-    assert ("contrastive" if DEFAULT_LABELER_CHECKPOINT.is_file() else "averaged") in s.labeler
+    shipped = default_labeler_checkpoint(load_config()).is_file()
+    assert ("contrastive" if shipped else "averaged") in s.labeler
     names = {p.name for p in (tmp_path / "bundle").iterdir()}
     assert {
         "bundle.json",

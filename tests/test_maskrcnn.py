@@ -9,14 +9,14 @@ import pytest
 import torch
 from shapely.geometry import box
 
+from questmaps.config import default_config, load_config
 from questmaps.errors import CheckpointError, InputError
-from questmaps.params import load_params
-from questmaps.raster import GridSpec, Raster
-from questmaps.segment.checkpoint import read_checkpoint, save_checkpoint
-from questmaps.segment.dataset import Augment, LevelSample, render
-from questmaps.segment.maskrcnn import PROFILES, build_maskrcnn, resolve_arch
-from questmaps.segment.predict import MaskRCNNSegmenter, load_segmenter, paste_mask
-from questmaps.segment.registry import build_segmenter
+from questmaps.raster.grid import GridSpec, Raster
+from questmaps.segment.build import build_segmenter
+from questmaps.segment.maskrcnn.checkpoint import read_checkpoint, save_checkpoint
+from questmaps.segment.maskrcnn.dataset import Augment, LevelSample, render
+from questmaps.segment.maskrcnn.model import PROFILES, build_maskrcnn, resolve_arch
+from questmaps.segment.maskrcnn.predict import MaskRCNNSegmenter, load_segmenter, paste_mask
 
 torch.set_num_threads(1)
 
@@ -120,9 +120,9 @@ def test_compact_checkpoint_is_small(tmp_path):
 
 
 def test_params_yaml_profiles_match_the_code_defaults():
-    section = load_params()["segmenter"]
-    for name, overrides in section["profiles"].items():
-        assert resolve_arch(name, overrides) == PROFILES[name], name
+    section = load_config().segmenter
+    for name in PROFILES:
+        assert resolve_arch(name, section.profiles.get(name)) == PROFILES[name], name
 
 
 def test_mismatched_anchor_levels_are_refused():
@@ -335,13 +335,16 @@ def test_paste_mask_follows_the_box_at_raster_resolution():
 
 # --- registry --------------------------------------------------------------------------------
 
-def test_registry(tmp_path):
+def test_builder(tmp_path):
+    cfg = default_config()
     with pytest.raises(InputError, match="unknown segmenter"):
-        build_segmenter("magic")
-    with pytest.raises(InputError, match="checkpoint"):
-        build_segmenter("maskrcnn")
+        build_segmenter(cfg, name="magic")
     m = build_maskrcnn(profile="compact", in_channels=3, image_size=64)
     p = save_checkpoint(m, _meta(), tmp_path / "m.pt")
-    assert isinstance(build_segmenter("maskrcnn", checkpoint=p), MaskRCNNSegmenter)
-    with pytest.raises(CheckpointError):
-        build_segmenter("maskrcnn", checkpoint=Path(tmp_path / "nope.pt"))
+    plain = build_segmenter(cfg, name="maskrcnn", checkpoint=p, tta=False, align=False)
+    assert isinstance(plain, MaskRCNNSegmenter)
+    assert plain.describe() == "maskrcnn (m.pt)"
+    assert build_segmenter(cfg, name="maskrcnn", checkpoint=p).describe() == (
+        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes)")
+    with pytest.raises(CheckpointError, match="not found"):
+        build_segmenter(cfg, name="maskrcnn", checkpoint=Path(tmp_path / "nope.pt"))

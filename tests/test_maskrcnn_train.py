@@ -8,11 +8,12 @@ import pytest
 import torch
 from synth_fixtures import two_room_scene
 
+from questmaps.config import RasterConfig, SegmenterConfig
 from questmaps.errors import CheckpointError, InputError
 from questmaps.io.scene_folder import write_scene
-from questmaps.segment.checkpoint import read_checkpoint
-from questmaps.segment.predict import load_segmenter
-from questmaps.segment.train import state_path, train_from_params, train_segmenter
+from questmaps.segment.maskrcnn.checkpoint import read_checkpoint
+from questmaps.segment.maskrcnn.predict import load_segmenter
+from questmaps.segment.maskrcnn.train import state_path, train_from_config, train_segmenter
 
 torch.set_num_threads(1)
 
@@ -59,9 +60,9 @@ def test_trains_writes_checkpoint_and_resumes(scenes, tmp_path):
 
 
 def test_single_channel_run_from_params(scenes, tmp_path):
-    section = {"profile": "compact", "mode": "multi", "epochs": 1, "batch_size": 2, "lr": 1e-3, "seed": 0,
-               "image_size": 64, "warmup_steps": 1, "profiles": {"compact": {"fpn_channels": 32}}}
-    out = train_from_params(scenes_dir=scenes, out=tmp_path / "s.pt", segmenter=section, raster={},
+    section = SegmenterConfig(profile="compact", mode="multi", epochs=1, batch_size=2, lr=1e-3, seed=0,
+                              image_size=64, warmup_steps=1, profiles={"compact": {"fpn_channels": 32}})
+    out = train_from_config(scenes_dir=scenes, out=tmp_path / "s.pt", segmenter=section, raster=RasterConfig(),
                             mode="single", mlflow_run=False)
     _, meta = read_checkpoint(out)
     assert meta["mode"] == "single" and meta["in_channels"] == 1 and meta["arch"]["fpn_channels"] == 32
@@ -75,8 +76,6 @@ def test_bad_inputs(scenes, tmp_path):
         _train(tmp_path / "empty", tmp_path / "m.pt")
     with pytest.raises(InputError, match="mode"):
         _train(scenes, tmp_path / "m.pt", mode="rgb")
-    with pytest.raises(InputError, match="missing"):
-        train_from_params(scenes_dir=scenes, out=tmp_path / "m.pt", segmenter={}, raster={})
 
 
 def test_extra_training_datasets(scenes, tmp_path):

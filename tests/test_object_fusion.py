@@ -138,16 +138,15 @@ def test_bad_frames_and_detections_are_skipped_and_counted(frames):
     good = detections_from_instances(f0)
     wrong_shape = Detection2D(mask=np.ones((5, 5), bool), confidence=1.0, feature=class_feature(0), caption="x")
     zero_feat = Detection2D(mask=good[0].mask, confidence=1.0, feature=np.zeros(16, np.float32))
-    low_conf = replace(good[0], confidence=0.1)
     tiny = replace(good[0], mask=np.zeros_like(good[0].mask))
     omap = fuse([(nan_pose, good), (non_rigid, good), (no_depth, good), (bad_k, good),
-                 (f0, [wrong_shape, zero_feat, low_conf, tiny])], min_detections=1)
+                 (f0, [wrong_shape, zero_feat, tiny])], min_detections=1)
     s = omap.stats
     assert len(omap) == 0
     assert s["frame_skipped_nan_pose"] == 1 and s["frame_skipped_non_rigid_pose"] == 1
     assert s["frame_skipped_no_depth"] == 1 and s["frame_skipped_bad_intrinsics"] == 1
     assert s["detection_skipped_mask_shape"] == 1 and s["detection_skipped_bad_feature"] == 1
-    assert s["detection_skipped_low_confidence"] == 1 and s["detection_skipped_small_mask"] == 1
+    assert s["detection_skipped_few_points"] == 1
 
 
 def test_features_of_another_width_are_refused(frames):

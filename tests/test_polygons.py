@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from shapely.geometry import Point, Polygon, box
 
-from questmaps.raster import GridSpec
+from questmaps.raster.grid import GridSpec
 from questmaps.segment.polygons import (
     link_transition,
     mask_to_polygon,

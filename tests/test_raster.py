@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-import questmaps.raster as raster_mod
+import questmaps.raster.grid as raster_mod
 from questmaps.errors import InputError
-from questmaps.raster import GridSpec, Raster, fit_grid, load_raster, rasterize, save_raster
+from questmaps.raster.grid import GridSpec, Raster, fit_grid, load_raster, rasterize, save_raster
 
 
 def _points_off_boundaries(rng, grid: GridSpec, n: int, z_range=(0.0, 3.0)) -> np.ndarray:

@@ -17,8 +17,8 @@ from typer.testing import CliRunner
 from questmaps.cli import app
 from questmaps.errors import InputError
 from questmaps.io.scene_folder import write_scene
-from questmaps.raster import load_raster
-from questmaps.rasterize_scenes import rasterize_dataset, rasterize_scene
+from questmaps.raster.grid import load_raster
+from questmaps.raster.scenes import rasterize_dataset, rasterize_scene
 from questmaps.scene import Scene
 from questmaps.viz.raster_preview import raster_preview, save_raster_preview
 

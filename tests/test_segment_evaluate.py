@@ -7,10 +7,10 @@ from typer.testing import CliRunner
 
 from questmaps.cli import app
 from questmaps.errors import InputError
-from questmaps.gt_segmenter import GTSegmenter
+from questmaps.segment.gt import GTSegmenter
 from questmaps.io.scene_folder import write_scene
 from questmaps.segment.evaluate import evaluate_segmenter, scene_tags
-from questmaps.segment.geometric import GeometricSegmenter
+from questmaps.segment.geometric.segmenter import GeometricSegmenter
 from questmaps.segment.types import Segmentation
 
 
@@ -99,7 +99,7 @@ def test_refused_levels_count_as_empty_predictions(dataset, tmp_path):
 
 
 def test_wrong_grid_from_segmenter_is_an_error(dataset, tmp_path):
-    from questmaps.raster import GridSpec
+    from questmaps.raster.grid import GridSpec
 
     def wrong(raster):
         return Segmentation(grid=GridSpec(0, 0, 0.05, 3, 3), level=raster.level)
@@ -157,7 +157,7 @@ def test_visible_transition_scores_ignore_hidden_doorways():
     from shapely.geometry import box
 
     from questmaps.metrics.segmentation import SceneMasks
-    from questmaps.raster import GridSpec
+    from questmaps.raster.grid import GridSpec
     from questmaps.segment.evaluate import visible_transition_metrics
     from questmaps.segment.types import TransitionInstance
 

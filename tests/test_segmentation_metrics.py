@@ -11,7 +11,7 @@ from questmaps.metrics.segmentation import (
     prf1,
     segmentation_metrics,
 )
-from questmaps.raster import GridSpec
+from questmaps.raster.grid import GridSpec
 from questmaps.scene import RoomGT, TransitionGT
 from questmaps.segment.polygons import polygon_to_mask
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance

@@ -14,7 +14,7 @@ from shapely import wkt
 from shapely.geometry import Polygon, box
 
 from questmaps.errors import InputError
-from questmaps.labels import ROOM_LABELS
+from questmaps.label.room_types import ROOM_LABELS
 from questmaps.synth.build import TRANSITION_MARGIN_M, build_house
 from questmaps.synth.furnish import furnish_room, sample_categories
 from questmaps.synth.house import SURFACE_CLASSES, House

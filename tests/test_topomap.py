@@ -5,9 +5,9 @@ import pytest
 from map_fakes import WordEmbedder, corridor_bundle
 from shapely.geometry import box
 
-from questmaps.bundle import MapRoom, MapTransition, write_bundle
+from questmaps.topomap.bundle import MapRoom, MapTransition, write_bundle
 from questmaps.errors import BundleError, InputError
-from questmaps.topomap import TopoMap, answer, build_graph, room_node
+from questmaps.topomap.query import TopoMap, answer, build_graph, room_node
 
 
 @pytest.fixture()

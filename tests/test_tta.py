@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from questmaps.errors import InputError
-from questmaps.raster import GridSpec, Raster
-from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
-from questmaps.segment.predict import Detections
+from questmaps.raster.grid import GridSpec, Raster
+from questmaps.segment.maskrcnn.model import ROOM_CLASS, TRANSITION_CLASS
+from questmaps.segment.maskrcnn.predict import Detections
 from questmaps.segment.tta import DIHEDRAL, TTASegmenter, forward, inverse, vote
 
 
@@ -163,24 +163,33 @@ def test_bad_settings_are_refused():
         TTASegmenter(FakeBase(), transforms=("mirror",))
     with pytest.raises(InputError, match="unknown classes"):
         TTASegmenter(FakeBase(), classes=("door",))
-    with pytest.raises(InputError, match="unknown segmenter.tta keys"):
-        TTASegmenter.from_params(FakeBase(), {"enabled": True, "passes": 4})
-    seg = TTASegmenter.from_params(FakeBase(), {"enabled": True, "transforms": ["flip"], "classes": ["room"]})
+    from questmaps.config import TTAConfig
+
+    seg = TTASegmenter.from_config(FakeBase(), TTAConfig(transforms=("flip",), classes=("room",)))
     assert seg.transforms == ("identity", "flip")
 
 
-def test_registry_wraps_the_network_only_when_enabled():
+def _config(**tta):
+    from dataclasses import replace
+
+    from questmaps.config import TTAConfig, default_config
+
+    cfg = default_config()
+    return cfg.replace(segmenter=replace(cfg.segmenter, tta=TTAConfig(**tta)))
+
+
+def test_builder_wraps_the_network_only_when_enabled():
     from pathlib import Path
 
-    from questmaps.segment.predict import MaskRCNNSegmenter
-    from questmaps.segment.registry import build_segmenter
+    from questmaps.segment.build import build_segmenter
+    from questmaps.segment.maskrcnn.predict import MaskRCNNSegmenter
 
     ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
-    off = build_segmenter("maskrcnn", checkpoint=ckpt, tta={"enabled": False, "classes": ["room"]})
+    off = build_segmenter(_config(enabled=False, classes=("room",)), name="maskrcnn", checkpoint=ckpt, align=False)
     assert isinstance(off, MaskRCNNSegmenter)
-    on = build_segmenter("maskrcnn", checkpoint=ckpt, tta={"enabled": True, "transforms": ["flip"]})
+    on = build_segmenter(_config(transforms=("flip",)), name="maskrcnn", checkpoint=ckpt, align=False)
     assert isinstance(on, TTASegmenter) and on.name == "maskrcnn:compact:multi+tta2"
-    hybrid = build_segmenter("hybrid", checkpoint=ckpt, tta={"enabled": True})
+    hybrid = build_segmenter(_config(), name="hybrid", checkpoint=ckpt, align=False)
     assert isinstance(hybrid.network, TTASegmenter)
 
 
@@ -189,12 +198,13 @@ def test_the_shipped_network_with_tta_on_a_non_square_raster():
 
     from test_geometric import D_AB, A, B, scan_raster
 
-    from questmaps.segment.registry import build_segmenter
+    from questmaps.segment.build import build_segmenter
 
     ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
     raster = scan_raster([A, B], [(D_AB, "lintel")])
     assert raster.grid.shape[0] != raster.grid.shape[1]
-    seg = build_segmenter("maskrcnn", checkpoint=ckpt, tta={"enabled": True}).segment(raster)
+    all8 = tuple(DIHEDRAL)
+    seg = build_segmenter(_config(transforms=all8), name="maskrcnn", checkpoint=ckpt, align=False).segment(raster)
     assert "8 transforms, room and transition voted" in seg.notes[0]
     for inst in [*seg.rooms, *seg.transitions]:
         assert inst.mask.shape == raster.grid.shape and 0.5 <= inst.score <= 1.0
@@ -207,13 +217,12 @@ def test_the_shipped_network_with_tta_on_a_non_square_raster():
 def test_a_map_says_how_many_passes_it_runs():
     from pathlib import Path
 
-    from questmaps.map_inputs import build_segmenter_for
+    from questmaps.segment.build import build_segmenter
 
     ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
-    kw = {"checkpoint": ckpt, "scene": None, "default_checkpoint": ckpt}
-    _, plain = build_segmenter_for("maskrcnn", params={"tta": {"enabled": False}}, **kw)
-    assert plain == f"maskrcnn ({ckpt.name})"
-    _, default = build_segmenter_for("maskrcnn", params={"tta": {"enabled": True}}, **kw)
-    assert default.endswith("test-time augmentation x8)")  # the class defaults: all eight
-    _, two = build_segmenter_for("hybrid", params={"tta": {"enabled": True, "transforms": ["flip"]}}, **kw)
-    assert "test-time augmentation x2 + geometric fill-in" in two  # identity is always run
+    plain = build_segmenter(_config(enabled=False), name="maskrcnn", checkpoint=ckpt, align=False)
+    assert plain.describe() == f"maskrcnn ({ckpt.name})"
+    default = build_segmenter(_config(), name="maskrcnn", checkpoint=ckpt, align=False)
+    assert default.describe().endswith("test-time augmentation x4)")  # the config's four quarter turns
+    two = build_segmenter(_config(transforms=("flip",)), name="hybrid", checkpoint=ckpt, align=False)
+    assert "test-time augmentation x2 + geometric fill-in" in two.describe()  # identity is always run

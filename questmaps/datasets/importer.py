@@ -107,12 +107,17 @@ def scannet_splits(root: Path) -> dict[str, str]:
 
 
 def _list(kind: str, root: Path) -> list[str]:
-    from questmaps.datasets.mp3d_import import list_mp3d_scans
-    from questmaps.datasets.s3d_import import list_s3d_scenes
+    if kind == "matterport3d":
+        from questmaps.datasets.mp3d_import import list_mp3d_scans
+
+        return list_mp3d_scans(root)
+    if kind == "structured3d":
+        from questmaps.datasets.s3d_import import list_s3d_scenes
+
+        return list_s3d_scenes(root)
     from questmaps.datasets.scannet import list_scannet_scenes
 
-    return {"matterport3d": list_mp3d_scans, "structured3d": list_s3d_scenes,
-            "scannet": list_scannet_scenes}[kind](root)
+    return list_scannet_scenes(root)
 
 
 def _split_of(kind: str, root: Path, scene: str) -> str:
@@ -141,17 +146,22 @@ def _load(kind: str, root: Path, scene: str, *, density: float, voxel_m: float, 
 
 def _frames(kind: str, root: Path, scene: str, *, stride: int, max_frames: int | None):
     """(frame iterator, depth scale) or None when the scene has no frames."""
-    from questmaps.datasets import mp3d_frames, mp3d_import, s3d_import, scannet
-
     if kind == "matterport3d":
+        from questmaps.datasets import mp3d_frames, mp3d_import
+
         d = mp3d_import.scan_dir(root, scene)
         if mp3d_frames.has_mp3d_frames(d, scene):
             return mp3d_frames.iter_mp3d_frames(d, scene, stride=stride, max_frames=max_frames), mp3d_frames.MP3D_DEPTH_SCALE
     elif kind == "structured3d":
+        from questmaps.datasets import s3d_import
+
         if s3d_import.has_s3d_frames(root, scene):
             return s3d_import.iter_s3d_frames(root, scene, max_frames=max_frames), 1000.0
-    elif scannet.has_scannet_frames(root, scene):
-        return scannet.iter_scannet_frames(root, scene, stride=stride, max_frames=max_frames), 1000.0
+    else:
+        from questmaps.datasets import scannet
+
+        if scannet.has_scannet_frames(root, scene):
+            return scannet.iter_scannet_frames(root, scene, stride=stride, max_frames=max_frames), 1000.0
     return None
 
 

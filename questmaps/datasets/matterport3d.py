@@ -18,7 +18,7 @@ from shapely.geometry import Polygon, box
 from shapely.ops import unary_union
 
 from questmaps.errors import InputError
-from questmaps.labels import label_from_mp3d_code
+from questmaps.label.room_types import label_from_mp3d_code
 from questmaps.scene import Level, ObjectGT, RoomGT, Scene, TransitionGT
 
 # mpcat40 classes that are structure or nothing, not objects a room is recognised by.

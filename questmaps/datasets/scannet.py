@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numpy as np
 
-from questmaps.datasets.matterport3d import NON_OBJECT_MPCAT40
 from questmaps.datasets.mesh_sampling import mesh_vertices
 from questmaps.datasets.mp3d_frames import load_rgbd
 from questmaps.errors import InputError
@@ -38,6 +37,8 @@ from questmaps.scene import Level, ObjectGT, Scene
 _SCENE = re.compile(r"^scene\d{4}_\d{2}$")
 LABELS_TSV = "scannetv2-labels.combined.tsv"
 FLOOR_BIN_M = 0.02
+# mpcat40 classes that are structure or nothing (as questmaps.datasets.matterport3d leaves out)
+STRUCTURE_CLASSES = frozenset({"void", "wall", "floor", "ceiling", "unlabeled", "misc", "objects", ""})
 
 
 def _scans_root(root: Path) -> Path:
@@ -104,7 +105,7 @@ def instance_boxes(points: np.ndarray, seg_indices: np.ndarray, groups: list[dic
             raise InputError(f"segGroups[{i}] needs label and segments", agg_path)
         raw = str(g["label"])
         cat = labels.get(raw, raw) if labels else raw
-        if cat in NON_OBJECT_MPCAT40 or raw in ("wall", "floor", "ceiling"):
+        if cat in STRUCTURE_CLASSES or raw in ("wall", "floor", "ceiling"):
             continue
         p = points[np.isin(seg_indices, np.asarray(g["segments"], np.int64))].astype(np.float64)
         if len(p) < 3:

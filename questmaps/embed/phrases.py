@@ -15,7 +15,7 @@ import numpy as np
 
 from questmaps.embed.text import TextEmbedder
 from questmaps.errors import InputError
-from questmaps.labels import ROOM_LABELS
+from questmaps.label.room_types import ROOM_LABELS
 
 
 @lru_cache(maxsize=1)

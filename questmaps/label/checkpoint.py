@@ -16,7 +16,7 @@ import torch
 
 from questmaps.errors import CheckpointError
 from questmaps.io.atomic import atomic_path
-from questmaps.labels import ROOM_LABELS
+from questmaps.label.room_types import ROOM_LABELS
 
 CHECKPOINT_FORMAT = "questmaps-labeler"
 CHECKPOINT_VERSION = "1.0"

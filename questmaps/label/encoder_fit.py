@@ -23,7 +23,7 @@ from questmaps.label.model import (
     contrastive_loss,
     pool_objects,
 )
-from questmaps.labels import LABEL_INDEX
+from questmaps.label.room_types import LABEL_INDEX
 
 
 def length_buckets(lengths: np.ndarray, batch_size: int, rng: np.random.Generator) -> list[np.ndarray]:

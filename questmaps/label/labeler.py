@@ -31,7 +31,7 @@ import torch
 
 from questmaps.errors import CheckpointError, InputError
 from questmaps.label.model import EncoderConfig, RoomEncoder, collate, pool_objects
-from questmaps.labels import ROOM_LABELS, room_types
+from questmaps.label.room_types import ROOM_LABELS, room_types
 
 UNKNOWN_LABEL = "unknown"
 EMBEDDING_VARIANTS = ("contrastive", "logits", "averaged")

@@ -17,7 +17,7 @@ from questmaps.errors import CheckpointError
 from questmaps.label.data import RoomObjects
 from questmaps.label.labeler import LabelResult, label_prior_from, result_from_probs, softmax
 from questmaps.label.sentence_mlp import room_sentence
-from questmaps.labels import ROOM_LABELS
+from questmaps.label.room_types import ROOM_LABELS
 
 NOT_RUN_REASON = "no local causal language model given (llm_path)"
 

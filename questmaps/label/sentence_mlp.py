@@ -21,7 +21,7 @@ from questmaps.errors import CheckpointError, InputError
 from questmaps.label.data import RoomObjects, labeled
 from questmaps.label.fit import FitHistory, fit, minibatches
 from questmaps.label.labeler import LabelResult, label_prior_from, result_from_probs
-from questmaps.labels import LABEL_INDEX, ROOM_LABELS
+from questmaps.label.room_types import LABEL_INDEX, ROOM_LABELS
 
 
 def room_sentence(captions: list[str] | tuple[str, ...]) -> str:

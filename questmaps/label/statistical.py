@@ -17,7 +17,7 @@ import torch
 from questmaps.errors import CheckpointError, InputError
 from questmaps.label.data import RoomObjects, labeled
 from questmaps.label.labeler import LabelResult, empty_room_result, label_prior_from, softmax
-from questmaps.labels import LABEL_INDEX, ROOM_LABELS
+from questmaps.label.room_types import LABEL_INDEX, ROOM_LABELS
 
 
 def normalise_caption(caption: str) -> str:

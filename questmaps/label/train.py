@@ -10,11 +10,13 @@ given, and is stored in every checkpoint.
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from questmaps.config import LabelerConfig
 from questmaps.embed.phrases import phrase_wordings, room_phrase_embeddings
 from questmaps.embed.text import TextEmbedder, build_text_embedder
 from questmaps.errors import InputError
@@ -28,7 +30,7 @@ from questmaps.label.data import (
 )
 from questmaps.label.labeler import RoomLabeler, label_prior_from
 from questmaps.label.registry import TRAINED_VARIANTS
-from questmaps.labels import LABEL_INDEX
+from questmaps.label.room_types import LABEL_INDEX
 
 
 def choose_phrase_wording(rooms: list[RoomObjects], *, embedder: TextEmbedder, tau: float = 0.5) -> tuple[str, dict[str, float]]:
@@ -165,16 +167,18 @@ TRAIN_PARAM_KEYS = ("variant", "profile", "embedder", "clip_model", "extra_rooms
                     "temperature", "max_objects", "phrase_wording", "seed", "tagger")
 
 
-def train_from_params(
-    section: dict, *, scenes_dir: str | Path | None, out: str | Path, clip_weights: Path | None = None,
+def train_from_config(
+    config: LabelerConfig, *, scenes_dir: str | Path | None, out: str | Path, clip_weights: Path | None = None,
     overrides: dict | None = None,
 ) -> Path:
-    """``train_labeler`` from the ``labeler:`` section of params.yaml (+ ``overrides``); keys the
-    stage does not read (``variants``, ``furnished_test_rooms``) are ignored, unknown ones refused."""
-    cfg = dict(section) | dict(overrides or {})
-    unknown = set(cfg) - set(TRAIN_PARAM_KEYS) - {"variants", "furnished_test_rooms"}
+    """``train_labeler`` from the config's ``labeler`` section (+ ``overrides``, e.g. the command
+    line's; None values are ignored, unknown keys refused)."""
+    overrides = {k: v for k, v in (overrides or {}).items() if v is not None}
+    unknown = set(overrides) - set(TRAIN_PARAM_KEYS)
     if unknown:
         raise InputError(f"unknown labeler parameter(s): {', '.join(sorted(unknown))}")
-    kwargs = {k: cfg[k] for k in TRAIN_PARAM_KEYS if k in cfg and cfg[k] is not None}
-    kwargs.setdefault("variant", "contrastive")
+    kwargs = {k: getattr(config, k) for k in TRAIN_PARAM_KEYS if hasattr(config, k)}
+    kwargs["tagger"] = asdict(config.tagger)
+    kwargs.update(overrides)
+    kwargs = {k: v for k, v in kwargs.items() if v is not None}
     return train_labeler(scenes_dir=scenes_dir, out=out, clip_weights=clip_weights, **kwargs)

@@ -20,7 +20,7 @@ import pandas as pd
 
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
-from questmaps.labels import LABEL_INDEX, ROOM_LABELS, room_types
+from questmaps.label.room_types import LABEL_INDEX, ROOM_LABELS, room_types
 
 RARE_FREQUENCY = 0.01
 

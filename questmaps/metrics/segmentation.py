@@ -17,7 +17,7 @@ from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from questmaps.raster import GridSpec
+from questmaps.raster.grid import GridSpec
 from questmaps.scene import RoomGT, TransitionGT
 from questmaps.segment.polygons import polygon_to_mask
 from questmaps.segment.types import Segmentation

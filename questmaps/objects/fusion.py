@@ -1,7 +1,7 @@
 """The 3D object map from posed RGB-D detections, as ConceptGraphs builds it (paper, Method B.1).
 
-Per frame: every ``Detection2D`` that passes the mask filters (area, box size, confidence) is lifted
-to world points (``questmaps.objects.lift``: back-project, voxel downsample, largest DBSCAN
+Per frame: every ``Detection2D`` (already filtered by mask area, box size and confidence in
+``questmaps.objects.detect.detect_frame``) is lifted to world points (``questmaps.objects.lift``: back-project, voxel downsample, largest DBSCAN
 cluster). Each detection is then scored against every map object:
 
 - spatial similarity: the share of the detection's points that have an object point within
@@ -159,21 +159,10 @@ def _frame_problem(frame: PosedDepth) -> str | None:
     return None
 
 
-def _mask_problem(det: Detection2D, shape: tuple[int, int], *, min_mask_px: int, max_box_ratio: float,
-                  min_confidence: float) -> str | None:
-    mask = det.mask
-    if mask.shape != shape:
+def _mask_problem(det: Detection2D, shape: tuple[int, int]) -> str | None:
+    """The mask filters by area, box and confidence run in ``detect_frame``; this guards the shape."""
+    if np.shape(det.mask) != shape:
         return "mask_shape"
-    if not np.isfinite(det.confidence) or det.confidence < min_confidence:
-        return "low_confidence"
-    area = int(np.count_nonzero(mask))
-    if area < min_mask_px:
-        return "small_mask"
-    rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask.any(axis=0))
-    box_area = (rows[-1] - rows[0] + 1) * (cols[-1] - cols[0] + 1)
-    if box_area > max_box_ratio * mask.size:
-        return "large_box"
     return None
 
 
@@ -271,9 +260,6 @@ def _finish(o: _Obj) -> FusedObject:
 def fuse(
     detections_per_frame: Iterable[tuple[PosedDepth, Sequence[Detection2D]]],
     *,
-    min_mask_px: int = _D.min_mask_px,
-    max_box_ratio: float = _D.max_box_ratio,
-    min_confidence: float = _D.min_confidence,
     max_depth_m: float | None = _D.max_depth_m,
     voxel_m: float = _D.voxel_m,
     dbscan_eps: float = _D.dbscan_eps,
@@ -313,8 +299,7 @@ def fuse(
             stats["frames_used"] += 1
             new: list[_Obj] = []
             for det in dets:
-                why = _mask_problem(det, frame.depth_m.shape, min_mask_px=min_mask_px,
-                                    max_box_ratio=max_box_ratio, min_confidence=min_confidence)
+                why = _mask_problem(det, frame.depth_m.shape)
                 feat = None if why else _unit_feature(det, dim, frame.id)
                 if why is None and feat is None:
                     why = "bad_feature"

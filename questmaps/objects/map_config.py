@@ -1,7 +1,7 @@
 """Parameters of the 3D object map (``params.yaml`` section ``object_map``).
 
 The defaults are ConceptGraphs' mapping defaults (``conceptgraph/configs/slam_pipeline/base.yaml``
-and ``slam/utils.py``): lengths in metres, areas in pixels, similarities in [-1, 1].
+and ``slam/utils.py``): lengths in metres, similarities in [-1, 1].
 """
 
 from __future__ import annotations
@@ -15,10 +15,9 @@ from questmaps.errors import InputError
 class ObjectMapConfig:
     """How detections become 3D objects (``questmaps.objects.fusion.fuse`` keyword arguments).
 
-    min_mask_px: masks with fewer pixels are dropped.
-    max_box_ratio: masks whose 2D box covers more than this share of the image are dropped (walls,
-        floors, whole-image masks).
-    min_confidence: masks scored below this are dropped (user masks score 1).
+    The 2D mask filters (area, box size, confidence) run before, in ``detect_frame``
+    (``questmaps.objects.detect_config.DetectConfig``).
+
     max_depth_m: depth farther than this is ignored (None: all depth).
     voxel_m: voxel size of every downsampling (m).
     dbscan_eps, dbscan_min_points: DBSCAN that keeps the largest cluster of a detection or object.
@@ -33,9 +32,6 @@ class ObjectMapConfig:
     merge_cosine: ... and whose features' cosine exceeds this.
     """
 
-    min_mask_px: int = 25
-    max_box_ratio: float = 0.5
-    min_confidence: float = 0.25
     max_depth_m: float | None = None
     voxel_m: float = 0.025
     dbscan_eps: float = 0.1

@@ -1,7 +1,8 @@
-"""The inputs of ``questmaps.mapping.map_scene``: the scene, its rasters, the models, the objects.
+"""The inputs of ``questmaps.pipeline.map_scene``: the scene and its objects.
 
-Each function turns what the user named (a path, a segmenter name, a checkpoint) into the typed
-thing the pipeline needs, or raises ``InputError`` / ``CheckpointError`` naming the file.
+Models come from ``questmaps.segment.build_segmenter`` and ``questmaps.label.build_room_labeler``.
+Each function turns what the user named (a path) into the typed thing the pipeline needs, or
+raises ``InputError`` naming the file.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from questmaps.errors import CheckpointError, InputError
+from questmaps.errors import InputError
 from questmaps.io.scene_folder import fixed_list_to_numpy, is_scene_folder, read_scene
 from questmaps.objects.table import ObjectsTable, read_objects_table
-from questmaps.raster import Raster
+from questmaps.raster.grid import Raster
 from questmaps.scene import Scene
 from questmaps.segment.polygons import link_transition
 from questmaps.segment.types import Segmentation
@@ -41,120 +42,6 @@ def load_scene(path: Path, *, units: str = "auto") -> Scene:
         raise InputError("the scan holds no points", path)
     scene.meta = {**scene.meta, "source": path.name}
     return scene
-
-
-def rasterize_levels(scene: Scene, params: dict) -> list[Raster]:
-    """One raster per level of ``scene``, all on one grid (``params``: the raster section's keys,
-    see ``questmaps.rasterize_scenes.rasterize_scene``), as the segmenter's training data was
-    made."""
-    from questmaps.rasterize_scenes import rasterize_scene
-
-    return rasterize_scene(scene, **params)
-
-
-def build_segmenter_for(
-    name, *, checkpoint: str | Path | None, scene: Scene, default_checkpoint: Path,
-    params: dict | None = None,
-):
-    """(segmenter, description) for ``name``: ``maskrcnn`` (a checkpoint), ``hybrid`` (the same
-    with geometric fill-in, ``questmaps.segment.hybrid``), ``geometric`` or ``gt``.
-
-    ``name`` may also be an object with ``segment(raster)``, used as is. ``params``: the
-    params.yaml ``segmenter`` section (``score_threshold``, ``geometric``, ``hybrid``, ``tta``,
-    ``align``), so a map uses the settings the evaluation stages measured; defaults when None.
-    """
-    params = params or {}
-    geometric = dict(params.get("geometric") or {})
-    threshold = float(params.get("score_threshold", 0.5))
-    if hasattr(name, "segment"):
-        return name, getattr(name, "name", type(name).__name__)
-    if name == "gt":
-        from questmaps.gt_segmenter import GTSegmenter
-
-        if not scene.rooms:
-            raise InputError(
-                "--segmenter gt needs a scene folder with ground-truth rooms",
-                scene.meta.get("source"),
-            )
-        return GTSegmenter(
-            rooms=scene.rooms, transitions=scene.transitions
-        ), "gt (ground-truth rooms)"
-    from questmaps.segment.registry import build_segmenter
-
-    if name == "geometric":
-        from questmaps.segment.geometric import GeometricSegmenter
-
-        return GeometricSegmenter.from_params(geometric), "geometric (no model)"
-    if name in ("maskrcnn", "hybrid"):
-        path = Path(checkpoint) if checkpoint is not None else default_checkpoint
-        if not path.is_file():
-            hint = (
-                "" if checkpoint is not None else " (train one, or map with --segmenter geometric)"
-            )
-            raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
-        tta = dict(params.get("tta") or {})
-        align = dict(params.get("align") or {})
-
-        def augmentation(network) -> str:
-            aligned = hasattr(network, "detector")  # an AlignedSegmenter
-            inner = network.detector if aligned else network
-            passes = getattr(inner, "transforms", None)  # a TTASegmenter's, identity included
-            return (f", test-time augmentation x{len(passes)}" if passes else "") + \
-                (", turned onto the walls' axes" if aligned else "")
-
-        if name == "hybrid":
-            seg = build_segmenter("hybrid", checkpoint=path, geometric=geometric, score_threshold=threshold,
-                                  tta=tta, align=align, **dict(params.get("hybrid") or {}))
-            return seg, f"hybrid ({path.name}{augmentation(seg.network)} + geometric fill-in)"
-        seg = build_segmenter("maskrcnn", checkpoint=path, score_threshold=threshold, tta=tta, align=align)
-        return seg, f"maskrcnn ({path.name}{augmentation(seg)})"
-    raise InputError(f"unknown segmenter {name!r} (maskrcnn | hybrid | geometric | gt)")
-
-
-def build_labeler(checkpoint: str | Path | None, *, default_checkpoint: Path):
-    """(labeler, embedder, description, notes): the room labeler and the text embedder of its space.
-
-    An explicit checkpoint must exist (``CheckpointError``); when the default one is missing, the
-    training-free ``averaged`` labeler (mean object embedding against the 23 room phrases, with
-    Matterport3D-like label frequencies as the prior of empty rooms) stands in and a note says so.
-    """
-    from questmaps.embed import build_text_embedder
-
-    path = Path(checkpoint) if checkpoint is not None else default_checkpoint
-    if path.is_file():
-        from questmaps.label.registry import load_labeler
-
-        labeler = load_labeler(path)
-        embedder = build_text_embedder(labeler.embedder_name)
-        labeler.check_embedder(embedder)
-        return labeler, embedder, f"{labeler.variant} ({path.name})", []
-    if checkpoint is not None:
-        raise CheckpointError("labeler checkpoint not found", path)
-    from questmaps.embed import room_phrase_embeddings
-    from questmaps.label.labeler import RoomLabeler
-    from questmaps.labels import room_types
-
-    embedder = build_text_embedder("minilm")
-    prior = np.array([t.frequency for t in room_types()], np.float64)
-    labeler = RoomLabeler(
-        variant="averaged",
-        embedder_name=embedder.name,
-        dim=embedder.dim,
-        phrase_embeddings=room_phrase_embeddings(embedder),
-        phrase_wording="article",
-        label_prior=prior / prior.sum(),
-    )
-    return (
-        labeler,
-        embedder,
-        "averaged object embeddings (untrained)",
-        [
-            (
-                f"models/{path.name} not found: rooms labeled by averaging object embeddings "
-                "(untrained baseline)"
-            )
-        ],
-    )
 
 
 def segment_rooms(segmenter, raster: Raster) -> Segmentation:

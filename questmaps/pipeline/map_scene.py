@@ -1,44 +1,39 @@
 """One scene -> one map bundle: levels, raster, segmentation, objects, assign, label, bundle.
 
 ``map_scene`` is what ``questmaps map`` runs: it reads the input (a point-cloud file or a scene
-folder), builds the models, shows a progress bar per stage, writes the bundle and returns a
-``MapSummary`` with per-stage timings. ``build_map`` is the in-memory core over ready rasters,
-a segmenter, a labeler and an objects table (what tests and notebooks call directly).
+folder), builds the models from the config (``questmaps.config``; ``map_scene(path, out=...)``
+with no config builds exactly what the command builds with the repository's params.yaml), shows
+a progress bar per stage, writes the bundle and returns a ``MapSummary`` with per-stage timings.
+``build_map`` is the in-memory core over ready rasters, a segmenter, a labeler and an objects
+table (what tests and notebooks call directly).
 
 Objects come from an objects table (``--objects``), or, for a synthetic scene folder, from its GT
 objects passed through the synthetic tagger (``questmaps.label.tagger``); a bare point cloud has
-none, so its rooms stay unlabeled. Objects from posed RGB-D frames will plug in at that step.
+none, so its rooms stay unlabeled.
 """
 
 from __future__ import annotations
 
-import time
 from collections import Counter
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
-from typing import Protocol, Self
+from typing import Protocol
 
 import numpy as np
 
-from questmaps.assign import NO_ROOM, assign_objects
-from questmaps.bundle import MapBundle, MapRoom, MapTransition, empty_objects, write_bundle
+from questmaps.config import Config, MapConfig, load_config
 from questmaps.errors import InputError
-from questmaps.map_inputs import load_objects, load_scene, scene_objects, segment_rooms
+from questmaps.objects.assign import NO_ROOM, assign_objects
 from questmaps.objects.table import ObjectsTable
-from questmaps.raster import Raster
+from questmaps.pipeline.cloud import downsample_cloud
+from questmaps.pipeline.inputs import load_objects, load_scene, scene_objects, segment_rooms
+from questmaps.pipeline.progress import Stages
+from questmaps.pipeline.summary import MapSummary
+from questmaps.raster.grid import Raster
 from questmaps.scene import Level, Scene
-from questmaps.segment.types import Segmentation
-
-# The shipped checkpoints live in the repository's models/ folder, wherever the command runs from.
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-DEFAULT_SEGMENTER_CHECKPOINT = MODELS_DIR / "segmenter-compact-multi.pt"
-DEFAULT_LABELER_CHECKPOINT = MODELS_DIR / "labeler-compact-contrastive.pt"
-
-
-class Segmenter(Protocol):
-    def segment(self, raster: Raster) -> Segmentation: ...
+from questmaps.segment.types import Segmentation, Segmenter
+from questmaps.topomap.bundle import MapBundle, MapRoom, MapTransition, empty_objects, write_bundle
 
 
 class Labeler(Protocol):
@@ -51,74 +46,6 @@ class Labeler(Protocol):
         self, rooms: list[np.ndarray]
     ):  # -> LabelResult(labels, scores, embeddings, ...)
         ...
-
-
-@dataclass
-class MapSummary:
-    """What ``map_scene`` did.
-
-    labeled_rooms: rooms with a room type; queryable_rooms: rooms with an embedding (>= 1 object);
-    labels: room type -> count; timings_s: wall-clock seconds per stage, in run order.
-    """
-
-    bundle: Path
-    scene_id: str
-    levels: int
-    rooms: int
-    transitions: int
-    objects: int
-    labeled_rooms: int
-    queryable_rooms: int
-    labels: dict[str, int]
-    segmenter: str
-    labeler: str
-    timings_s: dict[str, float] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-
-    @property
-    def total_s(self) -> float:
-        return float(sum(self.timings_s.values()))
-
-
-class _Stages:
-    """A rich progress bar per stage plus wall-clock timings (``timings_s``)."""
-
-    def __init__(self, *, show: bool) -> None:
-        self.timings_s: dict[str, float] = {}
-        self._progress = None
-        if show:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self._progress = Progress(
-                TextColumn("{task.description:<10}"),
-                BarColumn(),
-                TextColumn("{task.completed}/{task.total}"),
-                TimeElapsedColumn(),
-            )
-
-    def __enter__(self) -> Self:
-        if self._progress is not None:
-            self._progress.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._progress is not None:
-            self._progress.stop()
-
-    @contextmanager
-    def stage(self, name: str, total: int = 1) -> Iterator[callable]:
-        """Time a stage; yields ``advance()`` to move its bar by one item (``total`` items)."""
-        task = self._progress.add_task(name, total=max(total, 1)) if self._progress else None
-        t0 = time.perf_counter()
-
-        def advance(n: int = 1) -> None:
-            if task is not None:
-                self._progress.advance(task, n)
-
-        yield advance
-        self.timings_s[name] = self.timings_s.get(name, 0.0) + time.perf_counter() - t0
-        if task is not None:
-            self._progress.update(task, completed=max(total, 1))
 
 
 def renumber(segmentations: Sequence[Segmentation]) -> list[Segmentation]:
@@ -186,16 +113,17 @@ def build_map(
     segmenter: Segmenter,
     labeler: Labeler | None,
     objects: ObjectsTable | None,
-    voxel_m: float = 0.05,
-    stages: _Stages | None = None,
+    voxel_m: float | None = None,
+    stages: Stages | None = None,
 ) -> MapBundle:
     """Segment ``rasters``, put ``objects`` into rooms, label the rooms; returns the map in memory.
 
     scene: its points (float32 (N, 3) m) feed the bundle's downsampled cloud; its levels name the
     storeys. objects: ``frame.room_id`` is ignored and recomputed; None or empty -> no labels.
-    voxel_m: voxel size (m) of the stored cloud.
+    voxel_m: voxel size (m) of the stored cloud (default: ``MapConfig().voxel_m``).
     """
-    stages = stages or _Stages(show=False)
+    stages = stages or Stages(show=False)
+    voxel_m = MapConfig().voxel_m if voxel_m is None else voxel_m
     with stages.stage("segment", len(rasters)) as advance:
         segs = []
         for r in rasters:
@@ -237,7 +165,7 @@ def build_map(
         for t in s.transitions
     ]
     with stages.stage("cloud", 1):
-        pts, cols, prooms = _downsample(scene, segs, levels, voxel_m=voxel_m)
+        pts, cols, prooms = downsample_cloud(scene, segs, levels, voxel_m=voxel_m)
     notes = [n for s in segs for n in s.notes]
     if len(objects) == 0:
         notes.append(
@@ -267,59 +195,15 @@ def build_map(
     )
 
 
-def _downsample(
-    scene: Scene, segs: Sequence[Segmentation], levels: Sequence[Level], *, voxel_m: float
-):
-    """Voxel-downsampled points float32 (M, 3) m, colours uint8 (M, 3) or None, each point's room
-    int32 (M,) (the room mask of its level's cell; -1 outside rooms)."""
-    pts = scene.points
-    if len(pts) == 0:
-        return pts, None, np.zeros(0, np.int32)
-    # One point per occupied voxel (the first in scan order): exact integer voxel keys and one
-    # np.unique, a third of the CPU time of open3d's voxel_down_sample with its float64 copies.
-    voxel = np.floor((pts - pts.min(0)) / voxel_m).astype(np.int64)
-    span = voxel.max(0) + 1
-    _, keep = np.unique(
-        voxel[:, 0] + span[0] * (voxel[:, 1] + span[1] * voxel[:, 2]), return_index=True
-    )
-    out = pts[keep]
-    cols = scene.colors[keep] if scene.colors is not None else None
-    rooms = np.full(len(out), NO_ROOM, np.int32)
-    by_level = {s.level: s for s in segs}
-    if not by_level or not levels:
-        return out, cols, rooms
-    from questmaps.levels import split_levels
-
-    for lv, idx in zip(levels, split_levels(out, list(levels))):  # the storeys' own cut
-        seg = by_level.get(lv.index)
-        if seg is None:
-            continue
-        owner = np.full(seg.grid.shape, NO_ROOM, np.int32)
-        for r in seg.rooms:
-            owner[r.mask] = r.room_id
-        cr = np.floor(seg.grid.world_to_pixel(out[idx, :2])).astype(np.int64)
-        ok = (
-            (cr[:, 0] >= 0)
-            & (cr[:, 0] < seg.grid.width)
-            & (cr[:, 1] >= 0)
-            & (cr[:, 1] < seg.grid.height)
-        )
-        rooms[idx[ok]] = owner[cr[ok, 1], cr[ok, 0]]
-    return out, cols, rooms
-
-
 def map_scene(
     input_path: str | Path,
     *,
     out: str | Path,
-    segmenter: str = "maskrcnn",
+    config: Config | None = None,
+    segmenter: str | Segmenter | None = None,
     checkpoint: str | Path | None = None,
     labeler_checkpoint: str | Path | None = None,
     objects: str | Path | None = None,
-    raster_params: dict | None = None,
-    segmenter_params: dict | None = None,
-    tagger_seed: int = 0,
-    voxel_m: float = 0.05,
     pictures: bool = True,
     progress: bool = True,
     units: str = "auto",
@@ -327,59 +211,59 @@ def map_scene(
     """Map one scene and write its bundle to ``out``.
 
     input_path: a point-cloud file (see ``questmaps.io.pointcloud.read_points``) or a scene folder.
-    segmenter: ``"maskrcnn"`` (``checkpoint``, default ``models/segmenter-compact-multi.pt``),
-        ``"hybrid"`` (the same with geometric fill-in, ``questmaps.segment.hybrid``),
-        ``"geometric"`` (no model) or ``"gt"`` (the scene folder's GT rooms; for evaluation).
-    labeler_checkpoint: default ``models/labeler-compact-contrastive.pt``; when that default file
-        is missing, the training-free averaged-embedding labeler is used and the summary says so.
+    config: the typed params (``questmaps.config.load_config()`` when None: the repository's
+        params.yaml, or the built-in defaults of an installed package) — raster, segmenter,
+        labeler and map sections.
+    segmenter: a name overriding ``config.map.segmenter`` (``maskrcnn`` | ``hybrid`` |
+        ``geometric`` | ``gt``), or a ready segmenter object.
+    checkpoint, labeler_checkpoint: override the config's default checkpoints (see
+        ``questmaps.segment.build_segmenter``, ``questmaps.label.build_room_labeler``).
     objects: an objects table (Parquet: centroid + caption, embeddings optional; see
         ``questmaps.objects.table``). Without it a synthetic scene folder's GT objects go through
-        the tagger (seeded by ``tagger_seed``); a bare point cloud gets no objects.
-    raster_params: keyword arguments of ``questmaps.rasterize_scenes.rasterize_scene`` (cell, ...).
-    segmenter_params: the params.yaml ``segmenter`` section (score threshold, geometric and hybrid
-        settings); the built-in defaults when None.
+        the tagger (seeded by ``config.map.tagger_seed``); a bare point cloud gets no objects.
     units: of a point-cloud file: ``auto`` (millimetre files are refused with a message), ``m``
         or ``mm`` (divided by 1000).
     Raises InputError / CheckpointError with a one-line message naming the file.
     """
-    from questmaps.map_inputs import build_labeler, build_segmenter_for, rasterize_levels
+    from questmaps.label.build import build_room_labeler
+    from questmaps.raster.scenes import rasterize_scene
+    from questmaps.segment.build import build_segmenter, describe
 
+    config = config if config is not None else load_config()
     input_path, out = Path(input_path), Path(out)
-    with _Stages(show=progress) as stages:
+    with Stages(show=progress) as stages:
         with stages.stage("load", 1):
             scene = load_scene(input_path, units=units)
         with stages.stage("levels", 1):
             scene = _with_levels(scene)
         with stages.stage("raster", max(len(scene.levels), 1)) as advance:
-            rasters = rasterize_levels(scene, raster_params or {})
+            rasters = rasterize_scene(scene, **asdict(config.raster))
             advance(len(rasters))
         has_objects = objects is not None or bool(scene.objects)
         with stages.stage("models", 1):
-            seg_model, seg_name = build_segmenter_for(
-                segmenter,
-                checkpoint=checkpoint,
-                scene=scene,
-                default_checkpoint=DEFAULT_SEGMENTER_CHECKPOINT,
-                params=segmenter_params,
-            )
+            if segmenter is not None and not isinstance(segmenter, str):
+                seg_model = segmenter
+            else:
+                seg_model = build_segmenter(config, name=segmenter, checkpoint=checkpoint, scene=scene)
+            seg_name = describe(seg_model)
             labeler, embedder, labeler_name, label_notes = None, None, "none (no objects)", []
             if has_objects or labeler_checkpoint is not None:  # no objects: nothing to label with
-                labeler, embedder, labeler_name, label_notes = build_labeler(
-                    labeler_checkpoint, default_checkpoint=DEFAULT_LABELER_CHECKPOINT
-                )
+                built = build_room_labeler(config, checkpoint=labeler_checkpoint)
+                labeler, embedder = built.labeler, built.embedder
+                labeler_name, label_notes = built.description, built.notes
         with stages.stage("objects", 1):
             table = None
             if objects is not None:
                 table = load_objects(Path(objects), labeler=labeler, embedder=embedder)
             elif scene.objects:
-                table = scene_objects(scene, embedder=embedder, seed=tagger_seed)
+                table = scene_objects(scene, embedder=embedder, seed=config.map.tagger_seed)
         bundle = build_map(
             scene,
             rasters=rasters,
             segmenter=seg_model,
             labeler=labeler,
             objects=table,
-            voxel_m=voxel_m,
+            voxel_m=config.map.voxel_m,
             stages=stages,
         )
         bundle.meta.update(
@@ -396,9 +280,9 @@ def map_scene(
                     else "none"
                 ),
                 "params": {
-                    "raster": raster_params or {},
-                    "voxel_m": voxel_m,
-                    "tagger_seed": tagger_seed,
+                    "raster": asdict(config.raster),
+                    "voxel_m": config.map.voxel_m,
+                    "tagger_seed": config.map.tagger_seed,
                 },
                 **(
                     {"levelling_rotation": scene.meta["levelling_rotation"]}
@@ -457,30 +341,3 @@ def _figures(bundle: MapBundle, folder: Path) -> None:
     plot_overview(bundle, folder / "overview.png")
     if bundle.points is not None and len(bundle.points):
         write_room_ply(bundle, folder / "rooms.ply")
-
-
-def summary_table(summary: MapSummary):
-    """A rich Table of ``summary`` (rooms, doorways, labels, time per stage)."""
-    from rich.table import Table
-
-    t = Table(title=f"map of {summary.scene_id} -> {summary.bundle}", show_header=False)
-    t.add_column("what", style="bold")
-    t.add_column("value")
-    t.add_row("levels", str(summary.levels))
-    t.add_row(
-        "rooms",
-        f"{summary.rooms} ({summary.labeled_rooms} labeled, {summary.queryable_rooms} queryable)",
-    )
-    t.add_row("doorways", str(summary.transitions))
-    t.add_row("objects", str(summary.objects))
-    t.add_row("labels", ", ".join(f"{k} x{v}" for k, v in sorted(summary.labels.items())) or "none")
-    t.add_row("segmenter", summary.segmenter)
-    t.add_row("labeler", summary.labeler)
-    t.add_row(
-        "time",
-        "  ".join(f"{k} {v:.2f}s" for k, v in summary.timings_s.items())
-        + f"  | total {summary.total_s:.2f}s",
-    )
-    for n in summary.notes:
-        t.add_row("note", n)
-    return t

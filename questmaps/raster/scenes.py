@@ -31,7 +31,7 @@ from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_dir, atomic_path
 from questmaps.io.scene_folder import is_scene_folder, read_scene
 from questmaps.levels import correct_tilt, estimate_levels, split_levels
-from questmaps.raster import Raster, fit_grid, rasterize, save_raster
+from questmaps.raster.grid import Raster, fit_grid, rasterize, save_raster
 from questmaps.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -75,7 +75,7 @@ def rasterize_scene(
     otherwise the scan is levelled with ``correct_tilt`` (when ``level_tilt``) and its levels are
     estimated with ``estimate_levels``; the rasters then record the levelling rotation.
     cell / padding_m (m), min_count, ceiling_slice / floor_slice (fractions of h),
-    default_height (m, for levels without a ceiling): see ``questmaps.raster.rasterize``.
+    default_height (m, for levels without a ceiling): see ``questmaps.raster.grid.rasterize``.
     image_size: recorded in each raster's metadata only (see the module docstring).
     """
     if len(scene.points) == 0:

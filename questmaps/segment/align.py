@@ -31,10 +31,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from questmaps.config import AlignConfig
 from questmaps.errors import InputError
-from questmaps.raster import Raster
-from questmaps.segment.geometric_channels import cells, observed_mask
-from questmaps.segment.predict import Detections, postprocess
+from questmaps.raster.grid import Raster
+from questmaps.segment.geometric.channels import cells, observed_mask
+from questmaps.segment.maskrcnn.predict import Detections, postprocess
 from questmaps.segment.types import Segmentation
 
 #: Fewest occupied slice cells an angle is estimated from (fewer: the level is left as it is).
@@ -159,13 +160,9 @@ class AlignedSegmenter:
                              f"{self.min_angle_deg}, {self.margin_m}")
 
     @classmethod
-    def from_params(cls, detector: object, params: dict) -> AlignedSegmenter:
-        """From params.yaml ``segmenter.align`` (its ``enabled`` key is the caller's business)."""
-        kw = {k: v for k, v in dict(params).items() if k != "enabled"}
-        known = {"min_angle_deg", "margin_m"}
-        if set(kw) - known:
-            raise InputError(f"unknown segmenter.align keys {sorted(set(kw) - known)} (known: {sorted(known)})")
-        return cls(detector, **{k: float(v) for k, v in kw.items()})
+    def from_config(cls, detector: object, config: AlignConfig) -> AlignedSegmenter:
+        """From the config's ``segmenter.align`` (its ``enabled`` switch is the caller's business)."""
+        return cls(detector, min_angle_deg=config.min_angle_deg, margin_m=config.margin_m)
 
     @property
     def network(self):
@@ -175,6 +172,13 @@ class AlignedSegmenter:
     @property
     def name(self) -> str:
         return f"{getattr(self.detector, 'name', 'maskrcnn')}+align"
+
+    def describe_parts(self) -> list[str]:
+        inner = getattr(self.detector, "describe_parts", None)
+        return (inner() if callable(inner) else [self.name]) + ["turned onto the walls' axes"]
+
+    def describe(self) -> str:
+        return f"maskrcnn ({', '.join(self.describe_parts())})"
 
     def segment(self, raster: Raster) -> Segmentation:
         return segment_detected(self.network, raster, method=self.name,

@@ -1,6 +1,6 @@
 """Evaluate a segmenter on a folder of scenes: rasterise, segment, score, draw.
 
-For each scene of the chosen split: every level is rasterised (``questmaps.rasterize_scenes``), the
+For each scene of the chosen split: every level is rasterised (``questmaps.raster.scenes``), the
 segmenter runs on each level's raster, GT masks are drawn from the GT polygons on the same grid,
 and the predictions are scored with COCO AP@0.5 and RoomFormer-style P/R/F1
 (``questmaps.metrics.segmentation``).
@@ -42,7 +42,7 @@ from questmaps.metrics.segmentation import (
     match_greedy,
     prf1,
 )
-from questmaps.raster import Raster
+from questmaps.raster.grid import Raster
 from questmaps.scene import Scene
 from questmaps.segment.types import Segmentation
 
@@ -225,7 +225,7 @@ def evaluate_segmenter(
     A level the segmenter refuses with ``InputError`` (e.g. nothing observed) counts as an empty
     prediction and is listed under ``failures``. Returns the metrics dict that was written.
     """
-    from questmaps.rasterize_scenes import rasterize_scene
+    from questmaps.raster.scenes import rasterize_scene
 
     if (segmenter is None) == (segment_fn is None):
         raise ValueError("give exactly one of segmenter= or segment_fn=")

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from questmaps.raster import Raster
+from questmaps.raster.grid import Raster
 from questmaps.scene import RoomGT, TransitionGT
 from questmaps.segment.polygons import polygon_to_mask
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
@@ -24,6 +24,9 @@ class GTSegmenter:
     """
 
     name = "gt"
+
+    def describe(self) -> str:
+        return "gt (ground-truth rooms)"
 
     def __init__(
         self, *, rooms: Sequence[RoomGT], transitions: Sequence[TransitionGT] = ()

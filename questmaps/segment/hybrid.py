@@ -31,7 +31,7 @@ import numpy as np
 from scipy import ndimage
 
 from questmaps.errors import InputError
-from questmaps.raster import Raster
+from questmaps.raster.grid import Raster
 from questmaps.segment.polygons import link_transition, mask_to_polygon
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
 
@@ -59,6 +59,11 @@ class HybridSegmenter:
     @property
     def name(self) -> str:
         return f"hybrid({getattr(self.network, 'name', 'network')}+geometric)"
+
+    def describe(self) -> str:
+        inner = getattr(self.network, "describe_parts", None)
+        parts = inner() if callable(inner) else [getattr(self.network, "name", "network")]
+        return f"hybrid ({', '.join(parts)} + geometric fill-in)"
 
     def segment(self, raster: Raster) -> Segmentation:
         seg = self.network.segment(raster)

@@ -12,7 +12,7 @@ from scipy import ndimage
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.validation import make_valid
 
-from questmaps.raster import GridSpec
+from questmaps.raster.grid import GridSpec
 
 
 def polygon_to_mask(polygon: Polygon, grid: GridSpec) -> np.ndarray:

@@ -40,11 +40,12 @@ from dataclasses import dataclass
 import numpy as np
 from pycocotools import mask as mask_utils
 
+from questmaps.config import TTAConfig
 from questmaps.errors import InputError
-from questmaps.raster import Raster
+from questmaps.raster.grid import Raster
 from questmaps.segment.align import mask_boxes, segment_detected
-from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
-from questmaps.segment.predict import Detections, MaskRCNNSegmenter
+from questmaps.segment.maskrcnn.model import ROOM_CLASS, TRANSITION_CLASS
+from questmaps.segment.maskrcnn.predict import Detections, MaskRCNNSegmenter
 from questmaps.segment.types import Segmentation
 
 CLASS_IDS = {"room": ROOM_CLASS, "transition": TRANSITION_CLASS}
@@ -156,20 +157,20 @@ class TTASegmenter:
         self.classes = tuple(self.classes)
 
     @classmethod
-    def from_params(cls, base: MaskRCNNSegmenter, params: dict) -> TTASegmenter:
-        """From params.yaml ``segmenter.tta`` (its ``enabled`` key is the caller's business)."""
-        kw = {k: v for k, v in dict(params).items() if k != "enabled"}
-        known = {"transforms", "classes", "candidate_score", "group_iou"}
-        if set(kw) - known:
-            raise InputError(f"unknown segmenter.tta keys {sorted(set(kw) - known)} (known: {sorted(known)})")
-        for k in ("transforms", "classes"):
-            if k in kw:
-                kw[k] = tuple(kw[k])
-        return cls(base, **kw)
+    def from_config(cls, base: MaskRCNNSegmenter, config: TTAConfig) -> TTASegmenter:
+        """From the config's ``segmenter.tta`` (its ``enabled`` switch is the caller's business)."""
+        return cls(base, transforms=tuple(config.transforms), classes=tuple(config.classes),
+                   candidate_score=config.candidate_score, group_iou=config.group_iou)
 
     @property
     def name(self) -> str:
         return f"{self.base.name}+tta{len(self.transforms)}"
+
+    def describe_parts(self) -> list[str]:
+        return self.base.describe_parts() + [f"test-time augmentation x{len(self.transforms)}"]
+
+    def describe(self) -> str:
+        return f"maskrcnn ({', '.join(self.describe_parts())})"
 
     def segment(self, raster: Raster) -> Segmentation:
         def detect(channels: np.ndarray, cell: float) -> tuple[Detections, list[str]]:

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from shapely.geometry import Polygon
 
-from questmaps.raster import GridSpec
+from questmaps.raster.grid import GridSpec, Raster
 
 
 @dataclass
@@ -57,3 +58,15 @@ class Segmentation:
     transitions: list[TransitionInstance] = field(default_factory=list)
     method: str = ""
     notes: list[str] = field(default_factory=list)
+
+
+class Segmenter(Protocol):
+    """What every segmenter is (built by ``questmaps.segment.build_segmenter``)."""
+
+    def segment(self, raster: Raster) -> Segmentation:
+        """Rooms and transitions of one level's raster."""
+        ...
+
+    def describe(self) -> str:
+        """One line saying what it is, e.g. ``geometric (no model)``."""
+        ...

@@ -294,7 +294,7 @@ def furnish_room(
 ) -> list[ObjectGT]:
     """Furnished boxes for one room.
 
-    label: one of the 23 room types (``questmaps.labels.ROOM_LABELS``).
+    label: one of the 23 room types (``questmaps.label.room_types.ROOM_LABELS``).
     polygon: room interior in world XY metres (walls excluded); objects stay inside it.
     floor_z / ceiling_z: floor and (optional) ceiling height in world metres; objects are kept
         below the ceiling when it is given.

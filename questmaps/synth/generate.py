@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from rich.progress import track
 
+from questmaps.config import SynthConfig, to_plain
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
 from questmaps.io.scene_folder import write_scene
@@ -469,3 +471,18 @@ def write_scenes_table(rows: list[dict], out: Path) -> pd.DataFrame:
     with atomic_path(Path(out) / "scenes.parquet") as tmp:
         pq.write_table(table, tmp)
     return table.to_pandas()
+
+
+def dataset_settings(config: SynthConfig) -> dict:
+    """``generate_dataset``'s keyword arguments from the config's ``synth`` section (all but
+    ``out``, ``scenes`` and ``seed``, which callers give)."""
+    return {
+        "splits": {k: v for k, v in asdict(config.splits).items() if v > 0},
+        "heldout_styles": tuple(config.heldout_styles),
+        "heldout_share": config.heldout_share,
+        "min_rooms": config.min_rooms,
+        "max_rooms": config.max_rooms,
+        "two_storey_share": config.two_storey_share,
+        "difficulty": to_plain(config.difficulty),
+        "threads": config.threads,
+    }

@@ -15,7 +15,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 
-from questmaps.labels import room_types
+from questmaps.label.room_types import room_types
 from questmaps.synth.footprint import Footprint
 from questmaps.synth.geom import clean, largest_polygon, polygons_of, shared_length, shared_lines
 from questmaps.synth.partition import convex_parts, treemap

@@ -27,7 +27,7 @@ from functools import lru_cache
 from importlib import resources
 from typing import Literal
 
-from questmaps.labels import ROOM_LABELS
+from questmaps.label.room_types import ROOM_LABELS
 
 RelationKind = Literal["cover", "floor", "near", "on", "wall"]
 SideKind = Literal["front", "sides", "any"]

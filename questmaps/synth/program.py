@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from questmaps.labels import room_types
+from questmaps.label.room_types import room_types
 
 # Zone of each room type: 0 public, 1 service, 2 private. Order within the plan follows zones.
 _ZONE = {

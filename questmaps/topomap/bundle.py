@@ -15,7 +15,7 @@
       objects.parquet      the objects table of ``questmaps.objects.table`` (object_id, room_id,
                            level, centroid, caption, embedding [D]) with each object's room
       graph.json           networkx node-link graph: levels > rooms > objects, rooms <-> rooms
-                           through transitions (see ``questmaps.topomap.build_graph``)
+                           through transitions (see ``questmaps.topomap.graph.build_graph``)
       rooms.geojson        rooms and transitions as GeoJSON polygons (world XY metres, no CRS)
       raster/level_<k>.npz + .json   the level's {D, O_ceiling, O_floor} and grid metadata
       points.npz           a voxel-downsampled copy of the cloud: points float32 (M, 3) metres,
@@ -46,7 +46,7 @@ from questmaps.errors import BundleError, InputError
 from questmaps.io.atomic import atomic_dir
 from questmaps.io.scene_folder import fixed_list_to_numpy
 from questmaps.objects.table import ObjectsTable, read_objects_table, write_objects_table
-from questmaps.raster import Raster, load_raster, save_raster
+from questmaps.raster.grid import Raster, load_raster, save_raster
 from questmaps.scene import Level
 
 BUNDLE_SCHEMA_VERSION = "1.0"
@@ -254,7 +254,7 @@ def write_bundle(
 
     figures: called with the bundle and the temporary folder to add pictures before the rename.
     """
-    from questmaps.topomap import build_graph  # the graph is the topomap's concept
+    from questmaps.topomap.graph import build_graph
 
     path = Path(path)
     dim = bundle.embedding_dim

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from questmaps.bundle import MapBundle
+from questmaps.topomap.bundle import MapBundle
 from questmaps.io.atomic import atomic_path
 from questmaps.viz.overview import DOOR_COLOR, _background, _panels, level_indices
 
@@ -145,7 +145,7 @@ def _point_levels(bundle: MapBundle) -> np.ndarray:
     """int (M,) level of each stored point: its room's level, else the highest floor below it."""
     if bundle.points is None or len(bundle.points) == 0:
         return np.zeros(0, np.int64)
-    from questmaps.assign import object_levels
+    from questmaps.objects.assign import object_levels
 
     lvl = object_levels(bundle.points, bundle.levels).astype(np.int64)
     room_level = {r.room_id: r.level for r in bundle.rooms}

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from questmaps.bundle import MapBundle
+from questmaps.topomap.bundle import MapBundle
 from questmaps.io.atomic import atomic_path
 
 DOOR_COLOR = "#d62728"

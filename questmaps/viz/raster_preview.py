@@ -15,7 +15,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from questmaps.io.atomic import atomic_path
-from questmaps.raster import Raster
+from questmaps.raster.grid import Raster
 from questmaps.scene import Scene
 
 CEILING_RGB = np.array([70, 130, 255], np.float32)

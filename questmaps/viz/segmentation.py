@@ -14,7 +14,7 @@ import numpy as np
 
 from questmaps.io.atomic import atomic_path
 from questmaps.metrics.segmentation import SceneMasks
-from questmaps.raster import Raster
+from questmaps.raster.grid import Raster
 from questmaps.segment.types import Segmentation
 
 GT_ROOM_COLOR = "black"

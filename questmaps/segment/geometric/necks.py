@@ -11,7 +11,7 @@ import numpy as np
 from scipy import ndimage
 
 from questmaps.errors import InputError
-from questmaps.segment.geometric_channels import CROSS, disk, window
+from questmaps.segment.geometric.channels import CROSS, disk, window
 
 _FOUR = ndimage.generate_binary_structure(2, 1)
 _EIGHT = ndimage.generate_binary_structure(2, 2)

@@ -25,16 +25,17 @@ seen from outside).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import fields, replace
 
 import cv2
 import numpy as np
 from scipy import ndimage
 from shapely.geometry import Polygon
 
+from questmaps.config import GeometricConfig
 from questmaps.errors import InputError
-from questmaps.raster import GridSpec, Raster
-from questmaps.segment.geometric_channels import (
+from questmaps.raster.grid import GridSpec, Raster
+from questmaps.segment.geometric.channels import (
     CROSS,
     cells,
     close,
@@ -43,7 +44,7 @@ from questmaps.segment.geometric_channels import (
     on_lines,
     window,
 )
-from questmaps.segment.geometric_necks import neck_opening, split_at_necks
+from questmaps.segment.geometric.necks import neck_opening, split_at_necks
 from questmaps.segment.polygons import link_transition, mask_to_polygon
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
 
@@ -126,23 +127,14 @@ def doorway_region(strip: np.ndarray, margin_cells: float) -> np.ndarray:
 
 def geometric_segment(
     raster: Raster,
-    *,
-    wall_gap_m: float = 0.4,
-    line_m: float = 0.3,
-    line_fill: float = 0.75,
-    observed_window_m: float = 0.45,
-    neck_ratio: float = 0.7,
-    max_opening_m: float = 2.5,
-    min_room_area_m2: float = 1.0,
-    door_width_m: tuple[float, float] = (0.5, 2.5),
-    door_seen: float = 0.75,
-    grow_m: float = 0.05,
-    door_margin_m: float = 0.15,
-    simplify_m: float | None = None,
+    settings: GeometricConfig | None = None,
+    **overrides: float,
 ) -> Segmentation:
     """Rooms and transitions of one level's raster without training.
 
-    raster: the level's {D, O_ceiling, O_floor} on its grid (see ``questmaps.raster``).
+    raster: the level's {D, O_ceiling, O_floor} on its grid (see ``questmaps.raster.grid``).
+    settings: ``questmaps.config.GeometricConfig`` (its defaults when None); ``overrides`` replace
+        single fields. Its fields:
     wall_gap_m: the thickest wall: the two faces of a wall closer than this are joined into one band.
     line_m, line_fill: slice occupancy counts only on straight runs at least ``line_m`` long and
         ``line_fill`` occupied (walls, lintels, furniture sides); scattered stray points are dropped.
@@ -164,6 +156,11 @@ def geometric_segment(
     how much of the outline is wall; transitions: 0.9 with a lintel, 0.6 for a neck split).
     Raises ``InputError`` when the raster holds no observed cell or no region large enough for a room.
     """
+    s = _settings(settings, overrides)
+    wall_gap_m, line_m, line_fill = s.wall_gap_m, s.line_m, s.line_fill
+    observed_window_m, neck_ratio, max_opening_m = s.observed_window_m, s.neck_ratio, s.max_opening_m
+    min_room_area_m2, door_width_m, door_seen = s.min_room_area_m2, s.door_width_m, s.door_seen
+    grow_m, door_margin_m, simplify_m = s.grow_m, s.door_margin_m, s.simplify_m
     grid = raster.grid
     cell = grid.cell
     for name in ("density", "o_ceiling", "o_floor"):
@@ -318,57 +315,38 @@ def geometric_segment(
     )
 
 
-@dataclass(frozen=True)
-class GeometricSegmenter:
-    """``geometric_segment`` with its parameters bound; see that function for their meaning."""
-
-    wall_gap_m: float = 0.4
-    line_m: float = 0.3
-    line_fill: float = 0.75
-    observed_window_m: float = 0.45
-    neck_ratio: float = 0.7
-    max_opening_m: float = 2.5
-    min_room_area_m2: float = 1.0
-    door_width_m: tuple[float, float] = (0.5, 2.5)
-    door_seen: float = 0.75
-    grow_m: float = 0.05
-    door_margin_m: float = 0.15
-    simplify_m: float | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "door_width_m", tuple(float(w) for w in self.door_width_m))
-        lo, hi = self.door_width_m if len(self.door_width_m) == 2 else (0.0, -1.0)
-        if not 0 < lo <= hi:
-            raise InputError(f"geometric segmenter: door_width_m must be [min, max] with 0 < min <= max, got {self.door_width_m}")
-        for name in ("wall_gap_m", "line_m", "line_fill", "observed_window_m", "neck_ratio", "max_opening_m"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"geometric segmenter: {name} must be > 0, got {getattr(self, name)}")
-        if self.min_room_area_m2 < 0 or self.grow_m < 0 or self.door_margin_m < 0:
-            raise InputError("geometric segmenter: min_room_area_m2, grow_m and door_margin_m must be >= 0")
-
-    @classmethod
-    def from_params(cls, params: dict) -> GeometricSegmenter:
-        """From a ``segmenter.geometric`` params section; unknown keys raise ``InputError``."""
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(params) - known)
+def _settings(settings: GeometricConfig | None, overrides: dict) -> GeometricConfig:
+    """The settings checked: every length > 0, door widths a [min, max] pair."""
+    s = settings or GeometricConfig()
+    if overrides:
+        unknown = sorted(set(overrides) - {f.name for f in fields(GeometricConfig)})
         if unknown:
-            raise InputError(f"unknown geometric segmenter parameter(s) {unknown} (known: {sorted(known)})")
-        return cls(**params)
+            raise InputError(f"unknown geometric segmenter parameter(s) {unknown}")
+        s = replace(s, **overrides)
+    widths = tuple(float(w) for w in s.door_width_m)
+    lo, hi = widths if len(widths) == 2 else (0.0, -1.0)
+    if not 0 < lo <= hi:
+        raise InputError(f"geometric segmenter: door_width_m must be [min, max] with 0 < min <= max, got {widths}")
+    for name in ("wall_gap_m", "line_m", "line_fill", "observed_window_m", "neck_ratio", "max_opening_m"):
+        if not getattr(s, name) > 0:
+            raise InputError(f"geometric segmenter: {name} must be > 0, got {getattr(s, name)}")
+    if s.min_room_area_m2 < 0 or s.grow_m < 0 or s.door_margin_m < 0:
+        raise InputError("geometric segmenter: min_room_area_m2, grow_m and door_margin_m must be >= 0")
+    return replace(s, door_width_m=widths)
+
+
+class GeometricSegmenter:
+    """``geometric_segment`` with its settings bound (``questmaps.config.GeometricConfig``; its
+    defaults when None; ``overrides`` replace single fields)."""
+
+    name = "geometric"
+
+    def __init__(self, settings: GeometricConfig | None = None, **overrides: float) -> None:
+        self.settings = _settings(settings, overrides)
+
+    def describe(self) -> str:
+        return "geometric (no model)"
 
     def segment(self, raster: Raster) -> Segmentation:
         """Rooms and transitions of ``raster`` (one level)."""
-        return geometric_segment(
-            raster,
-            wall_gap_m=self.wall_gap_m,
-            line_m=self.line_m,
-            line_fill=self.line_fill,
-            observed_window_m=self.observed_window_m,
-            neck_ratio=self.neck_ratio,
-            max_opening_m=self.max_opening_m,
-            min_room_area_m2=self.min_room_area_m2,
-            door_width_m=self.door_width_m,
-            door_seen=self.door_seen,
-            grow_m=self.grow_m,
-            door_margin_m=self.door_margin_m,
-            simplify_m=self.simplify_m,
-        )
+        return geometric_segment(raster, self.settings)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from questmaps.cards import metric_table
 from questmaps.io.atomic import atomic_path
-from questmaps.segment.checkpoint import read_checkpoint
+from questmaps.segment.maskrcnn.checkpoint import read_checkpoint
 
 _KEYS = ("room_ap50", "transition_ap50", "room_ap50_operating", "transition_ap50_operating", "room_f1",
          "transition_f1", "room_precision", "room_recall", "transition_precision", "transition_recall", "n_images")
@@ -39,9 +39,9 @@ def write_model_card(checkpoint: Path, out: Path, *, evaluations: dict[str, dict
         "## Use",
         "",
         "```python",
-        "from questmaps.segment.predict import load_segmenter",
+        "from questmaps.segment.maskrcnn.predict import load_segmenter",
         f"seg = load_segmenter('models/{Path(checkpoint).name}')",
-        "segmentation = seg.segment(raster)  # questmaps.raster.Raster of one level",
+        "segmentation = seg.segment(raster)  # questmaps.raster.grid.Raster of one level",
         "# with test-time augmentation (mirrored / turned rasters, rooms voted):",
         "from questmaps.segment.tta import TTASegmenter",
         "segmentation = TTASegmenter(seg).segment(raster)",

@@ -16,7 +16,12 @@ from torchvision.models.detection import MaskRCNN
 
 from questmaps.errors import CheckpointError
 from questmaps.io.atomic import atomic_path
-from questmaps.segment.maskrcnn import CLASSES, ArchSpec, build_maskrcnn, load_state_dict_strict
+from questmaps.segment.maskrcnn.model import (
+    CLASSES,
+    ArchSpec,
+    build_maskrcnn,
+    load_state_dict_strict,
+)
 
 CHECKPOINT_SCHEMA_VERSION = "1.0"
 TRAIN_HINT = (

@@ -10,7 +10,7 @@ downscaling as fractional occupancy) and ``cv2.warpAffine``; the GT polygons go 
 with shapely and are rasterised on the model grid, so masks and boxes stay exact however the image
 is rotated or scaled (no nearest-neighbour resampling of thin doorway masks).
 
-Scale rule (the same at inference, see ``questmaps.segment.predict``): a raster no larger than
+Scale rule (the same at inference, see ``questmaps.segment.maskrcnn.predict``): a raster no larger than
 ``image_size`` is not scaled; a larger one is shrunk to fit unless that would make model cells
 coarser than ``max_cell_m``, in which case it is shrunk only to ``max_cell_m`` and training sees
 random crops (inference tiles).
@@ -31,9 +31,9 @@ from shapely import affinity
 from shapely.geometry import Polygon, box
 
 from questmaps.errors import InputError
-from questmaps.raster import GridSpec, Raster, fit_grid, load_raster, rasterize, save_raster
+from questmaps.raster.grid import GridSpec, Raster, fit_grid, load_raster, rasterize, save_raster
 from questmaps.scene import Scene
-from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
+from questmaps.segment.maskrcnn.model import ROOM_CLASS, TRANSITION_CLASS
 from questmaps.segment.polygons import polygon_to_mask
 
 MODES = {"multi": 3, "single": 1}
@@ -259,7 +259,7 @@ def scene_rasters(scene: Scene, *, raster_kwargs: dict | None = None) -> list[Ra
     """One raster per level of ``scene``, all on one grid (the rasterising stage's function if present)."""
     kw = dict(raster_kwargs or {})
     try:
-        from questmaps.rasterize_scenes import rasterize_scene
+        from questmaps.raster.scenes import rasterize_scene
     except ImportError:  # the rasterising stage is optional for this module
         rasterize_scene = None
     if rasterize_scene is not None:

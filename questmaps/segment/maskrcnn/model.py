@@ -18,7 +18,7 @@ strictly; any key or shape mismatch raises :class:`~questmaps.errors.CheckpointE
 Inputs are the raster channels already in [0, 1] (C = 3 for ``multi`` {D, O_ceiling, O_floor}, C = 1 for
 ``single`` D); the model normalises them with mean 0.5 / std 0.5 per channel, so unobserved cells
 (and padding) map to -1. The internal transform never resizes: callers give square images of
-``image_size`` px (see :mod:`questmaps.segment.dataset`).
+``image_size`` px (see :mod:`questmaps.segment.maskrcnn.dataset`).
 """
 
 from __future__ import annotations

@@ -22,10 +22,10 @@ from scipy import ndimage
 from torchvision.models.detection import MaskRCNN
 
 from questmaps.errors import CheckpointError, InputError
-from questmaps.raster import GridSpec, Raster
-from questmaps.segment.checkpoint import model_from_checkpoint
-from questmaps.segment.dataset import MODES, base_scale, resize_channels
-from questmaps.segment.maskrcnn import ROOM_CLASS, TRANSITION_CLASS
+from questmaps.raster.grid import GridSpec, Raster
+from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint
+from questmaps.segment.maskrcnn.dataset import MODES, base_scale, resize_channels
+from questmaps.segment.maskrcnn.model import ROOM_CLASS, TRANSITION_CLASS
 from questmaps.segment.polygons import link_transition, mask_to_polygon, resolve_overlaps
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
 
@@ -124,6 +124,12 @@ class MaskRCNNSegmenter:
     @property
     def name(self) -> str:
         return f"maskrcnn:{self.meta['profile']}:{self.mode}"
+
+    def describe_parts(self) -> list[str]:
+        return [str(self.meta.get("source") or self.name)]
+
+    def describe(self) -> str:
+        return f"maskrcnn ({', '.join(self.describe_parts())})"
 
     # -- detection ---------------------------------------------------------------------------
     @torch.no_grad()
@@ -291,4 +297,5 @@ def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold
         raise CheckpointError(
             f"checkpoint is a {meta['mode']}-channel model but {mode}-channel input was asked for; "
             f"train one with `questmaps train-segmenter --mode {mode} ...`", path)
+    meta = {**meta, "source": path.name}
     return MaskRCNNSegmenter(model.to(device), meta=meta, score_threshold=score_threshold, **kwargs)

@@ -21,6 +21,7 @@ import math
 import sys
 import tempfile
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -28,10 +29,11 @@ import numpy as np
 import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from questmaps.config import RasterConfig, SegmenterConfig
 from questmaps.errors import CheckpointError, InputError
 from questmaps.io.atomic import atomic_path
-from questmaps.segment.checkpoint import save_checkpoint
-from questmaps.segment.dataset import (
+from questmaps.segment.maskrcnn.checkpoint import save_checkpoint
+from questmaps.segment.maskrcnn.dataset import (
     MODES,
     Augment,
     LevelSample,
@@ -40,8 +42,8 @@ from questmaps.segment.dataset import (
     list_scenes,
     load_samples,
 )
-from questmaps.segment.maskrcnn import CLASSES, build_maskrcnn, count_parameters, resolve_arch
-from questmaps.segment.predict import MaskRCNNSegmenter
+from questmaps.segment.maskrcnn.model import CLASSES, build_maskrcnn, count_parameters, resolve_arch
+from questmaps.segment.maskrcnn.predict import MaskRCNNSegmenter
 
 
 def state_path(out: Path) -> Path:
@@ -364,18 +366,16 @@ TRAIN_KEYS = ("profile", "mode", "image_size", "max_cell_m", "epochs", "batch_si
               "seed", "augment", "time_limit_s", "score_threshold")
 
 
-def train_from_params(*, scenes_dir: Path, out: Path, segmenter: dict, raster: dict,
+def train_from_config(*, scenes_dir: Path, out: Path, segmenter: SegmenterConfig, raster: RasterConfig,
                       extra_scenes_dirs: list[Path] | tuple[Path, ...] = (), **overrides: Any) -> Path:
-    """Entry-point helper: ``train_segmenter`` with params.yaml's ``segmenter`` / ``raster`` sections.
+    """Entry-point helper: ``train_segmenter`` with the config's ``segmenter`` / ``raster`` sections.
 
-    overrides (e.g. from the command line) win over the sections; None values are ignored. The
-    chosen profile's entry of ``segmenter["profiles"]`` becomes the architecture overrides.
+    overrides (e.g. from the command line: ``TRAIN_KEYS`` and ``train_segmenter``'s other keyword
+    arguments) win over the sections; None values are ignored. The chosen profile's entry of
+    ``segmenter.profiles`` becomes the architecture overrides.
     """
-    kw: dict[str, Any] = {k: segmenter[k] for k in TRAIN_KEYS if k in segmenter}
+    kw: dict[str, Any] = {k: getattr(segmenter, k) for k in TRAIN_KEYS}
     kw.update({k: v for k, v in overrides.items() if v is not None})
-    missing = [k for k in ("profile", "mode", "epochs", "batch_size", "lr", "seed", "image_size") if k not in kw]
-    if missing:
-        raise InputError(f"segmenter parameters missing: {', '.join(missing)} (params.yaml segmenter section)")
-    arch = (segmenter.get("profiles") or {}).get(kw["profile"])
-    return train_segmenter(scenes_dir=Path(scenes_dir), out=Path(out), arch=arch, raster_kwargs=dict(raster),
+    arch = segmenter.profiles.get(kw["profile"])
+    return train_segmenter(scenes_dir=Path(scenes_dir), out=Path(out), arch=arch, raster_kwargs=asdict(raster),
                            extra_scenes_dirs=[Path(e) for e in extra_scenes_dirs], **kw)

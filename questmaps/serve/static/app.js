@@ -385,4 +385,14 @@ $("room-to").addEventListener("click", () => runRoute($("route-from").value, sta
 $("tab-plan").addEventListener("click", () => showView("plan"));
 $("tab-3d").addEventListener("click", () => showView("3d"));
 setupPanZoom();
+// timing hooks (benchmarks): redraw the plan / zoom once, resolve after the frame is painted
+const painted = (t0) => new Promise((res) => requestAnimationFrame(() => requestAnimationFrame(() => res(performance.now() - t0))));
+window.__qm.redraw = () => { const t0 = performance.now(); setLevel(state.level); return painted(t0); };
+window.__qm.zoom = (f = 0.8) => {
+  const t0 = performance.now(), v = state.view;
+  state.view = { ...v, x: v.x + v.w * (1 - f) / 2, y: v.y + v.h * (1 - f) / 2, w: v.w * f, h: v.h * f };
+  applyView();
+  return painted(t0);
+};
+window.__qm.ask = async (text) => { const t0 = performance.now(); $("query").value = text; await runQuery(text); return painted(t0); };
 start();

@@ -1,0 +1,136 @@
+"""The one place segmenters are built: ``build_segmenter(config, ...)``.
+
+The map (``questmaps map``, ``map_scene``), the evaluation (``questmaps evaluate-segmenter`` and
+the DVC ``evaluate_*`` stages), the demo, the notebook and the benchmarks all call it, so the same
+config builds the same system everywhere. Segmenters by name:
+
+- ``maskrcnn``: the checkpoint (default ``models/segmenter-<profile>-<mode>.pt``), wrapped in
+  test-time augmentation when ``segmenter.tta.enabled`` and turned onto the walls' axes when
+  ``segmenter.align.enabled`` (``tta=`` / ``align=`` override those two switches);
+- ``hybrid``: the same with geometric fill-in (``segmenter.hybrid``);
+- ``geometric``: training-free (``segmenter.geometric``);
+- ``gt``: a scene's ground-truth rooms (needs ``scene=``).
+
+Every segmenter describes itself (``describe()``), e.g. ``maskrcnn (segmenter-compact-multi.pt,
+test-time augmentation x4, turned onto the walls' axes)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+from questmaps.config import MAP_SEGMENTERS, Config, checkpoint_path
+from questmaps.errors import CheckpointError, InputError
+from questmaps.scene import Scene
+from questmaps.segment.types import Segmenter
+
+SEGMENTERS = MAP_SEGMENTERS
+
+
+def default_segmenter_checkpoint(config: Config, *, mode: str | None = None) -> Path:
+    """``models/segmenter-<profile>-<mode>.pt`` for the config's profile (and mode)."""
+    seg = config.segmenter
+    return checkpoint_path(f"segmenter-{seg.profile}-{mode or seg.mode}.pt")
+
+
+def build_segmenter(
+    config: Config,
+    *,
+    name: str | None = None,
+    checkpoint: str | Path | None = None,
+    scene: Scene | None = None,
+    score_threshold: float | None = None,
+    tta: bool | None = None,
+    align: bool | None = None,
+) -> Segmenter:
+    """The segmenter ``name`` (default ``config.map.segmenter``) as ``config`` sets it up.
+
+    checkpoint: a Mask R-CNN checkpoint (maskrcnn, hybrid); default from the config.
+    score_threshold: the Mask R-CNN's kept-detection floor (default ``segmenter.score_threshold``;
+        evaluations pass a low floor so AP ranks every detection).
+    tta, align: force test-time augmentation / alignment on or off (default: the config's).
+    Raises InputError (unknown name, gt without GT rooms) or CheckpointError (missing file).
+    """
+    name = name or config.map.segmenter
+    settings = config.segmenter
+    if name == "gt":
+        from questmaps.segment.gt import GTSegmenter
+
+        if scene is None or not scene.rooms:
+            source = scene.meta.get("source") if scene is not None else None
+            raise InputError("the gt segmenter needs a scene folder with ground-truth rooms", source)
+        return GTSegmenter(rooms=scene.rooms, transitions=scene.transitions)
+    if name == "geometric":
+        from questmaps.segment.geometric import GeometricSegmenter
+
+        return GeometricSegmenter(settings.geometric)
+    if name not in ("maskrcnn", "hybrid"):
+        raise InputError(f"unknown segmenter {name!r} (known: {', '.join(SEGMENTERS)})")
+    path = Path(checkpoint) if checkpoint is not None else default_segmenter_checkpoint(config)
+    if not path.is_file():
+        hint = "" if checkpoint is not None else " (train one, or map with --segmenter geometric)"
+        raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
+    from questmaps.segment.maskrcnn.predict import load_segmenter
+
+    network = load_segmenter(
+        path, score_threshold=settings.score_threshold if score_threshold is None else score_threshold,
+        max_cell_m=settings.max_cell_m,
+    )
+    seg: Segmenter = network
+    if settings.tta.enabled if tta is None else tta:
+        from questmaps.segment.tta import TTASegmenter
+
+        seg = TTASegmenter.from_config(network, settings.tta)
+    if settings.align.enabled if align is None else align:
+        from questmaps.segment.align import AlignedSegmenter
+
+        seg = AlignedSegmenter.from_config(seg, settings.align)
+    if name == "hybrid":
+        from questmaps.segment.geometric import GeometricSegmenter
+        from questmaps.segment.hybrid import HybridSegmenter
+
+        return HybridSegmenter(seg, GeometricSegmenter(settings.geometric), **asdict(settings.hybrid))
+    return seg
+
+
+#: The segmenters the evaluation stages score, by stage name: (segmenter, channel mode, tta).
+#: ``tta=None`` follows ``segmenter.tta.enabled``.
+EVALUATED = {
+    "multi": ("maskrcnn", "multi", False),
+    "single": ("maskrcnn", "single", False),
+    "tta": ("maskrcnn", "multi", True),
+    "hybrid": ("hybrid", "multi", None),
+    "geometric": ("geometric", None, None),
+    "maskrcnn": ("maskrcnn", None, None),  # what ``questmaps map`` runs
+}
+
+
+def build_evaluated_segmenter(
+    config: Config, name: str, *, align: bool = True, checkpoint: str | Path | None = None,
+) -> tuple[Segmenter, float | None]:
+    """(segmenter, operating threshold) scored by ``evaluate_segmenter`` as ``name`` (a key of
+    ``EVALUATED``): Mask R-CNN ones keep every detection down to the AP floor (AP ranks them all,
+    as COCO) and P/R/F1 apply the config's ``score_threshold``; the others return only what they
+    keep (threshold None). ``align=False``: levels as scanned (the alignment ablation)."""
+    from questmaps.segment.evaluate import AP_FLOOR
+
+    if name not in EVALUATED:
+        raise InputError(f"unknown evaluated segmenter {name!r} (known: {', '.join(EVALUATED)})")
+    kind, mode, tta = EVALUATED[name]
+    if kind == "geometric":
+        return build_segmenter(config, name="geometric"), None
+    if checkpoint is None:
+        checkpoint = default_segmenter_checkpoint(config, mode=mode)
+    if kind == "hybrid":
+        seg = build_segmenter(config, name="hybrid", checkpoint=checkpoint, align=None if align else False)
+        return seg, None
+    seg = build_segmenter(config, name="maskrcnn", checkpoint=checkpoint, score_threshold=AP_FLOOR,
+                          tta=tta, align=None if align else False)
+    return seg, config.segmenter.score_threshold
+
+
+def describe(segmenter: object) -> str:
+    """A segmenter's one-line description (its ``describe()``, else its class name)."""
+    d = getattr(segmenter, "describe", None)
+    return d() if callable(d) else type(segmenter).__name__

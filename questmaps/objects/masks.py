@@ -227,6 +227,7 @@ def load_sam(checkpoint: str | Path, *, model_type: str | tuple = "vit_h", devic
         state = state["model"]
     if not isinstance(state, dict):
         raise CheckpointError("does not hold a state dict", checkpoint)
+    _check_sam_shape(state, arch, model_type, checkpoint)  # before building a large model
     model = _build_sam(*arch[:3], list(arch[3]), checkpoint=None)
     try:
         model.load_state_dict(state, strict=True)
@@ -235,6 +236,19 @@ def load_sam(checkpoint: str | Path, *, model_type: str | tuple = "vit_h", devic
         raise CheckpointError(f"is not a SAM {model_type} checkpoint ({first[:160]})",
                               checkpoint) from None
     return model.to(device).eval()
+
+
+def _check_sam_shape(state: dict, arch: tuple, model_type, path: Path) -> None:
+    """Refuse a state dict whose image encoder width or depth is not ``arch``'s."""
+    patch = state.get("image_encoder.patch_embed.proj.weight")
+    if patch is None or not hasattr(patch, "shape"):
+        raise CheckpointError("is not a SAM checkpoint (no image_encoder.patch_embed)", path)
+    blocks = {k.split(".")[2] for k in state if k.startswith("image_encoder.blocks.")}
+    width, depth = int(patch.shape[0]), len(blocks)
+    if (width, depth) != (arch[0], arch[1]):
+        raise CheckpointError(
+            f"is not a SAM {model_type} checkpoint (its image encoder is {width} wide and "
+            f"{depth} blocks deep; {model_type} is {arch[0]} and {arch[1]})", path)
 
 
 class SamMaskGenerator:

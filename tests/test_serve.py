@@ -232,3 +232,18 @@ def test_cached_embedder_encodes_each_query_once(emb):
     calls = emb.calls
     np.testing.assert_array_equal(c.encode(["oven"]), a)
     assert emb.calls == calls and c.encode(["oven", "bed"]).shape == (2, 64)
+
+
+def test_similarity_colours_are_the_heatmaps():
+    from questmaps.serve.payload import similarity_hex
+    from questmaps.viz.heatmap import similarity_colors
+
+    rng = np.random.default_rng(1)
+    scores = {int(i): float(v) for i, v in zip(rng.permutation(40), rng.uniform(-1, 1, 40))}
+    ids = np.array(list(scores))
+    want = [
+        "#{:02x}{:02x}{:02x}".format(*(int(round(c * 255)) for c in rgb))
+        for rgb in similarity_colors(scores, ids)
+    ]
+    assert [similarity_hex(scores)[i] for i in ids] == want
+    assert similarity_hex({}) == {} and set(similarity_hex({3: 0.5}).values()) == {"#440154"}

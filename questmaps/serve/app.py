@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import base64
 import hashlib
+import json
 import re
 import time
 from importlib import resources
@@ -159,28 +160,31 @@ def create_app(
                 out.append({"map_id": e.map_id, "ok": False, "error": e.error})
         return out
 
-    @app.get("/api/map", summary="Levels, rooms, doorways and the room graph of one map")
-    def get_map(map_id: str | None = MapQ) -> dict:
+    @app.get("/api/map", summary="Levels, rooms, doorways and the room graph of one map",
+             response_class=JSONResponse)
+    def get_map(map_id: str | None = MapQ) -> Response:
         e = entry(map_id)
-        if "map" not in e.cache:
-            e.cache["map"] = map_payload(e.topomap, map_id=e.map_id)
-        return e.cache["map"]
+        if "map" not in e.cache:  # built and encoded once: a 1,000-room map is ~1 MB of JSON
+            e.cache["map"] = _json_bytes(map_payload(e.topomap, map_id=e.map_id))
+        return Response(e.cache["map"], media_type="application/json")
 
     @app.get("/api/graph", summary="The whole graph: levels > rooms > objects (node-link JSON)")
     def get_graph(map_id: str | None = MapQ) -> dict:
         return nx.node_link_data(entry(map_id).topomap.graph, edges="edges")
 
-    @app.get("/api/query", summary="Rooms ranked by similarity to a text query, with objects")
+    @app.get("/api/query", summary="Rooms ranked by similarity to a text query, with objects",
+             response_class=JSONResponse)
     def get_query(
         q: str = Query(..., min_length=1, max_length=p.max_query_chars,
                        description='what to look for, e.g. "a place to cook"'),
         top_k: int = Query(5, ge=1, le=p.max_top_k, description="how many rooms to list"),
         map_id: str | None = MapQ,
-    ) -> dict:
+    ) -> Response:
         if not q.strip():
             raise ApiError(422, 'q: the query is empty; ask for something, e.g. "a place to cook"')
-        return query_payload(entry(map_id).topomap, q, top_k=top_k,
-                             objects_per_room=p.objects_per_room)
+        out = query_payload(entry(map_id).topomap, q, top_k=top_k,
+                            objects_per_room=p.objects_per_room)
+        return Response(_json_bytes(out), media_type="application/json")
 
     @app.get("/api/route", summary="The route through doorways between two rooms")
     def get_route(
@@ -216,6 +220,11 @@ def create_app(
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     return app
+
+
+def _json_bytes(doc: dict) -> bytes:
+    """Compact JSON, without FastAPI's per-value encoder (slow on thousands of numbers)."""
+    return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
 
 
 def _ids(catalog: dict[str, MapEntry]) -> str:

@@ -18,20 +18,26 @@ def _hex(rgb) -> str:
     return f"#{r:02x}{g:02x}{b:02x}"
 
 
+def _room_types() -> list[str]:
+    """The 23 room types in the order of ``questmaps/data/room_types.csv`` (``ROOM_LABELS``)."""
+    import csv
+    from importlib import resources
+
+    text = (resources.files("questmaps.data") / "room_types.csv").read_text()
+    return [row["name"] for row in csv.DictReader(text.splitlines())]
+
+
 def label_colors(labels) -> dict[str, str]:
-    """A fixed colour per room label (tab20 over the 23 room types; unknown labels by hash)."""
+    """A fixed colour per room label: tab20 by the label's index among the room types (so a
+    label has the same colour in every map); labels that are no room type are grey."""
     import matplotlib
 
-    from questmaps.label.room_types import LABEL_INDEX
-
+    index = {name: i for i, name in enumerate(_room_types())}
     cmap = matplotlib.colormaps["tab20"]
-    out = {}
-    for lab in sorted(set(labels)):
-        if lab not in LABEL_INDEX:
-            out[lab] = UNLABELED_COLOR
-        else:
-            out[lab] = _hex(cmap(LABEL_INDEX[lab] % 20))
-    return out
+    return {
+        lab: _hex(cmap(index[lab] % 20)) if lab in index else UNLABELED_COLOR
+        for lab in sorted(set(labels))
+    }
 
 
 def similarity_scale(n: int = 11) -> list[str]:
@@ -43,12 +49,19 @@ def similarity_scale(n: int = 11) -> list[str]:
 
 
 def similarity_hex(scores: dict[int, float]) -> dict[int, str]:
-    """Room id -> hex colour of its score, exactly as ``questmaps.viz.heatmap`` colours it."""
-    from questmaps.viz.heatmap import similarity_colors
+    """Room id -> hex colour of its score on the scale of ``viz.heatmap.similarity_colors``
+    (viridis over the min-max normalised scores), in one colormap call."""
+    import matplotlib
 
+    if not scores:
+        return {}
     ids = np.fromiter(scores, np.int64, len(scores))
-    rgb = similarity_colors(scores, ids)
-    return {int(i): _hex(c) for i, c in zip(ids, rgb)}
+    vals = np.fromiter(scores.values(), np.float64, len(scores))
+    lo, hi = vals.min(), vals.max()
+    span = hi - lo if hi > lo else 1.0
+    rgb = np.rint(matplotlib.colormaps["viridis"]((vals - lo) / span)[:, :3] * 255).astype(int)
+    packed = (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]
+    return dict(zip(ids.tolist(), (f"#{v:06x}" for v in packed.tolist())))
 
 
 def _point(geom) -> list[float]:
@@ -139,10 +152,12 @@ def query_payload(tm: TopoMap, text: str, *, top_k: int, objects_per_room: int) 
     """``topomap.answer`` (the ranking of ``questmaps query``) plus every room's score and colour."""
     out = answer(tm, text, top_k=top_k, objects_per_room=objects_per_room)
     scores = tm.room_scores(text)
-    out["scores"] = {str(k): round(v, 4) for k, v in scores.items()}
-    out["colors"] = {str(k): v for k, v in similarity_hex(scores).items()}
-    if scores:
-        out["score_range"] = [round(min(scores.values()), 4), round(max(scores.values()), 4)]
+    keys = [str(k) for k in scores]
+    vals = np.round(np.fromiter(scores.values(), np.float64, len(scores)), 4)
+    out["scores"] = dict(zip(keys, vals.tolist()))
+    out["colors"] = dict(zip(keys, similarity_hex(scores).values()))
+    if len(vals):
+        out["score_range"] = [float(vals.min()), float(vals.max())]
     return out
 
 

@@ -167,11 +167,3 @@ object_map:
   min_object_points: 0
   merge_overlap: 0.7      # final post-merge: point overlap above this ...
   merge_cosine: 0.7       # ... and feature cosine above this
-
-serve:
-  host: 127.0.0.1         # `questmaps serve` listens on loopback unless told otherwise (--host)
-  port: 8000
-  max_query_chars: 200    # longer query texts are refused (422)
-  max_top_k: 50           # the most rooms one query may ask for (more: 422)
-  objects_per_room: 5     # objects listed with each ranked room, best match first
-  cloud_max_points: 200000  # the 3D view's cloud is subsampled to at most this many points

@@ -247,3 +247,56 @@ def test_similarity_colours_are_the_heatmaps():
     ]
     assert [similarity_hex(scores)[i] for i in ids] == want
     assert similarity_hex({}) == {} and set(similarity_hex({3: 0.5}).values()) == {"#440154"}
+
+
+def test_serve_refuses_before_listening(tmp_path, bundle_dir):
+    import socket
+
+    from questmaps.serve import serve
+
+    with pytest.raises(BundleError, match="no map bundle here"):
+        serve(tmp_path / "missing", port=1)
+    b = corridor_bundle(2)
+    for r in b.rooms:
+        r.embedding = None
+    b.embedder, b.embedding_dim = "", 0
+    path = write_bundle(b, tmp_path / "plain")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        with pytest.raises(InputError, match="cannot listen"):
+            serve(path, port=s.getsockname()[1])
+
+
+def test_serve_runs_and_answers(tmp_path):
+    """The real entry point in its own process: it listens on loopback and answers."""
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    from serve_browser import free_port
+
+    b = corridor_bundle(2)
+    for r in b.rooms:
+        r.embedding = None
+    b.embedder, b.embedding_dim = "", 0
+    path = write_bundle(b, tmp_path / "plain")
+    port = free_port()
+    code = f"from questmaps.serve import serve; serve({str(path)!r}, port={port})"
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline, body = time.monotonic() + 60, None
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/maps", timeout=2) as r:
+                    body = json.loads(r.read())
+                break
+            except OSError:
+                time.sleep(0.2)
+        assert body is not None, proc.stdout.read() if proc.poll() is not None else "no answer"
+        assert body[0]["map_id"] == "plain" and body[0]["queryable"] is False
+    finally:
+        proc.terminate()
+        proc.wait(10)

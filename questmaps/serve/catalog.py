@@ -57,10 +57,15 @@ def _slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-.") or "map"
 
 
-def _load(path: Path, embedder) -> TopoMap:
+def _load(path: Path, embedder, shared: dict) -> TopoMap:
+    """The TopoMap of ``path`` with its text embedder built now (a first query must not wait for
+    a model to load; a model that cannot load stops the start), one per embedder name."""
     tm = TopoMap.load(path, embedder=embedder)
-    if embedder is None and tm.bundle.embedder:
-        tm = TopoMap(tm.bundle, embedder=CachedEmbedder(tm.embedder), path=path)
+    name = tm.bundle.embedder
+    if embedder is None and name:
+        if name not in shared:
+            shared[name] = CachedEmbedder(tm.embedder)
+        tm = TopoMap(tm.bundle, embedder=shared[name], path=path)
     return tm
 
 
@@ -92,16 +97,17 @@ def build_catalog(path: str | Path, *, embedder=None) -> dict[str, MapEntry]:
     paths = find_bundles(path)
     single = len(paths) == 1 and Path(path) == paths[0]
     entries: dict[str, MapEntry] = {}
+    shared: dict = {}  # embedder name -> the embedder every map of that space uses
     for p in paths:
         map_id = _slug(p.name)
         while map_id in entries:
             map_id += "_"
         if single:
-            entries[map_id] = MapEntry(map_id, p, _load(p, embedder))
+            entries[map_id] = MapEntry(map_id, p, _load(p, embedder, shared))
             continue
         try:
             read_bundle_meta(p)
-            entries[map_id] = MapEntry(map_id, p, _load(p, embedder))
+            entries[map_id] = MapEntry(map_id, p, _load(p, embedder, shared))
         except QuestmapsError as exc:
             entries[map_id] = MapEntry(map_id, p, None, str(exc))
     if not any(e.ok for e in entries.values()):

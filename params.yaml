@@ -167,3 +167,18 @@ object_map:
   min_object_points: 0
   merge_overlap: 0.7      # final post-merge: point overlap above this ...
   merge_cosine: 0.7       # ... and feature cosine above this
+
+# Where the DAG's scenes come from (questmaps.datasets.importer.DatasetConfig): generated
+# (source: synth, the synth section) or imported from a licensed dataset you hold.
+dataset:
+  source: synth         # synth | matterport3d | structured3d | scannet
+  root: ""              # the dataset's folder (imports only), e.g. /data/matterport3d/v1/scans
+  out: data/scenes      # scene folders + scenes.parquet (the same place synth writes)
+  scenes: []            # scene ids to import (empty: all found under root)
+  split: ""             # import only this split (empty: all)
+  density: 500.0        # points per m2 sampled from meshes (Matterport3D)
+  voxel_m: 0.02         # m, thinning of back-projected / supplied clouds (0: keep all)
+  frames: true          # convert the posed RGB-D frames into each scene's frames/
+  frame_stride: 10      # every n-th frame (Matterport3D, ScanNet)
+  max_frames: 0         # at most this many frames per scene (0: no limit)
+  annotations: data/annotations/matterport3d   # door annotations (<scan>.geojson), when there

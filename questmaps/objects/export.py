@@ -1,0 +1,129 @@
+"""Posed RGB-D frames -> the objects table: read, detect, fuse (one call, with a progress bar).
+
+``build_object_map`` is what ``questmaps objects SCENE_OR_FRAMES --out objects.parquet`` runs: it
+reads ``frames/`` (``questmaps.io.frames``), detects each frame
+(``questmaps.objects.detect.detect_frame``: masks + features), fuses the detections
+(``questmaps.objects.fusion.fuse``) and returns the objects as ``ObjectRecords``; with ``out`` it
+also writes the objects table and ``object_points.npz`` beside it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from questmaps.io.frames import FrameStats, iter_frames, read_frames_index, resolve_frames_folder
+from questmaps.objects.detect import DetectStats, detect_frame
+from questmaps.objects.fusion import ObjectMap, fuse
+from questmaps.objects.map_config import ObjectMapConfig
+from questmaps.objects.records import ObjectRecords, make_records, write_object_records
+from questmaps.scene import Level
+
+
+@dataclass(frozen=True)
+class ObjectMapResult:
+    """What ``build_object_map`` made.
+
+    records: the objects (table order = ``object_map.objects`` order).
+    object_map: the fused map (points, features, caption votes, per-object sources).
+    embedder: the features' embedding space (the table's ``embedder`` metadata).
+    frames: what the frame reader read and skipped. detect: what the mask filters dropped.
+    """
+
+    records: ObjectRecords
+    object_map: ObjectMap
+    embedder: str
+    frames: FrameStats
+    detect: DetectStats
+
+
+def records_from_map(omap: ObjectMap, *, levels: Sequence[Level] = (), dim: int | None = None) -> ObjectRecords:
+    """The fused objects as table records (rooms unassigned; storeys from ``levels`` if given).
+
+    dim: the embedding width of an empty map (default: the map's, else 1).
+    """
+    objs = omap.objects
+    width = omap.dim or dim or 1
+    centroids = np.array([o.centroid for o in objs]).reshape(-1, 3)
+    level_ids = None
+    if levels:
+        from questmaps.objects.assign import object_levels
+
+        level_ids = object_levels(centroids, levels)
+    return make_records(
+        captions=[o.caption for o in objs],
+        embeddings=np.array([o.feature for o in objs], np.float32).reshape(len(objs), width),
+        boxes=[o.box for o in objs], centroids=centroids, detections=[o.detections for o in objs],
+        source_ids=[o.source_id for o in objs], levels=level_ids, points=[o.points for o in objs],
+        dim=width,
+    )
+
+
+def build_object_map(
+    frames_folder: str | Path,
+    *,
+    mask_generator,
+    feature_extractor,
+    config: ObjectMapConfig | None = None,
+    detect_kwargs: dict | None = None,
+    levels: Sequence[Level] = (),
+    out: str | Path | None = None,
+    progress: bool = True,
+) -> ObjectMapResult:
+    """The object map of a frames folder (or a scene folder with ``frames/``).
+
+    mask_generator, feature_extractor: ``questmaps.objects.masks`` / ``features`` instances (see
+    ``questmaps.objects.detect_config.build_detectors``). config: fusion parameters (default
+    ``ObjectMapConfig()``). detect_kwargs: ``detect_frame`` filter arguments (``min_mask_px``,
+    ``max_box_frac``, ``min_confidence``). levels: storeys for the objects' ``level`` column.
+    out: when given, the objects table is written there and ``object_points.npz`` beside it.
+    Bad frames are skipped and counted (``frames``, ``object_map.stats``), never fatal.
+    """
+    config = config or ObjectMapConfig()
+    folder = resolve_frames_folder(frames_folder)
+    index = read_frames_index(folder)
+    fstats, dstats = FrameStats(), DetectStats()
+
+    def detections() -> Iterator:
+        for frame in iter_frames(folder, index=index, stats=fstats):
+            yield frame, detect_frame(frame, mask_generator, feature_extractor, stats=dstats,
+                                      **(detect_kwargs or {}))
+
+    with _progress(len(index.frames), enabled=progress) as advance:
+        omap = fuse(detections(), on_frame=advance, **config.fuse_kwargs())
+    records = records_from_map(omap, levels=levels, dim=getattr(feature_extractor, "dim", None))
+    embedder = str(getattr(feature_extractor, "name", ""))
+    if out is not None:
+        write_object_records(records, out, embedder=embedder)
+    return ObjectMapResult(records=records, object_map=omap, embedder=embedder, frames=fstats, detect=dstats)
+
+
+class _progress:
+    """A rich bar over the frames (``advance(n_done)``), or nothing when disabled."""
+
+    def __init__(self, total: int, *, enabled: bool) -> None:
+        self.total, self.enabled, self._bar = total, enabled, None
+
+    def __enter__(self):
+        if not self.enabled:
+            return lambda n: None
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        self._bar = Progress(TextColumn("object map"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                             transient=True)
+        self._bar.start()
+        task = self._bar.add_task("frames", total=self.total)
+        return lambda n: self._bar.update(task, completed=n)
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.stop()

@@ -67,7 +67,11 @@ def test_house_to_scene(house_file):
     s = house_to_scene(read_house(house_file))
     assert s.scene_id == "house_a" and [r.room_id for r in s.rooms] == [0, 1]
     assert len(s.transitions) == 1 and s.transitions[0].room_a == 0 and s.transitions[0].room_b == 1
-    assert [o.room_id for o in s.objects] == [0, 1, 1, 1] and s.points.shape == (0, 3)
+    # the doorway reaches 0.15 m past both outlines (a 0.1 m gap between them)
+    assert s.transitions[0].polygon.bounds == pytest.approx((3.75, 2.0, 4.35, 3.0))
+    # the wall object is structure: left out; categories are mpcat40 classes
+    assert [(o.room_id, o.category) for o in s.objects] == [(0, "bed"), (1, "cabinet"), (1, "cabinet")]
+    assert s.points.shape == (0, 3) and s.levels[0].floor_z == 0.0
 
 
 def test_rooms_from_house_skip_structure(house_file):

@@ -14,12 +14,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import Polygon, box
+from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
 from questmaps.errors import InputError
 from questmaps.label.room_types import label_from_mp3d_code
-from questmaps.scene import Level, ObjectGT, RoomGT, Scene, TransitionGT
+from questmaps.scene import Level, Scene
 
 # mpcat40 classes that are structure or nothing, not objects a room is recognised by.
 NON_OBJECT_MPCAT40 = frozenset({"void", "wall", "floor", "ceiling", "unlabeled", "misc", "objects", ""})
@@ -178,25 +178,12 @@ def read_house(path: str | Path) -> MPHouse:
 
 
 def house_to_scene(house: MPHouse, *, scene_id: str | None = None) -> Scene:
-    """A Scene with GT rooms (regions with an outline), transitions (portals between two such
-    regions; footprint = the portal's XY bbox, kind ``opening``) and objects (category = the
-    category mapping name). No points: pair it with the house's mesh or a scan for those."""
-    rooms = [RoomGT(r.index, max(r.level, 0), r.label, r.polygon) for r in house.regions if r.polygon is not None]
-    room_ids = {r.room_id for r in rooms}
-    region_level = {r.index: max(r.level, 0) for r in house.regions}
-    transitions = []
-    for p in house.portals:
-        if p.region_a in room_ids and p.region_b in room_ids and p.region_a != p.region_b:
-            fp = box(p.bbox[0], p.bbox[1], max(p.bbox[3], p.bbox[0] + 1e-3), max(p.bbox[4], p.bbox[1] + 1e-3))
-            a, b = sorted((p.region_a, p.region_b))
-            transitions.append(TransitionGT(p.index, region_level[a], fp, a, b, "opening", True))
-    objects = [
-        ObjectGT(o.index, o.region if o.region in room_ids else -1, region_level.get(o.region, 0), o.category,
-                 o.center.astype(np.float64), o.axes, o.half_extents)
-        for o in house.objects
-    ]
-    return Scene(scene_id=scene_id or house.name, points=np.zeros((0, 3), np.float32), levels=list(house.levels),
-                 rooms=rooms, transitions=transitions, objects=objects, meta={"source": "matterport3d"})
+    """The GT of a house as a Scene without points: ``questmaps.datasets.mp3d_import.mp3d_scene``
+    (levels lowest first, rooms, portal doorways, mpcat40 objects) with an empty cloud. The
+    importer (``questmaps.datasets.importer``) adds the mesh samples and door annotations."""
+    from questmaps.datasets.mp3d_import import mp3d_scene
+
+    return mp3d_scene(house, np.zeros((0, 3), np.float32), None, scene_id=scene_id)
 
 
 def rooms_from_house(house: MPHouse, *, embedder) -> list:

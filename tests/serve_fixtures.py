@@ -6,6 +6,7 @@ import numpy as np
 from map_fakes import objects_table
 from shapely.geometry import box
 
+from questmaps.raster.grid import rasterize
 from questmaps.scene import Level
 from questmaps.topomap import MapBundle, MapRoom, MapTransition, write_bundle
 
@@ -62,6 +63,7 @@ def house_bundle(embedder, *, points: bool = True, seed: int = 0) -> MapBundle:
             x0, y0, x1, y1 = r.polygon.bounds
             rid[(xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)] = r.room_id
         b.point_rooms = rid
+        b.rasters = [rasterize(b.points, floor_z=0.0, ceiling_z=2.6)]
     return b
 
 

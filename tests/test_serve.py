@@ -9,6 +9,7 @@ from map_fakes import WordEmbedder, corridor_bundle
 from serve_fixtures import house_bundle
 
 from questmaps.errors import BundleError, InputError
+from questmaps.raster.grid import rasterize
 from questmaps.serve import ServeParams, check_port, create_app
 from questmaps.serve.catalog import CachedEmbedder
 from questmaps.topomap import TopoMap, answer, write_bundle
@@ -25,6 +26,7 @@ def bundle_dir(tmp_path, emb):
     rng = np.random.default_rng(0)
     b.points = rng.uniform([0, 0, 0], [16, 3, 2.6], (800, 3)).astype(np.float32)
     b.point_rooms = np.floor(b.points[:, 0] / 3.2).astype(np.int32)
+    b.rasters = [rasterize(b.points, floor_z=0.0, ceiling_z=2.6)]
     return write_bundle(b, tmp_path / "corridor")
 
 
@@ -300,3 +302,18 @@ def test_serve_runs_and_answers(tmp_path):
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def test_level_raster_png(client):
+    import io
+
+    from PIL import Image
+
+    lv = client.get("/api/map").json()["levels"][0]["raster"]
+    res = client.get("/api/levels/0/raster.png")
+    assert res.status_code == 200 and res.headers["content-type"] == "image/png"
+    img = np.asarray(Image.open(io.BytesIO(res.content)))
+    assert img.shape[2] == 4 and img.shape[1] * lv["cell_m"] == pytest.approx(lv["width_m"])
+    assert img.shape[0] * lv["cell_m"] == pytest.approx(lv["height_m"])
+    assert (img[..., 3] == 255).any() and lv["x0"] <= 0.0 and lv["y0"] <= 0.0
+    assert client.get("/api/levels/3/raster.png").status_code == 404

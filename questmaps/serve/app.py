@@ -38,6 +38,7 @@ from questmaps.serve.payload import (
     cloud_bytes,
     map_payload,
     query_payload,
+    raster_png,
     room_payload,
     route_payload,
 )
@@ -217,6 +218,28 @@ def create_app(
             raise ApiError(404, "this bundle stores no point cloud (points.npz)")
         return Response(data, media_type="application/octet-stream",
                         headers={"X-Point-Count": str(n), "Cache-Control": "max-age=3600"})
+
+    @app.get("/api/levels/{level}/raster.png", summary="A level's density raster (PNG)",
+             response_class=Response,
+             responses={200: {"content": {"image/png": {}},
+                              "description": "grey where points fell, transparent elsewhere; "
+                                             "/api/map gives where it lies (levels[].raster)"}})
+    def get_raster(level: int, map_id: str | None = MapQ) -> Response:
+        e = entry(map_id)
+        key = f"raster/{level}"
+        if key not in e.cache:
+            raster = next((r for r in e.topomap.bundle.rasters if r.level == level), None)
+            if raster is None:
+                raise ApiError(404, f"no raster for level {level} in this bundle")
+            e.cache[key] = raster_png(raster)
+        return Response(e.cache[key], media_type="image/png",
+                        headers={"Cache-Control": "max-age=3600"})
+
+    for e in catalog.values():  # the first page load should not wait for these
+        if e.ok:
+            e.cache["map"] = _json_bytes(map_payload(e.topomap, map_id=e.map_id))
+            if e.topomap.bundle.embedder and len(e.topomap._room_ids):
+                query_payload(e.topomap, "a place to warm up", top_k=1, objects_per_room=1)
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     return app

@@ -121,9 +121,11 @@ def map_payload(tm: TopoMap, *, map_id: str) -> dict:
             xy = np.array([p.bounds for p in polys])
             bounds = [float(xy[:, 0].min()), float(xy[:, 1].min()), float(xy[:, 2].max()),
                       float(xy[:, 3].max())]
+        raster = next((x for x in b.rasters if x.level == k), None)
         levels.append(
             {
                 "index": k,
+                "raster": None if raster is None else raster_extent(raster),
                 "floor_z": None if lv is None else lv.floor_z,
                 "ceiling_z": None if lv is None else lv.ceiling_z,
                 "rooms": sum(r.level == k for r in b.rooms),
@@ -230,3 +232,26 @@ def cloud_bytes(tm: TopoMap, *, max_points: int, seed: int = 0) -> tuple[bytes, 
         pts, rid = pts[keep], rid[keep]
     data = np.ascontiguousarray(pts, "<f4").tobytes() + np.ascontiguousarray(rid, "<i4").tobytes()
     return data, len(pts)
+
+
+def raster_extent(raster) -> dict:
+    """Where the level's raster image lies on the plan: lower-left corner and size (world m)."""
+    g = raster.grid
+    return {"x0": g.origin_x, "y0": g.origin_y, "width_m": g.width * g.cell,
+            "height_m": g.height * g.cell, "cell_m": g.cell}
+
+
+def raster_png(raster) -> bytes:
+    """The level's density channel as a PNG to lay under the plan: grey, darker where more points
+    fell (walls), transparent where none; the top image row is the largest y."""
+    import io
+
+    from PIL import Image
+
+    d = np.clip(np.nan_to_num(np.asarray(raster.density, np.float32)), 0.0, 1.0)[::-1]
+    rgba = np.zeros((*d.shape, 4), np.uint8)
+    rgba[..., :3] = np.rint(235 - 200 * np.sqrt(d))[..., None].astype(np.uint8)
+    rgba[..., 3] = np.where(d > 0, 255, 0).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(rgba, "RGBA").save(buf, format="PNG", optimize=True)
+    return buf.getvalue()

@@ -169,6 +169,13 @@ function drawPlan() {
     t.append(el("svg:tspan", { x, dy: "1.2em", class: "rid" }, `#${r.room_id}` + (state.query && state.query.scores[r.room_id] !== undefined ? ` · ${state.query.scores[r.room_id].toFixed(2)}` : "")));
     labelFrag.append(t);
   }
+  const raster = $("raster-layer");
+  raster.replaceChildren();
+  if (lv && lv.raster) {
+    const g = lv.raster, q = new URLSearchParams({ map: state.mapId });
+    raster.append(el("svg:image", { href: `/api/levels/${k}/raster.png?${q}`, x: g.x0, y: -(g.y0 + g.height_m),
+      width: g.width_m, height: g.height_m, preserveAspectRatio: "none", class: "raster" }));
+  }
   roomsLayer.replaceChildren(roomFrag);
   labels.replaceChildren(labelFrag);
   const doorFrag = document.createDocumentFragment();

@@ -57,3 +57,16 @@ def test_bad_kind_and_root(tmp_path):
         import_dataset("replica", tmp_path, tmp_path / "out")
     with pytest.raises(InputError, match="Structured3D folder not found"):
         import_dataset("structured3d", tmp_path / "none", tmp_path / "out")
+
+
+def test_summary_table(tmp_path):
+    from rich.console import Console
+
+    from questmaps.datasets.importer import summary_table
+
+    write_s3d_scene(tmp_path / "s3d", "scene_00010", perspective=False)
+    rows = import_dataset("structured3d", tmp_path / "s3d", tmp_path / "out", progress=False)
+    console = Console(record=True, width=160)
+    console.print(summary_table(rows))
+    text = console.export_text()
+    assert "1 scene(s) imported" in text and "scene_00010" in text and "doors" in text

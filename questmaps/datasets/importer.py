@@ -245,3 +245,17 @@ def import_from_config(cfg: DatasetConfig, *, out: str | Path | None = None, pro
                           frame_stride=cfg.frame_stride, max_frames=cfg.max_frames or None,
                           annotations=cfg.annotations if cfg.source == "matterport3d" else None,
                           progress=progress)
+
+
+def summary_table(rows: list[dict]):
+    """A rich Table of import summaries (one row per scene), what ``questmaps import`` prints."""
+    from rich.table import Table
+
+    table = Table(title=f"{len(rows)} scene(s) imported")
+    cols = ("scene_id", "split", "n_levels", "n_rooms", "n_transitions", "n_objects", "n_points", "n_frames",
+            "transitions_source")
+    for c in cols:
+        table.add_column(c.removeprefix("n_"), justify="right" if c.startswith("n_") else "left")
+    for r in rows:
+        table.add_row(*(f"{r[c]:,}" if isinstance(r[c], int) else str(r[c]) for c in cols))
+    return table

@@ -176,3 +176,21 @@ def test_scenes_table(mp_root, tmp_path):
     assert t.to_pylist()[0]["split"] == "train" and t.to_pylist()[0]["n_rooms"] == 5
     params = json.loads((tmp_path / "out" / "import_params.json").read_text())
     assert params["kind"] == "matterport3d" and params["density"] == 10
+
+
+def test_rerun_keeps_unchanged_scenes(mp_root, tmp_path):
+    out, ann = tmp_path / "out", tmp_path / "ann"
+    kw = {"density": 10, "frames": False, "annotations": ann, "progress": False}
+    first = import_dataset("matterport3d", mp_root, out, **kw)
+    stamp = (out / "mpA" / "points.npz").stat().st_mtime_ns
+    assert import_dataset("matterport3d", mp_root, out, **kw) == first
+    assert (out / "mpA" / "points.npz").stat().st_mtime_ns == stamp
+    # a new annotation file re-imports the scan; so does another density
+    house = read_house(mp_root / "mpA" / "house_segmentations" / "mpA.house")
+    doc = derive_annotations(house)
+    doc["features"] = doc["features"][:1]
+    write_annotations(doc, annotation_path(ann, "mpA"))
+    (row,) = import_dataset("matterport3d", mp_root, out, **kw)
+    assert row["n_transitions"] == 1 and row["transitions_source"] == "annotations"
+    (row,) = import_dataset("matterport3d", mp_root, out, **(kw | {"density": 20}))
+    assert row["n_points"] > first[0]["n_points"]

@@ -15,6 +15,7 @@ not listed are ``train``), Structured3D's by scene id, ScanNet's from
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 from dataclasses import dataclass
 from functools import lru_cache
@@ -30,6 +31,7 @@ from questmaps.io.atomic import atomic_path
 from questmaps.io.scene_folder import write_scene
 
 KINDS = ("matterport3d", "structured3d", "scannet")
+IMPORTER_VERSION = "1"  # bump when an importer's output changes: reruns then re-import
 SOURCES = ("synth",) + KINDS
 
 SCENES_SCHEMA = pa.schema(
@@ -170,17 +172,50 @@ def _count_frames(folder: Path) -> int:
     return len(json.loads(index.read_text())["frames"]) if index.is_file() else 0
 
 
+def _import_key(kind: str, scene: str, settings: dict, annotations: Path | None) -> str:
+    """What determines an imported scene folder: importer version, settings and, for
+    Matterport3D, the content of the scan's door annotation file."""
+    doc = {"v": IMPORTER_VERSION, "kind": kind, "scene": scene, **settings}
+    if kind == "matterport3d" and annotations is not None:
+        from questmaps.datasets.door_annotations import annotation_path
+
+        f = annotation_path(annotations, scene)
+        doc["annotations_sha1"] = hashlib.sha1(f.read_bytes()).hexdigest() if f.is_file() else None
+    return hashlib.sha1(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _existing_row(folder: Path, key: str) -> dict | None:
+    try:
+        meta = json.loads((folder / "scene.json").read_text()).get("meta", {})
+    except (OSError, json.JSONDecodeError):
+        return None
+    return meta.get("import_row") if meta.get("import_key") == key else None
+
+
 def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, density: float = 500.0,
                  voxel_m: float = 0.02, frames: bool = True, frame_stride: int = 10,
-                 max_frames: int | None = None, annotations: str | Path | None = None) -> dict:
+                 max_frames: int | None = None, annotations: str | Path | None = None,
+                 resume: bool = True) -> dict:
     """Import one scene into ``out/<scene>`` (scene folder, then its frames/). Returns its row
-    of scenes.parquet."""
+    of scenes.parquet. With ``resume``, a folder imported with the same settings (and the same
+    annotation file) is kept as it is."""
     if kind not in KINDS:
         raise InputError(f"unknown dataset {kind!r} (one of {', '.join(KINDS)})")
     root, out = Path(root), Path(out)
     ann = Path(annotations) if annotations else None
+    settings = {"density": density, "voxel_m": voxel_m, "frames": frames, "frame_stride": frame_stride,
+                "max_frames": max_frames or 0}
+    key = _import_key(kind, scene, settings, ann)
+    if resume and (row := _existing_row(out / scene, key)) is not None:
+        return row
     scene_obj = _load(kind, root, scene, density=density, voxel_m=voxel_m, annotations=ann)
     split = _split_of(kind, root, scene)
+    row = {
+        "scene_id": scene, "split": split, "source": kind, "n_rooms": len(scene_obj.rooms),
+        "n_levels": len(scene_obj.levels), "n_transitions": len(scene_obj.transitions),
+        "n_objects": len(scene_obj.objects), "n_points": len(scene_obj.points), "n_frames": 0,
+        "transitions_source": str(scene_obj.meta.get("transitions_source", "doors" if kind == "structured3d" else "none")),
+    }
     scene_obj.meta |= {"split": split, "scene_id": scene}
     folder = write_scene(scene_obj, out / scene)
     if frames:
@@ -189,13 +224,13 @@ def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, de
             from questmaps.io.frames import write_frames
 
             write_frames(folder / "frames", got[0], depth_scale=got[1])
-    return {
-        "scene_id": scene, "split": split, "source": kind, "n_rooms": len(scene_obj.rooms),
-        "n_levels": len(scene_obj.levels), "n_transitions": len(scene_obj.transitions),
-        "n_objects": len(scene_obj.objects), "n_points": len(scene_obj.points),
-        "n_frames": _count_frames(folder),
-        "transitions_source": str(scene_obj.meta.get("transitions_source", "doors" if kind == "structured3d" else "none")),
-    }
+    row["n_frames"] = _count_frames(folder)
+    # the key goes in last: a folder whose frames failed is imported again next time
+    doc = json.loads((folder / "scene.json").read_text())
+    doc["meta"] |= {"import_key": key, "import_row": row}
+    with atomic_path(folder / "scene.json") as tmp:
+        tmp.write_text(json.dumps(doc, indent=2, sort_keys=True))
+    return row
 
 
 def write_scenes_table(rows: list[dict], out: Path) -> Path:
@@ -208,9 +243,12 @@ def write_scenes_table(rows: list[dict], out: Path) -> Path:
 def import_dataset(kind: str, root: str | Path, out: str | Path, *, scenes=None, split: str | None = None,
                    density: float = 500.0, voxel_m: float = 0.02, frames: bool = True,
                    frame_stride: int = 10, max_frames: int | None = None,
-                   annotations: str | Path | None = None, progress: bool = True) -> list[dict]:
+                   annotations: str | Path | None = None, resume: bool = True,
+                   progress: bool = True) -> list[dict]:
     """Import the scenes of a dataset (all, or ``scenes``; only ``split`` when given) into
-    ``out`` and write ``out/scenes.parquet``. Returns one summary dict per scene."""
+    ``out`` and write ``out/scenes.parquet``. Returns one summary dict per scene. A scene folder
+    already imported with the same settings is kept (``resume``), so a rerun only does what
+    changed."""
     if kind not in KINDS:
         raise InputError(f"unknown dataset {kind!r} (one of {', '.join(KINDS)})")
     root, out = Path(root), Path(out)
@@ -230,7 +268,8 @@ def import_dataset(kind: str, root: str | Path, out: str | Path, *, scenes=None,
     with atomic_path(out / "import_params.json") as tmp:
         tmp.write_text(json.dumps(settings, indent=2, sort_keys=True))
     rows = [import_scene(kind, root, s, out, density=density, voxel_m=voxel_m, frames=frames,
-                         frame_stride=frame_stride, max_frames=max_frames, annotations=annotations)
+                         frame_stride=frame_stride, max_frames=max_frames, annotations=annotations,
+                         resume=resume)
             for s in track(wanted, description=f"import {kind}", disable=not progress)]
     write_scenes_table(rows, out)
     return rows

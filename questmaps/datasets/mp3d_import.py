@@ -8,7 +8,7 @@ Expected layout (as the official ZIPs unpack; ``<root>`` may also be ``v1/scans`
     <root>/<scan>/undistorted_camera_parameters/<scan>.conf + undistorted_{color,depth}_images/
 
 Points: every mesh sampled uniformly at ``density`` points per m2. Levels: one per L record,
-lowest first; a level's floor is the lowest floor (R pz) of its regions and its ceiling the
+lowest first; a level's floor is the median floor (R pz) of its regions and its ceiling the
 median of their tops (pz + height), the L box where it has no regions. Rooms: every region with a
 floor outline (room id = region index); non-room codes get the label ``unlabeled`` and their code
 is kept in ``meta["region_codes"]``. Transitions: the door annotations of the scan when a file
@@ -71,7 +71,7 @@ def house_levels(house: MPHouse) -> tuple[list[Level], dict[int, int]]:
     for lv in house.levels:
         regs = [r for r in by_level.get(lv.index, []) if r.polygon is not None]
         if regs:
-            floor = float(min(r.center[2] for r in regs))
+            floor = float(np.median([r.center[2] for r in regs]))
             ceiling = float(np.median([r.center[2] + r.height for r in regs]))
         else:
             floor, ceiling = lv.floor_z, lv.ceiling_z

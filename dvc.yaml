@@ -3,20 +3,109 @@ stages:
   synth:
     cmd: python -m flows.synth --out data/scenes
     deps:
+      - flows/common.py
       - flows/synth.py
-      - questmaps/synth
+      - questmaps/__init__.py
+      - questmaps/config.py
       - questmaps/data
+      - questmaps/embed/__init__.py
+      - questmaps/embed/phrases.py
+      - questmaps/embed/text.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/label/__init__.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/model.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/o3d.py
+      - questmaps/scene.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/build.py
+      - questmaps/synth/colors.py
+      - questmaps/synth/difficulty.py
+      - questmaps/synth/doors.py
+      - questmaps/synth/footprint.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/generate.py
+      - questmaps/synth/geom.py
+      - questmaps/synth/house.py
+      - questmaps/synth/layout.py
+      - questmaps/synth/mesh.py
+      - questmaps/synth/partition.py
+      - questmaps/synth/priors.py
+      - questmaps/synth/program.py
+      - questmaps/synth/scan.py
+      - questmaps/synth/scan_effects.py
+      - questmaps/synth/stairs.py
+      - questmaps/synth/stations.py
+      - questmaps/synth/storey.py
+      - questmaps/synth/style.py
     params:
       - synth
+      - synth_extra
     outs:
       - data/scenes
 
   synth_extra:
     cmd: python -m flows.synth --extra --out data/scenes-extra
     deps:
+      - flows/common.py
       - flows/synth.py
-      - questmaps/synth
+      - questmaps/__init__.py
+      - questmaps/config.py
       - questmaps/data
+      - questmaps/embed/__init__.py
+      - questmaps/embed/phrases.py
+      - questmaps/embed/text.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/label/__init__.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/model.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/o3d.py
+      - questmaps/scene.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/build.py
+      - questmaps/synth/colors.py
+      - questmaps/synth/difficulty.py
+      - questmaps/synth/doors.py
+      - questmaps/synth/footprint.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/generate.py
+      - questmaps/synth/geom.py
+      - questmaps/synth/house.py
+      - questmaps/synth/layout.py
+      - questmaps/synth/mesh.py
+      - questmaps/synth/partition.py
+      - questmaps/synth/priors.py
+      - questmaps/synth/program.py
+      - questmaps/synth/scan.py
+      - questmaps/synth/scan_effects.py
+      - questmaps/synth/stairs.py
+      - questmaps/synth/stations.py
+      - questmaps/synth/storey.py
+      - questmaps/synth/style.py
     params:
       - synth
       - synth_extra
@@ -26,11 +115,21 @@ stages:
   rasterize:
     cmd: python -m flows.rasterize --scenes data/scenes --out data/rasters
     deps:
-      - flows/rasterize.py
       - data/scenes
-      - questmaps/raster/grid.py
+      - flows/common.py
+      - flows/rasterize.py
+      - questmaps/__init__.py
+      - questmaps/config.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
       - questmaps/levels.py
-      - questmaps/raster/scenes.py
+      - questmaps/o3d.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
     params:
       - raster
     outs:
@@ -41,19 +140,34 @@ stages:
       mode: [multi, single]
     cmd: python -m flows.train_segmenter --scenes data/scenes --extra-scenes data/scenes-extra --mode ${item.mode} --threads 1 --out models/segmenter-compact-${item.mode}.pt
     deps:
-      - flows/train_segmenter.py
       - data/scenes
       - data/scenes-extra
-      - questmaps/segment/maskrcnn/model.py
-      - questmaps/segment/maskrcnn/dataset.py
-      - questmaps/segment/maskrcnn/train.py
+      - flows/common.py
+      - flows/train_segmenter.py
+      - questmaps/__init__.py
+      - questmaps/config.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/levels.py
+      - questmaps/metrics/__init__.py
+      - questmaps/metrics/segmentation.py
+      - questmaps/o3d.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/maskrcnn/__init__.py
       - questmaps/segment/maskrcnn/checkpoint.py
+      - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/train.py
       - questmaps/segment/polygons.py
       - questmaps/segment/types.py
-      - questmaps/metrics/segmentation.py
-      - questmaps/raster/grid.py
-      - questmaps/levels.py
+      - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
     params:
       - raster
       - segmenter.profile
@@ -77,21 +191,45 @@ stages:
       mode: [multi, single]
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter ${item.mode} --out metrics/segmenter-${item.mode}.json --plots plots/segmenter-${item.mode}
     deps:
-      - flows/evaluate_segmenter.py
       - data/scenes
       - models/segmenter-compact-${item.mode}.pt
-      - questmaps/segment/maskrcnn/predict.py
-      - questmaps/segment/maskrcnn/dataset.py
-      - questmaps/segment/polygons.py
-      - questmaps/segment/align.py
-      - questmaps/segment/geometric/channels.py
-      - questmaps/segment/evaluate.py
+      - flows/common.py
+      - flows/evaluate_segmenter.py
+      - questmaps/__init__.py
+      - questmaps/config.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/levels.py
+      - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
-      - questmaps/raster/scenes.py
+      - questmaps/o3d.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/align.py
+      - questmaps/segment/build.py
+      - questmaps/segment/evaluate.py
+      - questmaps/segment/geometric
+      - questmaps/segment/gt.py
+      - questmaps/segment/hybrid.py
+      - questmaps/segment/maskrcnn/__init__.py
+      - questmaps/segment/maskrcnn/checkpoint.py
+      - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/tta.py
+      - questmaps/segment/types.py
+      - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
+      - questmaps/viz/segmentation.py
     params:
       - raster
-      - segmenter.score_threshold
-      - segmenter.align
+      - segmenter
+      - map.segmenter
     metrics:
       - metrics/segmenter-${item.mode}.json:
           cache: false
@@ -101,18 +239,44 @@ stages:
   evaluate_geometric:
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter geometric --out metrics/segmenter-geometric.json --plots plots/segmenter-geometric
     deps:
-      - flows/evaluate_segmenter.py
       - data/scenes
-      - questmaps/segment/geometric/segmenter.py
-      - questmaps/segment/geometric/channels.py
-      - questmaps/segment/geometric/necks.py
-      - questmaps/segment/polygons.py
-      - questmaps/segment/evaluate.py
+      - flows/common.py
+      - flows/evaluate_segmenter.py
+      - questmaps/__init__.py
+      - questmaps/config.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/levels.py
+      - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
-      - questmaps/raster/scenes.py
+      - questmaps/o3d.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/align.py
+      - questmaps/segment/build.py
+      - questmaps/segment/evaluate.py
+      - questmaps/segment/geometric
+      - questmaps/segment/gt.py
+      - questmaps/segment/hybrid.py
+      - questmaps/segment/maskrcnn/__init__.py
+      - questmaps/segment/maskrcnn/checkpoint.py
+      - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/tta.py
+      - questmaps/segment/types.py
+      - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
+      - questmaps/viz/segmentation.py
     params:
       - raster
-      - segmenter.geometric
+      - segmenter
+      - map.segmenter
     metrics:
       - metrics/segmenter-geometric.json:
           cache: false
@@ -122,28 +286,45 @@ stages:
   evaluate_hybrid:
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter hybrid --out metrics/segmenter-hybrid.json --plots plots/segmenter-hybrid
     deps:
-      - flows/evaluate_segmenter.py
       - data/scenes
       - models/segmenter-compact-multi.pt
-      - questmaps/segment/hybrid.py
-      - questmaps/segment/tta.py
-      - questmaps/segment/align.py
-      - questmaps/segment/registry.py
-      - questmaps/segment/maskrcnn/predict.py
-      - questmaps/segment/geometric/segmenter.py
-      - questmaps/segment/geometric/channels.py
-      - questmaps/segment/geometric/necks.py
-      - questmaps/segment/polygons.py
-      - questmaps/segment/evaluate.py
+      - flows/common.py
+      - flows/evaluate_segmenter.py
+      - questmaps/__init__.py
+      - questmaps/config.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/levels.py
+      - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
-      - questmaps/raster/scenes.py
+      - questmaps/o3d.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/align.py
+      - questmaps/segment/build.py
+      - questmaps/segment/evaluate.py
+      - questmaps/segment/geometric
+      - questmaps/segment/gt.py
+      - questmaps/segment/hybrid.py
+      - questmaps/segment/maskrcnn/__init__.py
+      - questmaps/segment/maskrcnn/checkpoint.py
+      - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/tta.py
+      - questmaps/segment/types.py
+      - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
+      - questmaps/viz/segmentation.py
     params:
       - raster
-      - segmenter.score_threshold
-      - segmenter.geometric
-      - segmenter.hybrid
-      - segmenter.tta
-      - segmenter.align
+      - segmenter
+      - map.segmenter
     metrics:
       - metrics/segmenter-hybrid.json:
           cache: false
@@ -153,22 +334,45 @@ stages:
   evaluate_tta:
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter tta --out metrics/segmenter-tta.json --plots plots/segmenter-tta
     deps:
-      - flows/evaluate_segmenter.py
       - data/scenes
       - models/segmenter-compact-multi.pt
-      - questmaps/segment/tta.py
+      - flows/common.py
+      - flows/evaluate_segmenter.py
+      - questmaps/__init__.py
+      - questmaps/config.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/levels.py
+      - questmaps/metrics/__init__.py
+      - questmaps/metrics/segmentation.py
+      - questmaps/o3d.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
       - questmaps/segment/align.py
-      - questmaps/segment/geometric/channels.py
+      - questmaps/segment/build.py
+      - questmaps/segment/evaluate.py
+      - questmaps/segment/geometric
+      - questmaps/segment/gt.py
+      - questmaps/segment/hybrid.py
+      - questmaps/segment/maskrcnn/__init__.py
+      - questmaps/segment/maskrcnn/checkpoint.py
+      - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/polygons.py
-      - questmaps/segment/evaluate.py
-      - questmaps/metrics/segmentation.py
-      - questmaps/raster/scenes.py
+      - questmaps/segment/tta.py
+      - questmaps/segment/types.py
+      - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
+      - questmaps/viz/segmentation.py
     params:
       - raster
-      - segmenter.score_threshold
-      - segmenter.tta
-      - segmenter.align
+      - segmenter
+      - map.segmenter
     metrics:
       - metrics/segmenter-tta.json:
           cache: false
@@ -179,20 +383,45 @@ stages:
   evaluate_unaligned:
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter tta --no-align --out metrics/segmenter-tta-unaligned.json --plots plots/segmenter-tta-unaligned
     deps:
-      - flows/evaluate_segmenter.py
       - data/scenes
       - models/segmenter-compact-multi.pt
-      - questmaps/segment/tta.py
+      - flows/common.py
+      - flows/evaluate_segmenter.py
+      - questmaps/__init__.py
+      - questmaps/config.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/levels.py
+      - questmaps/metrics/__init__.py
+      - questmaps/metrics/segmentation.py
+      - questmaps/o3d.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
       - questmaps/segment/align.py
+      - questmaps/segment/build.py
+      - questmaps/segment/evaluate.py
+      - questmaps/segment/geometric
+      - questmaps/segment/gt.py
+      - questmaps/segment/hybrid.py
+      - questmaps/segment/maskrcnn/__init__.py
+      - questmaps/segment/maskrcnn/checkpoint.py
+      - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/polygons.py
-      - questmaps/segment/evaluate.py
-      - questmaps/metrics/segmentation.py
-      - questmaps/raster/scenes.py
+      - questmaps/segment/tta.py
+      - questmaps/segment/types.py
+      - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
+      - questmaps/viz/segmentation.py
     params:
       - raster
-      - segmenter.score_threshold
-      - segmenter.tta
+      - segmenter
+      - map.segmenter
     metrics:
       - metrics/segmenter-tta-unaligned.json:
           cache: false
@@ -204,10 +433,38 @@ stages:
       variant: [contrastive, logits, averaged, statistical, embedding, gnn]
     cmd: python -m flows.train_labeler --scenes data/scenes --variant ${item.variant} --out models/trained/labeler-${item.variant}.pt
     deps:
-      - flows/train_labeler.py
       - data/scenes
-      - questmaps/label
-      - questmaps/embed
+      - flows/common.py
+      - flows/train_labeler.py
+      - questmaps/__init__.py
+      - questmaps/config.py
+      - questmaps/data
+      - questmaps/embed/__init__.py
+      - questmaps/embed/phrases.py
+      - questmaps/embed/text.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/label/__init__.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/encoder_fit.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/model.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/label/train.py
+      - questmaps/scene.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/priors.py
+      - questmaps/tracking.py
     params:
       - labeler
     outs:
@@ -216,7 +473,6 @@ stages:
   evaluate_labeler:
     cmd: python -m flows.evaluate_labeler --scenes data/scenes --models models/trained --out metrics/labeler.json --plots plots/labeler
     deps:
-      - flows/evaluate_labeler.py
       - data/scenes
       - models/trained/labeler-contrastive.pt
       - models/trained/labeler-logits.pt
@@ -224,8 +480,39 @@ stages:
       - models/trained/labeler-statistical.pt
       - models/trained/labeler-embedding.pt
       - models/trained/labeler-gnn.pt
-      - questmaps/label
+      - flows/common.py
+      - flows/evaluate_labeler.py
+      - questmaps/__init__.py
+      - questmaps/config.py
+      - questmaps/data
+      - questmaps/embed/__init__.py
+      - questmaps/embed/phrases.py
+      - questmaps/embed/text.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/label/__init__.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/evaluate.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/llm.py
+      - questmaps/label/model.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/metrics/__init__.py
       - questmaps/metrics/labeling.py
+      - questmaps/scene.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/priors.py
+      - questmaps/tracking.py
     params:
       - labeler
     metrics:
@@ -237,7 +524,6 @@ stages:
   ship_models:
     cmd: python -m flows.ship_models
     deps:
-      - flows/ship_models.py
       - models/trained/labeler-contrastive.pt
       - models/segmenter-compact-multi.pt
       - models/segmenter-compact-single.pt
@@ -246,9 +532,46 @@ stages:
       - metrics/segmenter-single.json
       - metrics/segmenter-tta.json
       - metrics/segmenter-tta-unaligned.json
-      - questmaps/label/model_card.py
-      - questmaps/segment/maskrcnn/card.py
+      - flows/common.py
+      - flows/ship_models.py
+      - questmaps/__init__.py
       - questmaps/cards.py
+      - questmaps/data
+      - questmaps/embed/__init__.py
+      - questmaps/embed/phrases.py
+      - questmaps/embed/text.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/label/__init__.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/model.py
+      - questmaps/label/model_card.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/levels.py
+      - questmaps/o3d.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/maskrcnn/__init__.py
+      - questmaps/segment/maskrcnn/card.py
+      - questmaps/segment/maskrcnn/checkpoint.py
+      - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/types.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/priors.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
     outs:
       - models/labeler-compact-contrastive.pt:
           cache: false

@@ -34,7 +34,8 @@ CHAMPIONS = {
         "models/labeler-compact-contrastive.pt", "metrics/labeler.json", "contrastive.f1"
     ),
 }
-STAGES = ("train_segmenter", "evaluate_segmenter", "train_labeler", "evaluate_labeler")
+# ship_models copies the retrained labeler to models/ (the file registered below) and rewrites the cards.
+STAGES = ("train_segmenter", "evaluate_segmenter", "train_labeler", "evaluate_labeler", "ship_models")
 
 
 def _lookup(doc: dict, dotted: str) -> float | None:

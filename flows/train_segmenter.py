@@ -23,8 +23,22 @@ configure_environment()
 
 from prefect import flow, task
 
-from questmaps.config import RasterConfig, SegmenterConfig, load_config
+from questmaps.config import Config, RasterConfig, SegmenterConfig, load_config
 from questmaps.segment.maskrcnn.train import train_from_config
+
+
+def training_settings(config: Config) -> SegmenterConfig:
+    """The segmenter keys training reads, each named (dvc.yaml's train_segmenter lists exactly
+    these; inference settings such as tta or align do not retrain a model). The channel mode
+    comes from the command line."""
+    return SegmenterConfig(
+        profile=config.segmenter.profile, image_size=config.segmenter.image_size,
+        max_cell_m=config.segmenter.max_cell_m, epochs=config.segmenter.epochs,
+        batch_size=config.segmenter.batch_size, lr=config.segmenter.lr,
+        warmup_steps=config.segmenter.warmup_steps, seed=config.segmenter.seed,
+        augment=config.segmenter.augment, time_limit_s=config.segmenter.time_limit_s,
+        score_threshold=config.segmenter.score_threshold, profiles=config.segmenter.profiles,
+    )
 
 
 @task(retries=0)
@@ -55,7 +69,7 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     args = p.parse_args()
     config = load_config(args.params)
-    print(train_segmenter_flow(args.scenes, args.out, args.mode, config.segmenter, config.raster,
+    print(train_segmenter_flow(args.scenes, args.out, args.mode, training_settings(config), config.raster,
                                args.extra_scenes, args.threads))
 
 

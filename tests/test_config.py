@@ -78,7 +78,7 @@ def test_map_scene_without_arguments_builds_what_the_cli_builds(tmp_path, monkey
     from questmaps.cli import app
     from questmaps.io.scene_folder import write_scene
     from questmaps.pipeline import map_scene
-    from questmaps.segment import build_segmenter, default_segmenter_checkpoint
+    from questmaps.segment.build import build_segmenter, default_segmenter_checkpoint
 
     cfg = load_config()
     if not default_segmenter_checkpoint(cfg).is_file():

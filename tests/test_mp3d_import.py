@@ -194,3 +194,16 @@ def test_rerun_keeps_unchanged_scenes(mp_root, tmp_path):
     assert row["n_transitions"] == 1 and row["transitions_source"] == "annotations"
     (row,) = import_dataset("matterport3d", mp_root, out, **(kw | {"density": 20}))
     assert row["n_points"] > first[0]["n_points"]
+
+
+def test_annotations_of_unknown_regions_or_another_scan(mp_root, tmp_path):
+    house = read_house(mp_root / "mpA" / "house_segmentations" / "mpA.house")
+    doc = derive_annotations(house)
+    doc["features"][0]["properties"]["regions"] = [0, 42]
+    write_annotations(doc, annotation_path(tmp_path / "ann", "mpA"))
+    with pytest.raises(InputError, match=r"mpA.geojson: feature 0 \(portal-0\): region\(s\) \[42\]"):
+        load_mp3d_scan(mp_root, "mpA", density=5, annotations_dir=tmp_path / "ann")
+    doc = derive_annotations(house) | {"scan": "other"}
+    write_annotations(doc, annotation_path(tmp_path / "ann", "mpA"))
+    with pytest.raises(InputError, match="annotations are of scan 'other', not 'mpA'"):
+        load_mp3d_scan(mp_root, "mpA", density=5, annotations_dir=tmp_path / "ann")

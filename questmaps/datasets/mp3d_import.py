@@ -25,6 +25,7 @@ import numpy as np
 
 from questmaps.datasets.door_annotations import (
     annotation_path,
+    annotation_problems,
     annotations_to_transitions,
     derive_annotations,
     read_annotations,
@@ -148,7 +149,14 @@ def load_mp3d_scan(root: str | Path, scan: str, *, density: float, annotations_d
     check_house(house_file)
     doc = None
     if annotations_dir is not None and annotation_path(annotations_dir, scan).is_file():
-        doc = read_annotations(annotation_path(annotations_dir, scan))
+        ann_file = annotation_path(annotations_dir, scan)
+        doc = read_annotations(ann_file)
+        known = {r.index: r.level for r in house.regions if r.polygon is not None}
+        problems = annotation_problems(doc, known_regions=known)
+        if doc["scan"] != scan:
+            problems.insert(0, f"annotations are of scan {doc['scan']!r}, not {scan!r}")
+        if problems:
+            raise InputError(problems[0], ann_file)
     points, colors = sample_scan_points(d, scan, density=density, seed=seed)
     scene = mp3d_scene(house, points, colors, annotations=doc, scene_id=scan)
     if doc is not None:

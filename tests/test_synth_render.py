@@ -191,3 +191,19 @@ def test_bad_inputs(house, tmp_path):
     broken = dataclasses.replace(house, triangle_class=house.triangle_class[:-1])
     with pytest.raises(InputError, match="triangle_class"):
         list(render_house_frames(broken, **CLEAN))
+
+
+def test_split_long_triangles():
+    from questmaps.synth.render import split_long_triangles
+
+    tri = np.array([[[0, 0, 0], [5, 0, 0], [0, 1, 0]], [[0, 0, 1], [0.5, 0, 1], [0, 0.5, 1]]], float)
+    out, parent = split_long_triangles(tri, 2.0)
+    edges = np.linalg.norm(out[:, [1, 2, 0]] - out, axis=2)
+    assert edges.max() <= 2.0 and parent.tolist().count(1) == 1 and (parent == 0).sum() == 16
+
+    def area(t):
+        return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+
+    assert area(out[parent == 0]).sum() == pytest.approx(area(tri[:1])[0])
+    empty, none = split_long_triangles(np.zeros((0, 3, 3)), 2.0)
+    assert empty.shape == (0, 3, 3) and none.shape == (0,)

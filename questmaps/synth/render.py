@@ -37,6 +37,7 @@ from questmaps.synth.walk import CameraPose, camera_to_world, plan_walk
 _ROOM_PROBE = 0.08  # m, step back toward the camera to find the room a wall face belongs to
 _SKY_RGB = np.array([205, 212, 222], np.uint8)  # what a ray leaving the house sees
 _BATCH = 8  # frames per cast_rays call
+_MAX_EDGE_M = 2.0  # longer mesh triangles are split before ray casting
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,30 @@ def drifted_poses(
     return out
 
 
+def split_long_triangles(corners: np.ndarray, max_edge: float) -> tuple[np.ndarray, np.ndarray]:
+    """Midpoint-split float64 (T, 3, 3) triangles until no edge exceeds ``max_edge`` (m).
+
+    Long slivers (walls, floors) make loose bounding-volume boxes; split, the same house casts
+    about twice as fast. Returns the (T', 3, 3) triangles and int64 (T',) the index of the
+    input triangle each came from.
+    """
+    parent = np.arange(len(corners), dtype=np.int64)
+    for _ in range(12):  # each pass halves the longest edges
+        if len(corners) == 0:
+            break
+        edge = np.linalg.norm(corners[:, [1, 2, 0]] - corners, axis=2).max(axis=1)
+        big = edge > max_edge
+        if not big.any():
+            break
+        a, b, c = corners[big, 0], corners[big, 1], corners[big, 2]
+        ab, bc, ca = (a + b) / 2, (b + c) / 2, (c + a) / 2
+        kids = np.stack([np.stack(k, axis=1) for k in ((a, ab, ca), (ab, b, bc), (ca, bc, c),
+                                                       (ab, bc, ca))], axis=1).reshape(-1, 3, 3)
+        corners = np.concatenate([corners[~big], kids])
+        parent = np.concatenate([parent[~big], np.repeat(parent[big], 4)])
+    return corners, parent
+
+
 def _pixel_rays(K: np.ndarray, width: int, height: int) -> np.ndarray:
     """float32 (H*W, 3) camera-frame ray directions with z = 1 (so a hit's t is its depth)."""
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
@@ -137,10 +162,12 @@ class _HouseRenderer:
     def __init__(self, house: House, *, rng: np.random.Generator, threads: int) -> None:
         _check_house(house)
         self.scene = o3d.t.geometry.RaycastingScene(nthreads=threads)
-        if len(house.triangles):
+        corners, self.parent = split_long_triangles(
+            np.asarray(house.vertices, np.float64)[np.asarray(house.triangles)], _MAX_EDGE_M)
+        if len(corners):
             self.scene.add_triangles(
-                o3d.core.Tensor(np.ascontiguousarray(house.vertices, np.float32)),
-                o3d.core.Tensor(np.ascontiguousarray(house.triangles, np.uint32)),
+                o3d.core.Tensor(np.ascontiguousarray(corners.reshape(-1, 3), np.float32)),
+                o3d.core.Tensor(np.arange(corners.size // 3, dtype=np.uint32).reshape(-1, 3)),
             )
         self.threads = threads
         self.cls = np.asarray(house.triangle_class, np.uint8)
@@ -149,18 +176,15 @@ class _HouseRenderer:
         self.instances = triangle_instances(house)
         self.is_window = self.cls == SURFACE_CLASSES["window"]
 
-    def cast(self, origins: np.ndarray, dirs: np.ndarray, inv_norm: np.ndarray):
+    def cast(self, rays: np.ndarray, inv_norm: np.ndarray):
         """Per ray (M,): depth t (inf = miss), triangle id (-1 = miss), |cos incidence|.
 
-        origins, dirs: float32 (M, 3); inv_norm: float32 (M,) 1 / |dirs|."""
-        rays = np.empty((len(dirs), 6), np.float32)
-        rays[:, :3] = origins
-        rays[:, 3:] = dirs
+        rays: float32 (M, 6) origin and direction; inv_norm: float32 (M,) 1 / |direction|."""
+        dirs = rays[:, 3:]
         res = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
         t = res["t_hit"].numpy()
-        prim = res["primitive_ids"].numpy().astype(np.int64)
         hit = np.isfinite(t)
-        prim[~hit] = -1
+        prim = np.where(hit, self.parent[np.where(hit, res["primitive_ids"].numpy(), 0)], -1)
         n = res["primitive_normals"].numpy()
         cos = n[:, 0] * dirs[:, 0]
         cos += n[:, 1] * dirs[:, 1]
@@ -189,9 +213,9 @@ class _HouseRenderer:
 
 def _sensor_depth(t, prim, cos, is_window, *, sigma, missing_share, max_depth, rng) -> np.ndarray:
     """float32 (M,) depth (m) a sensor reports for one frame's rays, NaN where it gives none."""
-    depth = t.astype(np.float32)
+    depth = np.where(prim >= 0, t, 0.0).astype(np.float32)  # misses: 0 until dropped below
     depth += rng.standard_normal(len(depth), dtype=np.float32) * np.float32(sigma) * depth**2
-    bad = (prim < 0) | ~np.isfinite(depth) | (depth > max_depth) | (depth <= 0)
+    bad = (prim < 0) | (depth > max_depth) | (depth <= 0)
     bad[prim >= 0] |= is_window[prim[prim >= 0]]
     n_drop = int(round(missing_share * len(depth)))
     if n_drop:  # grazing surfaces lose their depth first
@@ -246,9 +270,12 @@ def render_house_frames(
     for s in track(starts, description="render frames", disable=not progress):
         block = true[s:s + _BATCH].astype(np.float32)
         m = len(block) * n_px
-        dirs = np.matmul(cam_dirs[None], block[:, :3, :3].transpose(0, 2, 1)).reshape(-1, 3)
-        origins = np.repeat(block[:, :3, 3], n_px, axis=0)
-        t, prim, cos = renderer.cast(origins, dirs, inv_norm[:m])
+        rays = np.empty((m, 6), np.float32)
+        for b, pose in enumerate(block):  # one (P, 3) x (3, 3) product per frame
+            rays[b * n_px:(b + 1) * n_px, :3] = pose[:3, 3]
+            np.matmul(cam_dirs, pose[:3, :3].T, out=rays[b * n_px:(b + 1) * n_px, 3:])
+        dirs = rays[:, 3:]
+        t, prim, cos = renderer.cast(rays, inv_norm[:m])
         for b in range(len(block)):
             sl = slice(b * n_px, (b + 1) * n_px)
             exposure = (rng.uniform(0.9, 1.1) * rng.normal(1.0, 0.02, 3)).astype(np.float32)

@@ -87,7 +87,8 @@ def test_query_limits(client):
 def test_route_and_rooms(client):
     r = client.get("/api/route", params={"from": "0", "to": "bathroom"}).json()
     assert r["route"]["rooms"] == [0, 1, 2] and r["route"]["transitions"] == [0, 1]
-    assert r["route"]["polyline"] == [[1.5, 1.5], [3.1, 1.6], [4.7, 1.5], [6.3, 1.6], [7.9, 1.5]]
+    assert r["route"]["polyline"] == [[1.5, 1.5, 0], [3.1, 1.6, 0], [4.7, 1.5, 0], [6.3, 1.6, 0],
+                                      [7.9, 1.5, 0]]
     bad = client.get("/api/route", params={"from": "0", "to": "attic"})
     assert bad.status_code == 422 and "no room is called 'attic'" in bad.json()["detail"]
     assert "/" not in bad.json()["detail"].split(":")[0]  # no absolute path in messages
@@ -317,3 +318,11 @@ def test_level_raster_png(client):
     assert img.shape[0] * lv["cell_m"] == pytest.approx(lv["height_m"])
     assert (img[..., 3] == 255).any() and lv["x0"] <= 0.0 and lv["y0"] <= 0.0
     assert client.get("/api/levels/3/raster.png").status_code == 404
+
+
+def test_only_named_hosts_are_answered(bundle_dir, emb):
+    app = create_app(bundle_dir, embedder=emb, allowed_hosts=["127.0.0.1", "localhost"])
+    ok = TestClient(app, base_url="http://127.0.0.1:8000")
+    assert ok.get("/api/maps").status_code == 200
+    assert ok.get("/api/maps", headers={"host": "localhost:8000"}).status_code == 200
+    assert ok.get("/api/maps", headers={"host": "evil.example"}).status_code == 400

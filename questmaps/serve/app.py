@@ -30,6 +30,7 @@ from fastapi import FastAPI, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from questmaps.errors import BundleError, InputError, QuestmapsError
 from questmaps.serve.catalog import MapEntry, build_catalog
@@ -77,13 +78,19 @@ def _csp() -> str:
 
 
 def create_app(
-    path: str | Path, *, params: ServeParams | None = None, embedder=None
+    path: str | Path,
+    *,
+    params: ServeParams | None = None,
+    embedder=None,
+    allowed_hosts: list[str] | None = None,
 ) -> FastAPI:
     """The app serving the bundle (or folder of bundles) at ``path``.
 
     Reads every bundle now: BundleError / InputError here, before anything listens, when there is
     no readable map. params: limits (default ``ServeParams()``); embedder: a text embedder for all
-    maps (tests), default each bundle's own.
+    maps (tests), default each bundle's own. allowed_hosts: the Host headers answered (others get
+    400, so a web page elsewhere cannot reach a loopback server through DNS rebinding); None:
+    any.
     """
     p = params or ServeParams()
     catalog = build_catalog(path, embedder=embedder)
@@ -242,6 +249,8 @@ def create_app(
                 query_payload(e.topomap, "a place to warm up", top_k=1, objects_per_room=1)
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    if allowed_hosts is not None:
+        app.add_middleware(TrustedHostMiddleware, allowed_hosts=allowed_hosts)
     return app
 
 

@@ -190,20 +190,21 @@ def room_payload(tm: TopoMap, room_id: int) -> dict:
 
 def route_payload(tm: TopoMap, from_spec: str, to_spec: str) -> dict:
     """The route through doorways between two rooms (ids or labels), with a polyline to draw:
-    room centroid, doorway centre, room centroid, ... (world XY metres). ``route`` None (and a
-    ``note``) when no doorways join them; InputError for an unknown room."""
+    room centroid, doorway centre, room centroid, ... as [x, y, level] (world XY metres).
+    ``route`` None (and a ``note``) when no doorways join them; InputError for an unknown room."""
     a, b = tm.resolve_room(from_spec), tm.resolve_room(to_spec)
     if not tm.connected(a, b):
         return {"from": a, "to": b, "route": None,
                 "note": f"no route through doorways from room {a} to room {b}"}
     r = tm.route(a, b)
     doors = {t.transition_id: t for t in tm.bundle.transitions}
-    cent = {rid: tm.graph.nodes[f"room/{rid}"]["centroid"] for rid in r.rooms}
+    level = {rid: tm.bundle.room(rid).level for rid in r.rooms}
+    cent = {rid: [*tm.graph.nodes[f"room/{rid}"]["centroid"], level[rid]] for rid in r.rooms}
     line = [cent[r.rooms[0]]]
     for rid, tid in zip(r.rooms[1:], r.transitions):
         t = doors[tid]
         if not t.polygon.is_empty:
-            line.append(_point(t.polygon))
+            line.append([*_point(t.polygon), t.level])
         line.append(cent[rid])
     return {
         "from": a,

@@ -54,8 +54,9 @@ def serve(
     from questmaps.serve.app import create_app
 
     console = console or Console()
+    hosts = ["127.0.0.1", "localhost", "[::1]", "::1"] if is_loopback(host) else None
     with console.status(f"reading {path} ..."):
-        app = create_app(path, params=params)
+        app = create_app(path, params=params, allowed_hosts=hosts)
     check_port(host, port)
     maps = app.state.catalog
     broken = [e for e in maps.values() if not e.ok]

@@ -340,7 +340,8 @@ async function runRoute(from, to) {
   }
   const r = state.route.route;
   if (!r) { text.textContent = state.route.note; drawPlan(); return; }
-  text.textContent = r.rooms.map((id, i) => `${r.labels[i]} #${id}`).join(" → ") + `  (${r.transitions.length} doorway${r.transitions.length === 1 ? "" : "s"}, ~${r.length_m.toFixed(1)} m)`;
+  const levels = new Set(r.levels);
+  text.textContent = r.rooms.map((id, i) => `${r.labels[i]} #${id}`).join(" → ") + `  (${r.transitions.length} doorway${r.transitions.length === 1 ? "" : "s"}, ~${r.length_m.toFixed(1)} m` + (levels.size > 1 ? `, levels ${[...levels].join(", ")}` : "") + ")";
   const startLevel = r.levels[0];
   if (startLevel !== state.level) setLevel(startLevel); else drawPlan();
 }
@@ -349,15 +350,22 @@ function drawRoute() {
   const layer = $("route-layer");
   layer.replaceChildren();
   const r = state.route && state.route.route;
-  if (!r || r.polyline.length < 1) return;
-  const sameLevel = r.levels.every((l) => l === state.level);
-  if (!sameLevel && !r.levels.includes(state.level)) return;
-  const pts = r.polyline.map(([x, y]) => `${x},${-y}`).join(" ");
-  layer.append(el("svg:polyline", { points: pts, class: "route" }));
-  const [a, b] = [r.polyline[0], r.polyline[r.polyline.length - 1]];
+  if (!r || !r.polyline.length) return;
+  // the parts of the walk on this level: runs of consecutive points on it
+  const runs = [];
+  let run = [];
+  for (const p of r.polyline) {
+    if (p[2] === state.level) run.push(p);
+    else { if (run.length) runs.push(run); run = []; }
+  }
+  if (run.length) runs.push(run);
+  for (const pts of runs) {
+    layer.append(el("svg:polyline", { points: pts.map(([x, y]) => `${x},${-y}`).join(" "), class: "route" }));
+  }
   const rad = 6 / (state.pxPerM || 40);
-  layer.append(el("svg:circle", { cx: a[0], cy: -a[1], r: rad, class: "route-end" }));
-  layer.append(el("svg:circle", { cx: b[0], cy: -b[1], r: rad * 1.4, class: "route-end" }));
+  const [a, b] = [r.polyline[0], r.polyline[r.polyline.length - 1]];
+  if (a[2] === state.level) layer.append(el("svg:circle", { cx: a[0], cy: -a[1], r: rad, class: "route-end" }));
+  if (b[2] === state.level) layer.append(el("svg:circle", { cx: b[0], cy: -b[1], r: rad * 1.4, class: "route-end" }));
 }
 
 // ---- 3D ---------------------------------------------------------------------------------------

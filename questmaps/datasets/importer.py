@@ -240,18 +240,12 @@ def write_scenes_table(rows: list[dict], out: Path) -> Path:
     return out / "scenes.parquet"
 
 
-def import_dataset(kind: str, root: str | Path, out: str | Path, *, scenes=None, split: str | None = None,
-                   density: float = 500.0, voxel_m: float = 0.02, frames: bool = True,
-                   frame_stride: int = 10, max_frames: int | None = None,
-                   annotations: str | Path | None = None, resume: bool = True,
-                   progress: bool = True) -> list[dict]:
-    """Import the scenes of a dataset (all, or ``scenes``; only ``split`` when given) into
-    ``out`` and write ``out/scenes.parquet``. Returns one summary dict per scene. A scene folder
-    already imported with the same settings is kept (``resume``), so a rerun only does what
-    changed."""
+def plan_import(kind: str, root: str | Path, *, scenes=None, split: str | None = None) -> list[str]:
+    """The scene ids an import would read: all under ``root`` (or ``scenes``, which must all be
+    there), only those of ``split`` when given. ``InputError`` when none is left."""
     if kind not in KINDS:
         raise InputError(f"unknown dataset {kind!r} (one of {', '.join(KINDS)})")
-    root, out = Path(root), Path(out)
+    root = Path(root)
     available = _list(kind, root)
     wanted = list(scenes) if scenes else available
     missing = [s for s in wanted if s not in available]
@@ -261,6 +255,20 @@ def import_dataset(kind: str, root: str | Path, out: str | Path, *, scenes=None,
         wanted = [s for s in wanted if _split_of(kind, root, s) == split]
     if not wanted:
         raise InputError(f"no {kind} scenes to import" + (f" in split {split!r}" if split else ""), root)
+    return wanted
+
+
+def import_dataset(kind: str, root: str | Path, out: str | Path, *, scenes=None, split: str | None = None,
+                   density: float = 500.0, voxel_m: float = 0.02, frames: bool = True,
+                   frame_stride: int = 10, max_frames: int | None = None,
+                   annotations: str | Path | None = None, resume: bool = True,
+                   progress: bool = True) -> list[dict]:
+    """Import the scenes of a dataset (all, or ``scenes``; only ``split`` when given) into
+    ``out`` and write ``out/scenes.parquet``. Returns one summary dict per scene. A scene folder
+    already imported with the same settings is kept (``resume``), so a rerun only does what
+    changed."""
+    root, out = Path(root), Path(out)
+    wanted = plan_import(kind, root, scenes=scenes, split=split)
     out.mkdir(parents=True, exist_ok=True)
     settings = {"kind": kind, "scenes": wanted, "split": split or "", "density": density, "voxel_m": voxel_m,
                 "frames": frames, "frame_stride": frame_stride, "max_frames": max_frames or 0,

@@ -80,3 +80,12 @@ def test_bad_metadata_and_missing_mesh(sn_root, tmp_path):
     meta.write_text("sceneType = x\n")
     with pytest.raises(InputError, match=r"2.txt: expected 16 numbers \(4x4\), got 3"):
         import_dataset("scannet", sn_root, tmp_path / "out", frame_stride=1, progress=False)
+
+
+def test_empty_aggregation(sn_root):
+    agg = sn_root / "scans" / "scene0000_00" / "scene0000_00.aggregation.json"
+    agg.write_text(json.dumps({"sceneId": "scene0000_00", "segGroups": []}))
+    assert load_scannet_scene(sn_root, "scene0000_00").objects == []
+    agg.write_text(json.dumps({"segGroups": [{"label": "chair"}]}))
+    with pytest.raises(InputError, match=r"aggregation.json: segGroups\[0\] needs label and segments"):
+        load_scannet_scene(sn_root, "scene0000_00")

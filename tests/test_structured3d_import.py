@@ -142,3 +142,20 @@ def test_missing_files(tmp_path):
     (tmp_path / "s3d" / "scene_00002" / "2D_rendering" / "1" / "panorama" / "camera_xyz.txt").unlink()
     with pytest.raises(InputError, match="camera_xyz.txt: camera file not found"):
         load_s3d_scene(tmp_path / "s3d", "scene_00002")
+
+
+def test_scene_without_rooms(s3d_root):
+    ann = s3d_root / "scene_03300" / "annotation_3d.json"
+    doc = json.loads(ann.read_text())
+    doc["semantics"] = []
+    ann.write_text(json.dumps(doc))
+    s = load_s3d_scene(s3d_root, "scene_03300")
+    assert s.rooms == [] and s.transitions == [] and s.levels[0].ceiling_z is None and len(s.points) > 0
+
+
+def test_bad_junction_coordinates(tmp_path):
+    doc = annotation_doc()
+    for j in doc["junctions"]:
+        j["coordinate"] = j["coordinate"][:2]
+    with pytest.raises(InputError, match="junction coordinates must be 3 finite numbers each"):
+        read_annotation_3d(_write(tmp_path, doc))

@@ -153,9 +153,12 @@ def read_annotation_3d(path: str | Path) -> S3DAnnotation:
     if not isinstance(sems, list):
         raise InputError("missing or non-list 'semantics'", path)
     try:
-        xyz = np.array([j["coordinate"] for j in junctions], np.float64).reshape(-1, 3) / MM_PER_M
+        xyz = np.array([j["coordinate"] for j in junctions], np.float64).reshape(len(junctions), -1)
     except (ValueError, TypeError):
-        raise InputError("junction coordinates must be 3 numbers each", path) from None
+        xyz = np.zeros((0, 0))
+    if xyz.shape != (len(junctions), 3) or not np.isfinite(xyz).all():
+        raise InputError("junction coordinates must be 3 finite numbers each", path)
+    xyz = xyz / MM_PER_M
     plane_lines = _matrix(doc, "planeLineMatrix", len(planes), len(lines), path).astype(bool)
     line_junctions = _matrix(doc, "lineJunctionMatrix", len(lines), len(junctions), path).astype(bool)
     bad = np.flatnonzero(line_junctions.sum(axis=1) != 2)

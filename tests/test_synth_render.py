@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from synth_fixtures import HEIGHT, TABLE_CENTER, TABLE_HALF, two_room_house
 
 from questmaps.errors import InputError
 from questmaps.io.frames import FrameStats, iter_frames, pose_problem
@@ -20,7 +21,6 @@ from questmaps.synth.render import (
     triangle_instances,
 )
 from questmaps.synth.walk import inside_room, plan_walk, visit_order
-from tests.synth_fixtures import HEIGHT, TABLE_CENTER, TABLE_HALF, two_room_house
 
 W, H = 80, 60
 CLEAN = dict(width=W, height=H, frames_per_room=6, depth_noise_sigma=0.0, missing_depth_share=0.0,

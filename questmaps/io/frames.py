@@ -69,6 +69,7 @@ class FramesIndex:
     depth_scale: float
     frames: tuple[FrameSpec, ...]
     skipped: dict[str, int] = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -290,8 +291,11 @@ def read_frames_index(folder: str | Path) -> FramesIndex:
         log.warning("%s: skipped %s", path, ", ".join(f"{n} {r}" for r, n in skipped.items()))
     if not specs:
         raise InputError(f"no usable frames (skipped: {skipped})", path)
+    meta = doc.get("meta", {})
+    if not isinstance(meta, dict):
+        raise InputError("'meta' must be an object", path)
     return FramesIndex(folder=folder, depth_scale=depth_scale, frames=tuple(specs),
-                       skipped=skipped)
+                       skipped=skipped, meta=meta)
 
 
 def _read_image(path: Path) -> np.ndarray:
@@ -412,9 +416,16 @@ def depth_to_png(depth_m: np.ndarray, depth_scale: float = DEFAULT_DEPTH_SCALE) 
 
 
 def write_frames(
-    folder: str | Path, frames: Iterable[Frame], *, depth_scale: float = DEFAULT_DEPTH_SCALE
+    folder: str | Path,
+    frames: Iterable[Frame],
+    *,
+    depth_scale: float = DEFAULT_DEPTH_SCALE,
+    meta: dict | None = None,
 ) -> Path:
     """Write ``frames`` as a frames folder at ``folder`` (replaced whole, atomically).
+
+    meta: free JSON-serialisable information stored as ``frames.json`` ``meta`` (who made the
+    frames, with which settings).
 
     The first frame's size and intrinsics become the index defaults; frames that differ carry
     their own. Depth is stored as uint16 ``round(m * depth_scale)``; NaN and depths beyond
@@ -457,6 +468,6 @@ def write_frames(
         if not entries:
             raise InputError("no frames to write", folder)
         doc = {"schema": FRAMES_SCHEMA_VERSION, "depth_scale": float(depth_scale), **head,
-               "camera": "opencv", "frames": entries}
+               "camera": "opencv", "meta": dict(meta or {}), "frames": entries}
         (tmp / INDEX_NAME).write_text(json.dumps(doc, indent=1))
     return folder

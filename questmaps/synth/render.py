@@ -356,4 +356,6 @@ def render_scene_frames(
     kwargs = dataclasses.asdict(cfg)
     depth_scale = kwargs.pop("depth_scale")
     frames = render_house_frames(house, threads=threads, progress=progress, **kwargs)
-    return write_frames(Path(out_folder) / "frames", frames, depth_scale=depth_scale)
+    meta = {"renderer": "questmaps.synth.render", "house_seed": int(house.meta.get("seed", 0)),
+            "settings": dataclasses.asdict(cfg)}
+    return write_frames(Path(out_folder) / "frames", frames, depth_scale=depth_scale, meta=meta)

@@ -193,3 +193,11 @@ def test_jpg_colour_is_read(frames_dir):
     _edit_index(frames_dir, lambda d: d["frames"][0].update(color="color/a.jpg"))
     first = next(iter(iter_frames(frames_dir)))
     assert first.color.shape == (H, W, 3) and abs(int(first.color.mean()) - 128) <= 2
+
+
+def test_meta_round_trip_and_bad_meta(tmp_path):
+    folder = write_frames(tmp_path / "f", [_frame(0)], meta={"renderer": "x", "settings": {"w": 1}})
+    assert read_frames_index(folder).meta == {"renderer": "x", "settings": {"w": 1}}
+    _edit_index(folder, lambda d: d.update(meta=[1]))
+    with pytest.raises(InputError, match="'meta' must be an object"):
+        read_frames_index(folder)

@@ -166,7 +166,7 @@ function drawPlan() {
     for (const c of ring) { x0 = Math.min(x0, c[0]); x1 = Math.max(x1, c[0]); }
     const t = el("svg:text", { x, y: -y, "data-room-id": r.room_id, "data-w": x1 - x0 });
     t.append(el("svg:tspan", { x, dy: "-0.55em" }, r.label));
-    t.append(el("svg:tspan", { x, dy: "1.2em", class: "rid" }, `#${r.room_id}` + (state.query && state.query.scores[r.room_id] !== undefined ? ` · ${state.query.scores[r.room_id].toFixed(2)}` : "")));
+    t.append(el("svg:tspan", { x, dy: "1.2em", class: "rid" }, scoreText(r.room_id)));
     labelFrag.append(t);
   }
   const raster = $("raster-layer");
@@ -195,6 +195,20 @@ function drawPlan() {
   drawRoute();
   markRooms();
   applyView();
+}
+
+function scoreText(id) {
+  const s = state.query && state.query.scores[id];
+  return `#${id}` + (s !== undefined && s !== null ? ` · ${s.toFixed(2)}` : "");
+}
+
+// a new query on the level shown: new fills and scores on the elements already drawn
+function recolorPlan() {
+  const t0 = performance.now();
+  for (const p of $("rooms-layer").children) p.setAttribute("fill", roomFill(state.rooms.get(Number(p.dataset.roomId))));
+  for (const t of $("labels-layer").children) t.lastChild.textContent = scoreText(Number(t.dataset.roomId));
+  markRooms();
+  window.__qm.timings.recolor_ms = performance.now() - t0;
 }
 
 function markRooms() {
@@ -294,7 +308,7 @@ async function selectRoom(id) {
 async function runQuery(text) {
   const note = $("query-note");
   note.className = "note";
-  if (!text.trim()) { state.query = null; $("results").replaceChildren(); $("legend").hidden = true; note.textContent = ""; drawPlan(); return; }
+  if (!text.trim()) { state.query = null; $("results").replaceChildren(); $("legend").hidden = true; note.textContent = ""; recolorPlan(); return; }
   note.textContent = "asking ...";
   const t0 = performance.now();
   let res;
@@ -324,7 +338,7 @@ async function runQuery(text) {
   $("legend").hidden = false;
   note.textContent = res.rooms.length ? `best: ${res.rooms[0].label} #${res.rooms[0].room_id} (level ${res.rooms[0].level})` : "no room ranked";
   const best = res.rooms[0];
-  if (best && state.rooms.get(best.room_id).level !== state.level) setLevel(state.rooms.get(best.room_id).level); else drawPlan();
+  if (best && state.rooms.get(best.room_id).level !== state.level) setLevel(state.rooms.get(best.room_id).level); else recolorPlan();
   if (state.view3d) state.view3d.recolor();
 }
 
@@ -336,14 +350,14 @@ async function runRoute(from, to) {
   try {
     state.route = await api("route", { from, to });
   } catch (err) {
-    state.route = null; text.textContent = err.message; text.className = "note error"; drawPlan(); return;
+    state.route = null; text.textContent = err.message; text.className = "note error"; drawRoute(); markRooms(); return;
   }
   const r = state.route.route;
-  if (!r) { text.textContent = state.route.note; drawPlan(); return; }
+  if (!r) { text.textContent = state.route.note; drawRoute(); markRooms(); return; }
   const levels = new Set(r.levels);
   text.textContent = r.rooms.map((id, i) => `${r.labels[i]} #${id}`).join(" → ") + `  (${r.transitions.length} doorway${r.transitions.length === 1 ? "" : "s"}, ~${r.length_m.toFixed(1)} m` + (levels.size > 1 ? `, levels ${[...levels].join(", ")}` : "") + ")";
   const startLevel = r.levels[0];
-  if (startLevel !== state.level) setLevel(startLevel); else drawPlan();
+  if (startLevel !== state.level) setLevel(startLevel); else { drawRoute(); markRooms(); }
 }
 
 function drawRoute() {

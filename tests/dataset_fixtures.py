@@ -276,6 +276,10 @@ def write_scannet_scene(root: Path, scene: str = "scene0000_00", *, instances: b
         (ex / "intrinsic" / "intrinsic_depth.txt").write_text(K)
         for i in range(3):
             _rgb(ex / "color" / f"{i}.jpg", 30, 40)
+            if instances:  # ScanNet's instance-filt: objectId + 1 per pixel, at the colour size
+                ids = np.zeros((30, 40), np.uint16)
+                ids[6:24, 8:32] = 2
+                _png16(d / "instance-filt" / f"{i}.png", ids)
             _png16(ex / "depth" / f"{i}.png", np.full((15, 20), 1200, np.uint16))
             pose = np.eye(4)
             pose[:3, 3] = (1.0 + i, 1.5, 1.2)

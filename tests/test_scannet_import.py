@@ -89,3 +89,26 @@ def test_empty_aggregation(sn_root):
     agg.write_text(json.dumps({"segGroups": [{"label": "chair"}]}))
     with pytest.raises(InputError, match=r"aggregation.json: segGroups\[0\] needs label and segments"):
         load_scannet_scene(sn_root, "scene0000_00")
+
+
+def test_frames_carry_instances_for_the_object_map(sn_root, tmp_path):
+    from questmaps.objects.export import build_object_map
+    from questmaps.objects.features import CaptionFeatureExtractor
+    from questmaps.objects.map_config import ObjectMapConfig
+    from questmaps.objects.masks import RenderMaskGenerator
+    from tests.labeler_fixtures import HashEmbedder
+
+    import_dataset("scannet", sn_root, tmp_path / "out", frame_stride=1, progress=False)
+    scene_dir = tmp_path / "out" / "scene0000_00"
+    frames = list(iter_frames(scene_dir / "frames"))
+    assert all(f.instances.shape == (15, 20) for f in frames)
+    assert set(np.unique(frames[0].instances)) == {0, 2}  # chair: objectId 1 -> 2
+    s = read_scene(scene_dir)
+    result = build_object_map(
+        scene_dir,
+        mask_generator=RenderMaskGenerator(miss_small_rate=0, partial_rate=0, split_rate=0, merge_rate=0),
+        feature_extractor=CaptionFeatureExtractor(categories={o.object_id + 1: o.category for o in s.objects},
+                                                  embedder=HashEmbedder(), wrong_rate=0.0),
+        config=ObjectMapConfig(min_detections=1), progress=False)
+    # one detection per frame (the fixture's frames see the chair mask at unrelated places)
+    assert result.detect.kept == 2 and {o.caption for o in result.object_map.objects} == {"chair"}

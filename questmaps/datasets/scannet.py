@@ -9,6 +9,7 @@ Layout (ScanNet v2 as downloaded; ``<root>`` may hold ``scans/``)::
     <root>/<scene>/exported/{color,depth,pose,intrinsic}/      optional: what ScanNet's SensReader
         writes (color/<i>.jpg, depth/<i>.png uint16 mm, pose/<i>.txt 4x4 camera-to-world,
         intrinsic/intrinsic_depth.txt 4x4); the folders may also sit in <scene>/ itself
+    <root>/<scene>/instance-filt/<i>.png                       optional: 2D instances (objectId + 1)
     <root>/scannetv2-labels.combined.tsv                       optional: raw label -> mpcat40
 
 Points are the mesh vertices, turned by the axis alignment when the metadata has one (the frames'
@@ -178,7 +179,8 @@ def _matrix4(path: Path) -> np.ndarray:
 def iter_scannet_frames(root: str | Path, scene: str, *, stride: int = 1,
                         max_frames: int | None = None) -> Iterator:
     """Frames of the exported sequence: every ``stride``-th frame with a valid pose; colour
-    resized to the depth size, depth intrinsics."""
+    resized to the depth size, depth intrinsics; per-pixel instances from ``instance-filt/``
+    when it is there (ScanNet's ids: aggregation objectId + 1, as the objects' ``object_id + 1``)."""
     from questmaps.io.frames import Frame, pose_problem
 
     d = scannet_scene_dir(root, scene)
@@ -189,6 +191,7 @@ def iter_scannet_frames(root: str | Path, scene: str, *, stride: int = 1,
     if K is None:
         raise InputError("intrinsic/intrinsic_depth.txt not found", ex)
     align = read_axis_alignment(d / f"{scene}.txt")
+    inst_dir = next((p for p in (ex / "instance-filt", d / "instance-filt") if p.is_dir()), None)
     ids = sorted((p.stem for p in (ex / "pose").glob("*.txt")), key=lambda s: (len(s), s))
     if not ids:
         raise InputError("no pose/*.txt files", ex / "pose")
@@ -204,5 +207,24 @@ def iter_scannet_frames(root: str | Path, scene: str, *, stride: int = 1,
         color_path = next((ex / "color" / f"{fid}{s}" for s in (".jpg", ".png") if (ex / "color" / f"{fid}{s}").is_file()),
                           ex / "color" / f"{fid}.jpg")
         color, depth_m = load_rgbd(color_path, ex / "depth" / f"{fid}.png", depth_scale=1000.0)
+        inst = _instances(inst_dir / f"{fid}.png", depth_m.shape) if inst_dir is not None else None
         n += 1
-        yield Frame(f"{int(fid):06d}" if fid.isdigit() else fid, color, depth_m, pose, K)
+        yield Frame(f"{int(fid):06d}" if fid.isdigit() else fid, color, depth_m, pose, K, instances=inst)
+
+
+def _instances(path: Path, shape: tuple[int, int]) -> np.ndarray | None:
+    """A 2D instance image (ids = aggregation objectId + 1, 0 = none) at the depth size."""
+    if not path.is_file():
+        return None
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            if im.size != (shape[1], shape[0]):
+                im = im.resize((shape[1], shape[0]), Image.NEAREST)
+            ids = np.asarray(im)
+    except (UnidentifiedImageError, OSError) as exc:
+        raise InputError(f"unreadable instance image ({exc.__class__.__name__})", path) from None
+    if ids.ndim != 2:
+        raise InputError(f"instance image must be single-channel, got shape {ids.shape}", path)
+    return ids.astype(np.uint16)

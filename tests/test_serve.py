@@ -185,7 +185,7 @@ def test_several_maps(tmp_path, emb):
     maps = c.get("/api/maps").json()
     assert [m["map_id"] for m in maps] == ["a-house", "b", "c"]
     assert maps[0]["ok"] and maps[1]["rooms"] == 7 and not maps[2]["ok"]
-    assert "invalid JSON" in maps[2]["error"]
+    assert maps[2]["error"].startswith("c/bundle.json: invalid JSON")
     assert c.get("/api/map").status_code == 400  # which one?
     assert c.get("/api/map", params={"map": "b"}).json()["scene_id"] == "house_demo"
     assert c.get("/api/map", params={"map": "c"}).status_code == 409

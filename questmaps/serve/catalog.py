@@ -108,8 +108,8 @@ def build_catalog(path: str | Path, *, embedder=None) -> dict[str, MapEntry]:
         try:
             read_bundle_meta(p)
             entries[map_id] = MapEntry(map_id, p, _load(p, embedder, shared))
-        except QuestmapsError as exc:
-            entries[map_id] = MapEntry(map_id, p, None, str(exc))
+        except QuestmapsError as exc:  # named relative to the folder served: no absolute paths
+            entries[map_id] = MapEntry(map_id, p, None, str(exc).replace(f"{Path(path)}/", ""))
     if not any(e.ok for e in entries.values()):
         first = next(iter(entries.values()))
         raise BundleError(f"no readable map bundle (first problem: {first.error})", path)

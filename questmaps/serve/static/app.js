@@ -71,6 +71,8 @@ async function start() {
 
 function showMapList(wanted) {
   $("maps-list").hidden = false;
+  document.querySelector("aside").hidden = true;
+  $("views").hidden = true;
   $("plan-view").hidden = true;
   const ul = $("maps");
   for (const m of state.maps) {

@@ -238,6 +238,15 @@ def write_s3d_scene(root: Path, scene: str = "scene_03300", *, panoramas: bool =
             _png16(pos / "depth.png", np.full((24, 32), 1500, np.uint16))
             _rgb(pos / "rgb_rawlight.png", 24, 32)
             (pos / "camera_pose.txt").write_text(f"{c[0]} {c[1]} {c[2]} 1 0 0 0 0 1 0.785398 0.6 1\n")
+            inst = np.full((24, 32), 65535, np.uint16)
+            sem = np.ones((24, 32), np.uint8)  # NYU40 1: wall
+            if room == 0:
+                inst[8:16, 10:20], sem[8:16, 10:20] = 3, 6  # instance 3 is a sofa
+            _png16(pos / "instance.png", inst)
+            Image.fromarray(sem).save(pos / "semantic.png")
+    boxes = [{"ID": 3, "basis": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "coeffs": [900, 400, 400], "centroid": [2000, 1500, 400]},
+             {"ID": 9, "basis": [[0, 1, 0], [-1, 0, 0], [0, 0, 1]], "coeffs": [300, 300, 300], "centroid": [6000, 1000, 300]}]
+    (d / "bbox_3d.json").write_text(json.dumps(boxes))
     return d
 
 

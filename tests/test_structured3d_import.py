@@ -45,6 +45,11 @@ def test_rooms_doors_windows(s3d_root, tmp_path):
     (w,) = s.meta["windows"]
     assert w["rooms"] == [0] and (w["zmin"], w["zmax"]) == (0.9, 2.0)
     assert len(rasterize_scene(s)) == 1
+    # objects: the box the renderings show as a sofa (the unseen box has no category)
+    (sofa,) = s.objects
+    assert (sofa.object_id, sofa.category, sofa.room_id) == (3, "sofa", 0)
+    np.testing.assert_allclose(sofa.center, [2.0, 1.5, 0.4])
+    np.testing.assert_allclose(sofa.half_extents, [0.9, 0.4, 0.4])
 
 
 def test_panorama_points(s3d_root):
@@ -79,6 +84,7 @@ def test_perspective_frames(s3d_root, tmp_path):
     np.testing.assert_allclose(f.pose[:3, 1], [0, 0, -1], atol=1e-9)  # image down = world down
     assert f.K[0, 2] == 16 and f.K[0, 0] == pytest.approx(16 / np.tan(0.785398))
     assert np.nanmax(np.abs(f.depth_m - 1.5)) < 1e-6
+    assert set(np.unique(f.instances)) == {0, 4} and not frames[1].instances.any()  # id 3 -> 4
 
 
 def test_official_split():
@@ -159,3 +165,15 @@ def test_bad_junction_coordinates(tmp_path):
         j["coordinate"] = j["coordinate"][:2]
     with pytest.raises(InputError, match="junction coordinates must be 3 finite numbers each"):
         read_annotation_3d(_write(tmp_path, doc))
+
+
+def test_malformed_boxes(s3d_root):
+    boxes = s3d_root / "scene_03300" / "bbox_3d.json"
+    boxes.write_text(json.dumps([{"ID": 3, "basis": [[1, 0, 0]], "coeffs": [1, 1, 1], "centroid": [0, 0, 0]}]))
+    with pytest.raises(InputError, match="bbox_3d.json: box 0: needs ID, basis"):
+        load_s3d_scene(s3d_root, "scene_03300")
+    boxes.write_text("[")
+    with pytest.raises(InputError, match="bbox_3d.json: invalid JSON"):
+        load_s3d_scene(s3d_root, "scene_03300")
+    boxes.write_text("[]")
+    assert load_s3d_scene(s3d_root, "scene_03300").objects == []

@@ -10,6 +10,8 @@ Layout (as the official ZIPs unpack)::
     <root>/scene_<id>/2D_rendering/<room>/panorama/full/rgb_rawlight.png
     <root>/scene_<id>/2D_rendering/<room>/perspective/full/<pos>/{rgb_rawlight,depth}.png
     <root>/scene_<id>/2D_rendering/<room>/perspective/full/<pos>/camera_pose.txt
+    <root>/scene_<id>/2D_rendering/<room>/perspective/full/<pos>/{instance,semantic}.png  optional
+    <root>/scene_<id>/bbox_3d.json                        optional: objects (``s3d_objects``)
 
 Points: ``point_cloud.ply`` when present, else every panorama back-projected as RoomFormer's
 preprocessing does (row r -> elevation 90 - 180 r / H degrees, column c -> azimuth
@@ -29,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from questmaps.datasets.mp3d_frames import load_rgbd
+from questmaps.datasets.s3d_objects import frame_instances, read_s3d_objects
 from questmaps.datasets.structured3d import (
     MM_PER_M,
     door_transitions,
@@ -153,7 +156,7 @@ def load_s3d_scene(root: str | Path, scene: str, *, voxel_m: float = 0.02) -> Sc
         "windows": window_records(ann), "exterior_doors": exterior,
     }
     return Scene(scene_id=scene, points=points, colors=colors, levels=[level], rooms=rooms,
-                 transitions=transitions, meta=meta)
+                 transitions=transitions, objects=read_s3d_objects(d, rooms), meta=meta)
 
 
 def camera_from_pose_file(path: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -198,7 +201,8 @@ def iter_s3d_frames(root: str | Path, scene: str, *, depth_is_ray: bool = False,
             r = np.sqrt(((u - K[0, 2]) / K[0, 0]) ** 2 + ((v - K[1, 2]) / K[1, 1]) ** 2 + 1.0)
             depth_m = (depth_m / r).astype(np.float32)
         n += 1
-        yield Frame(f"{pos.parts[-4]}_{pos.name}", color, depth_m, pose, K)
+        yield Frame(f"{pos.parts[-4]}_{pos.name}", color, depth_m, pose, K,
+                    instances=frame_instances(pos, depth_m.shape))
 
 
 def has_s3d_frames(root: str | Path, scene: str) -> bool:

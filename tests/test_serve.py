@@ -326,3 +326,13 @@ def test_only_named_hosts_are_answered(bundle_dir, emb):
     assert ok.get("/api/maps").status_code == 200
     assert ok.get("/api/maps", headers={"host": "localhost:8000"}).status_code == 200
     assert ok.get("/api/maps", headers={"host": "evil.example"}).status_code == 400
+
+
+def test_label_colours_are_distinct_and_fixed():
+    from questmaps.serve.payload import _room_types, label_colors
+
+    types = _room_types()
+    colors = label_colors(types + ["unlabeled"])
+    assert len(types) == 23 and len({colors[t] for t in types}) == 23
+    assert colors["unlabeled"] == "#bdbdbd" and label_colors(["kitchen"]) == {
+        "kitchen": colors["kitchen"]}

@@ -28,16 +28,18 @@ def _room_types() -> list[str]:
 
 
 def label_colors(labels) -> dict[str, str]:
-    """A fixed colour per room label: tab20 by the label's index among the room types (so a
-    label has the same colour in every map); labels that are no room type are grey."""
+    """A fixed colour per room label, by the label's index among the 23 room types (so a label
+    has the same colour in every map): tab20, then tab20b for the last three; labels that are no
+    room type are grey."""
     import matplotlib
 
     index = {name: i for i, name in enumerate(_room_types())}
-    cmap = matplotlib.colormaps["tab20"]
-    return {
-        lab: _hex(cmap(index[lab] % 20)) if lab in index else UNLABELED_COLOR
-        for lab in sorted(set(labels))
-    }
+    tab20, tab20b = matplotlib.colormaps["tab20"], matplotlib.colormaps["tab20b"]
+
+    def color(i: int) -> str:
+        return _hex(tab20(i)) if i < 20 else _hex(tab20b(((i - 20) * 4) % 20))
+
+    return {lab: color(index[lab]) if lab in index else UNLABELED_COLOR for lab in sorted(set(labels))}
 
 
 def similarity_scale(n: int = 11) -> list[str]:

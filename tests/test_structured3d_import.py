@@ -177,3 +177,13 @@ def test_malformed_boxes(s3d_root):
         load_s3d_scene(s3d_root, "scene_03300")
     boxes.write_text("[]")
     assert load_s3d_scene(s3d_root, "scene_03300").objects == []
+
+
+def test_voxel_downsample_keeps_one_point_per_voxel():
+    from questmaps.datasets.s3d_import import voxel_downsample
+
+    pts = np.array([[0.01, 0.01, 0.01], [0.015, 0.012, 0.0], [0.5, 0.5, 0.5], [-0.3, 0.01, 0.01]], np.float32)
+    cols = np.arange(12, dtype=np.uint8).reshape(4, 3)
+    p, c = voxel_downsample(pts, cols, 0.1)
+    np.testing.assert_array_equal(p, pts[[0, 2, 3]])
+    np.testing.assert_array_equal(c, cols[[0, 2, 3]])

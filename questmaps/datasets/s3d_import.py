@@ -126,7 +126,9 @@ def panoramas_cloud(scene_path: Path, *, voxel_m: float) -> tuple[np.ndarray, np
 def voxel_downsample(points: np.ndarray, colors: np.ndarray | None, voxel_m: float):
     """One point (the first) per ``voxel_m`` cube; colours follow their points."""
     keys = np.floor(points / voxel_m).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    keys -= keys.min(axis=0)
+    flat = np.ravel_multi_index(keys.T, tuple(keys.max(axis=0) + 1))  # one int64 per voxel
+    _, first = np.unique(flat, return_index=True)
     first.sort()
     return points[first], None if colors is None else colors[first]
 

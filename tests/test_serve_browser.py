@@ -24,13 +24,14 @@ def maps_dir(tmp_path_factory):
     emb = build_text_embedder("minilm")  # the real sentence encoder, as `questmaps demo` uses
     root = tmp_path_factory.mktemp("maps")
     write_bundle(house_bundle(emb), root / "house")
-    write_bundle(corridor_bundle(4), root / "corridor")
-    return root
+    write_bundle(corridor_bundle(4, embedder=emb), root / "corridor")
+    return root, emb
 
 
 def test_the_page_in_chromium(maps_dir):
     SHOTS.mkdir(parents=True, exist_ok=True)
-    app = create_app(maps_dir)
+    root, emb = maps_dir
+    app = create_app(root, embedder=emb)  # the encoder loaded once for the whole test
     with live_server(app) as url, chromium_page() as (page, problems):
         # several maps: the list first
         page.goto(url + "/")

@@ -133,12 +133,12 @@ def write_mp3d_scan(root: Path, scan: str = "mpA", *, frames: bool = True, house
         h, w = 24, 32
         conf = ["dataset matterport", "n_images 2", "depth_directory undistorted_depth_images",
                 "color_directory undistorted_color_images", "intrinsics_matrix 30 0 16  0 30 12  0 0 1"]
-        for k, eye in enumerate(((2.0, 2.5, 1.5), (7.0, 2.5, 1.5))):
+        for k, eye in enumerate(((3.0, 2.5, 1.5), (9.0, 2.5, 1.5))):  # 1 m from the east walls
             # OpenGL camera looking along world +x (its -z), up world +z (its +y)
             m = np.array([[0, 0, -1, eye[0]], [-1, 0, 0, eye[1]], [0, 1, 0, eye[2]], [0, 0, 0, 1]], float)
             conf.append(f"scan pano{k}_d1_{k}.png pano{k}_i1_{k}.jpg " + " ".join(f"{v:g}" for v in m.reshape(-1)))
             _rgb(d / "undistorted_color_images" / f"pano{k}_i1_{k}.jpg", h, w)
-            depth = np.full((h, w), 2.0 * 4000, np.uint16)
+            depth = np.full((h, w), 1.0 * 4000, np.uint16)
             depth[0, 0] = 0
             _png16(d / "undistorted_depth_images" / f"pano{k}_d1_{k}.png", depth)
         (d / "undistorted_camera_parameters").mkdir(parents=True, exist_ok=True)

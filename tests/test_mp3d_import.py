@@ -67,12 +67,12 @@ def test_frames_keep_pose_depth_and_intrinsics(mp_root, tmp_path):
     assert [f.id for f in frames] == ["pano0_i1_0", "pano1_i1_1"]
     f = frames[0]
     assert f.color.shape == (24, 32, 3) and np.isnan(f.depth_m[0, 0])
-    assert np.nanmax(np.abs(f.depth_m - 2.0)) < 1e-3
+    assert np.nanmax(np.abs(f.depth_m - 1.0)) < 1e-3
     np.testing.assert_allclose(f.K, [[30, 0, 16], [0, 30, 12], [0, 0, 1]])
     # OpenGL -> OpenCV: the optical axis (z) looks along world +x, image down (y) is world -z
     np.testing.assert_allclose(f.pose[:3, 2], [1, 0, 0], atol=1e-9)
     np.testing.assert_allclose(f.pose[:3, 1], [0, 0, -1], atol=1e-9)
-    # the centre pixel back-projects 2 m in front of the camera, inside the bedroom
+    # the centre pixel back-projects 1 m in front of the camera, onto the bedroom wall
     p = f.pose[:3, :3] @ np.array([0.0, 0.0, f.depth_m[12, 16]]) + f.pose[:3, 3]
     np.testing.assert_allclose(p, [4.0, 2.5, 1.5], atol=1e-3)
 
@@ -207,3 +207,25 @@ def test_annotations_of_unknown_regions_or_another_scan(mp_root, tmp_path):
     write_annotations(doc, annotation_path(tmp_path / "ann", "mpA"))
     with pytest.raises(InputError, match="annotations are of scan 'other', not 'mpA'"):
         load_mp3d_scan(mp_root, "mpA", density=5, annotations_dir=tmp_path / "ann")
+
+
+def test_frames_agree_with_the_cloud(mp_root, tmp_path):
+    """The OpenGL -> OpenCV pose flip puts the frames' depth on the sampled walls; without it the
+    depth lands metres away."""
+    from questmaps.datasets.frame_check import frames_cloud_error
+
+    (row,) = import_dataset("matterport3d", mp_root, tmp_path / "out", density=100, frame_stride=1, progress=False)
+    assert row["frames_error_m"] < 0.05
+    conf = mp_root / "mpA" / "undistorted_camera_parameters" / "mpA.conf"
+    # the same cameras as OpenCV poses (no flip): a wrong convention
+    lines = conf.read_text().splitlines()
+    fixed = []
+    for line in lines:
+        if line.startswith("scan "):
+            f = line.split()
+            m = np.array(f[3:], float).reshape(4, 4) @ np.diag([1.0, -1.0, -1.0, 1.0])
+            line = " ".join(f[:3] + [f"{v:g}" for v in m.reshape(-1)])
+        fixed.append(line)
+    conf.write_text("\n".join(fixed) + "\n")
+    import_dataset("matterport3d", mp_root, tmp_path / "bad", density=100, frame_stride=1, progress=False)
+    assert frames_cloud_error(tmp_path / "bad" / "mpA") > 0.5

@@ -45,6 +45,7 @@ SCENES_SCHEMA = pa.schema(
         ("n_objects", pa.int32()),
         ("n_points", pa.int64()),
         ("n_frames", pa.int32()),
+        ("frames_error_m", pa.float32()),  # median depth-to-cloud distance (frame_check); null: no frames
         ("transitions_source", pa.string()),
     ]
 )
@@ -214,6 +215,7 @@ def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, de
         "scene_id": scene, "split": split, "source": kind, "n_rooms": len(scene_obj.rooms),
         "n_levels": len(scene_obj.levels), "n_transitions": len(scene_obj.transitions),
         "n_objects": len(scene_obj.objects), "n_points": len(scene_obj.points), "n_frames": 0,
+        "frames_error_m": None,
         "transitions_source": str(scene_obj.meta.get("transitions_source", "doors" if kind == "structured3d" else "none")),
     }
     scene_obj.meta |= {"split": split, "scene_id": scene}
@@ -225,6 +227,11 @@ def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, de
 
             write_frames(folder / "frames", got[0], depth_scale=got[1])
     row["n_frames"] = _count_frames(folder)
+    if row["n_frames"]:
+        from questmaps.datasets.frame_check import frames_cloud_error
+
+        err = frames_cloud_error(folder)
+        row["frames_error_m"] = None if err is None else round(err, 4)
     # the key goes in last: a folder whose frames failed is imported again next time
     doc = json.loads((folder / "scene.json").read_text())
     doc["meta"] |= {"import_key": key, "import_row": row}
@@ -300,9 +307,9 @@ def summary_table(rows: list[dict]):
 
     table = Table(title=f"{len(rows)} scene(s) imported")
     cols = ("scene_id", "split", "n_levels", "n_rooms", "n_transitions", "n_objects", "n_points", "n_frames",
-            "transitions_source")
+            "frames_error_m", "transitions_source")
     for c in cols:
-        table.add_column(c.removeprefix("n_"), justify="right" if c.startswith("n_") else "left")
+        table.add_column(c.removeprefix("n_"), justify="right" if c.startswith(("n_", "frames_")) else "left")
     for r in rows:
-        table.add_row(*(f"{r[c]:,}" if isinstance(r[c], int) else str(r[c]) for c in cols))
+        table.add_row(*(f"{r[c]:,}" if isinstance(r[c], int) else "-" if r[c] is None else str(r[c]) for c in cols))
     return table

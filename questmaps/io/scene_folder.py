@@ -31,6 +31,7 @@ from shapely.geometry import Polygon
 
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_dir
+from questmaps.io.schema import TRANSITION_FIELDS, read_versioned_json, transition_columns
 from questmaps.scene import Level, ObjectGT, RoomGT, Scene, TransitionGT
 
 SCENE_SCHEMA_VERSION = "1.0"
@@ -45,15 +46,7 @@ ROOMS_SCHEMA = pa.schema(
     ]
 )
 TRANSITIONS_SCHEMA = pa.schema(
-    [
-        ("transition_id", pa.int32()),
-        ("level", pa.int16()),
-        ("polygon_wkt", pa.string()),
-        ("room_a", pa.int32()),
-        ("room_b", pa.int32()),
-        ("kind", pa.string()),
-        ("has_lintel", pa.bool_()),
-    ]
+    [*TRANSITION_FIELDS, ("kind", pa.string()), ("has_lintel", pa.bool_())]
 )
 OBJECTS_SCHEMA = pa.schema(
     [
@@ -99,11 +92,7 @@ def transitions_table(transitions: list[TransitionGT]) -> pa.Table:
     t = transitions
     return pa.table(
         {
-            "transition_id": pa.array([x.transition_id for x in t], pa.int32()),
-            "level": pa.array([x.level for x in t], pa.int16()),
-            "polygon_wkt": pa.array([x.polygon.wkt for x in t], pa.string()),
-            "room_a": pa.array([x.room_a for x in t], pa.int32()),
-            "room_b": pa.array([x.room_b for x in t], pa.int32()),
+            **transition_columns(t),
             "kind": pa.array([x.kind for x in t], pa.string()),
             "has_lintel": pa.array([x.has_lintel for x in t], pa.bool_()),
         },
@@ -203,19 +192,7 @@ def read_scene(path: str | Path, *, load_points: bool = True) -> Scene:
     meta_path = path / "scene.json"
     if not meta_path.is_file():
         raise InputError("not a scene folder (no scene.json)", path)
-    try:
-        doc = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno})", meta_path) from None
-    if not isinstance(doc, dict):
-        raise InputError("scene.json must hold a JSON object", meta_path)
-    major = str(doc.get("schema_version", "?")).split(".")[0]
-    if major != SCENE_SCHEMA_VERSION.split(".")[0]:
-        raise InputError(
-            f"scene schema version {doc.get('schema_version')!r} is not supported "
-            f"(this questmaps reads {SCENE_SCHEMA_VERSION})",
-            meta_path,
-        )
+    doc = read_versioned_json(meta_path, version=SCENE_SCHEMA_VERSION, what="scene")
     if "scene_id" not in doc:
         raise InputError("no scene_id", meta_path)
     try:

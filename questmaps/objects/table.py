@@ -26,6 +26,7 @@ import pyarrow.parquet as pq
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
 from questmaps.io.scene_folder import fixed_list_to_numpy
+from questmaps.io.schema import read_parquet
 
 OBJECTS_TABLE_VERSION = "1.0"
 
@@ -152,16 +153,8 @@ def read_objects_table(
     recorded embedder differs from ``expected_embedder``, or any centroid/embedding holds NaN.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("objects table not found", path)
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise InputError(f"not a readable Parquet file ({str(exc)[:120]})", path) from None
-    missing = [f.name for f in OBJECTS_SCHEMA] + ["embedding"]
-    missing = [c for c in missing if c not in table.column_names]
-    if missing:
-        raise InputError(f"objects table lacks column(s) {', '.join(missing)}", path)
+    table = read_parquet(path, required=[f.name for f in OBJECTS_SCHEMA] + ["embedding"],
+                         what="objects table")
     etype = table.schema.field("embedding").type
     if not (pa.types.is_fixed_size_list(etype) and pa.types.is_floating(etype.value_type)):
         raise InputError(f"column 'embedding' must be fixed_size_list<float32>[D], got {etype}", path)

@@ -16,6 +16,7 @@ import pyarrow.parquet as pq
 
 from questmaps.errors import InputError
 from questmaps.io.scene_folder import fixed_list_to_numpy, is_scene_folder, read_scene
+from questmaps.io.schema import read_parquet
 from questmaps.objects.table import ObjectsTable, read_objects_table
 from questmaps.raster.grid import Raster
 from questmaps.scene import Scene
@@ -71,12 +72,7 @@ def _check_space(table: ObjectsTable, labeler, path: Path) -> None:
 def load_objects(path: Path, *, labeler, embedder) -> ObjectsTable:
     """An objects table from ``path``: Parquet with ``centroid`` (3 floats, m) and ``caption``, and
     optionally ``embedding`` (else the captions are embedded with the labeler's embedder)."""
-    if not path.is_file():
-        raise InputError("objects table not found", path)
-    try:
-        schema = pq.read_schema(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise InputError(f"not a readable Parquet file ({str(exc)[:120]})", path) from None
+    schema = read_parquet(path, what="objects table", schema_only=True)
     if "embedding" in schema.names:
         table = read_objects_table(path)
         _check_space(table, labeler, path)

@@ -16,6 +16,7 @@ import numpy as np
 
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
+from questmaps.io.schema import read_versioned_json
 
 RASTER_SCHEMA_VERSION = "1.0"
 CHANNELS = ("D", "O_ceiling", "O_floor")
@@ -338,18 +339,7 @@ def load_raster(path: str | Path) -> Raster:
     for p in (path, meta_path):
         if not p.is_file():
             raise InputError("raster needs both the .npz and its .json metadata; missing", p)
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno})", meta_path) from None
-    if not isinstance(meta, dict):
-        raise InputError("raster metadata must be a JSON object", meta_path)
-    if str(meta.get("schema_version", "")).split(".")[0] != RASTER_SCHEMA_VERSION.split(".")[0]:
-        raise InputError(
-            f"raster schema {meta.get('schema_version')!r} not supported (this questmaps reads "
-            f"{RASTER_SCHEMA_VERSION})",
-            meta_path,
-        )
+    meta = read_versioned_json(meta_path, version=RASTER_SCHEMA_VERSION, what="raster")
     try:
         grid = GridSpec(**meta["grid"])
         level, floor_z, ceiling_z = int(meta["level"]), float(meta["floor_z"]), float(meta["ceiling_z"])

@@ -32,7 +32,7 @@ from scipy import ndimage
 
 from questmaps.errors import InputError
 from questmaps.raster.grid import Raster
-from questmaps.segment.polygons import link_transition, mask_to_polygon
+from questmaps.segment.polygons import largest_component, link_transition, mask_to_polygon
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
 
 
@@ -82,14 +82,6 @@ def _disk(radius: int) -> np.ndarray:
     return x * x + y * y <= radius * radius
 
 
-def _largest_component(mask: np.ndarray) -> np.ndarray:
-    lab, n = ndimage.label(mask)
-    if n <= 1:
-        return mask
-    sizes = ndimage.sum(mask, lab, index=np.arange(1, n + 1))
-    return lab == int(np.argmax(sizes)) + 1
-
-
 def merge_segmentations(
     seg: Segmentation, geo: Segmentation, *, max_covered: float, min_room_m2: float, score_scale: float,
     method: str, add_doors: bool = True, open_m: float = 0.0,
@@ -114,7 +106,7 @@ def merge_segmentations(
         m = g.mask & ~claimed
         if disk is not None:  # slivers along the network rooms' edges are no rooms
             m = ndimage.binary_opening(m, structure=disk)
-        m = _largest_component(m)
+        m = largest_component(m)
         if m.sum() < min_cells:
             continue
         rooms.append(RoomInstance(room_id=len(rooms), level=seg.level, mask=m,

@@ -116,3 +116,14 @@ def link_transition(
         return touch[0][1], None
     a, b = sorted([touch[0][1], touch[1][1]])
     return a, b
+
+
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    """The largest 4-connected component of a bool mask (the mask itself when it has one)."""
+    from scipy import ndimage
+
+    lab, n = ndimage.label(mask)
+    if n <= 1:
+        return mask
+    sizes = ndimage.sum(mask, lab, index=np.arange(1, n + 1))
+    return lab == int(np.argmax(sizes)) + 1

@@ -45,22 +45,19 @@ from shapely.geometry import Polygon, mapping
 from questmaps.errors import BundleError, InputError
 from questmaps.io.atomic import atomic_dir
 from questmaps.io.scene_folder import fixed_list_to_numpy
+from questmaps.io.schema import (
+    TRANSITION_FIELDS,
+    read_parquet,
+    read_versioned_json,
+    transition_columns,
+)
 from questmaps.objects.table import ObjectsTable, read_objects_table, write_objects_table
 from questmaps.raster.grid import Raster, load_raster, save_raster
 from questmaps.scene import Level
 
 BUNDLE_SCHEMA_VERSION = "1.0"
 
-TRANSITIONS_SCHEMA = pa.schema(
-    [
-        ("transition_id", pa.int32()),
-        ("level", pa.int16()),
-        ("polygon_wkt", pa.string()),
-        ("room_a", pa.int32()),
-        ("room_b", pa.int32()),
-        ("score", pa.float32()),
-    ]
-)
+TRANSITIONS_SCHEMA = pa.schema([*TRANSITION_FIELDS, ("score", pa.float32())])
 
 
 def rooms_schema(dim: int) -> pa.Schema:
@@ -200,14 +197,7 @@ def _rooms_table(rooms: list[MapRoom], dim: int) -> pa.Table:
 def _transitions_table(transitions: list[MapTransition]) -> pa.Table:
     t = transitions
     return pa.table(
-        {
-            "transition_id": pa.array([x.transition_id for x in t], pa.int32()),
-            "level": pa.array([x.level for x in t], pa.int16()),
-            "polygon_wkt": pa.array([x.polygon.wkt for x in t], pa.string()),
-            "room_a": pa.array([x.room_a for x in t], pa.int32()),
-            "room_b": pa.array([x.room_b for x in t], pa.int32()),
-            "score": pa.array([x.score for x in t], pa.float32()),
-        },
+        {**transition_columns(t), "score": pa.array([x.score for x in t], pa.float32())},
         schema=TRANSITIONS_SCHEMA,
     )
 
@@ -330,19 +320,8 @@ def read_bundle_meta(path: str | Path) -> dict:
     meta_path = path / "bundle.json"
     if not meta_path.is_file():
         raise BundleError("not a map bundle (no bundle.json)", path)
-    try:
-        doc = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise BundleError(f"invalid JSON ({exc.msg} at line {exc.lineno})", meta_path) from None
-    if not isinstance(doc, dict):
-        raise BundleError("bundle.json must hold an object", meta_path)
-    version = str(doc.get("schema_version", "?"))
-    if version.split(".")[0] != BUNDLE_SCHEMA_VERSION.split(".")[0]:
-        raise BundleError(
-            f"bundle schema version {version!r} is not supported (this questmaps reads "
-            f"{BUNDLE_SCHEMA_VERSION}); rebuild it with `questmaps map`",
-            meta_path,
-        )
+    doc = read_versioned_json(meta_path, version=BUNDLE_SCHEMA_VERSION, what="bundle", error=BundleError,
+                              hint="; rebuild it with `questmaps map`")
     for key in ("scene_id", "levels", "embedder"):
         if key not in doc:
             raise BundleError(f"bundle.json lacks {key!r}", meta_path)
@@ -352,14 +331,7 @@ def read_bundle_meta(path: str | Path) -> dict:
 def _table(path: Path, columns: list[str]) -> pa.Table:
     if not path.is_file():
         raise BundleError("missing from the bundle", path)
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise BundleError(f"not a readable Parquet file ({str(exc)[:120]})", path) from None
-    missing = [c for c in columns if c not in table.column_names]
-    if missing:
-        raise BundleError(f"lacks column(s) {', '.join(missing)}", path)
-    return table
+    return read_parquet(path, required=columns, what=path.name, error=BundleError)
 
 
 def _poly(text: str, where: Path) -> Polygon:

@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from scipy import ndimage
 from torchvision.models.detection import MaskRCNN
 
 from questmaps.errors import CheckpointError, InputError
@@ -26,7 +25,12 @@ from questmaps.raster.grid import GridSpec, Raster
 from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint
 from questmaps.segment.maskrcnn.dataset import MODES, base_scale, resize_channels
 from questmaps.segment.maskrcnn.model import ROOM_CLASS, TRANSITION_CLASS
-from questmaps.segment.polygons import link_transition, mask_to_polygon, resolve_overlaps
+from questmaps.segment.polygons import (
+    largest_component,
+    link_transition,
+    mask_to_polygon,
+    resolve_overlaps,
+)
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
 
 log = logging.getLogger(__name__)
@@ -86,14 +90,6 @@ def _windows(length: int, size: int, overlap: float) -> list[int]:
     step = max(1, int(size * (1 - overlap)))
     starts = list(range(0, length - size, step)) + [length - size]
     return sorted(set(starts))
-
-
-def _largest_component(mask: np.ndarray) -> np.ndarray:
-    lab, n = ndimage.label(mask)
-    if n <= 1:
-        return mask
-    sizes = ndimage.sum(mask, lab, index=np.arange(1, n + 1))
-    return lab == (int(np.argmax(sizes)) + 1)
 
 
 class MaskRCNNSegmenter:
@@ -256,7 +252,7 @@ def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, not
         by_class[cls] = [(m, float(det.scores[i])) for m, i in zip(masks, idx)]
     rooms: list[RoomInstance] = []
     for m, sc in by_class[ROOM_CLASS]:
-        m = _largest_component(m)
+        m = largest_component(m)
         if m.sum() * cell_area < min_room_m2:
             continue
         rooms.append(RoomInstance(room_id=len(rooms), level=level, mask=m, polygon=mask_to_polygon(m, grid),
@@ -264,7 +260,7 @@ def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, not
     room_masks, room_ids = [r.mask for r in rooms], [r.room_id for r in rooms]
     unlinked = 0
     for m, sc in by_class[TRANSITION_CLASS]:
-        m = _largest_component(m)
+        m = largest_component(m)
         if m.sum() * cell_area < min_transition_m2:
             continue
         a, b = link_transition(m, room_masks, room_ids)

@@ -135,7 +135,7 @@ def test_page_and_docs_are_served_offline(client):
     assert page.status_code == 200 and "<svg id=\"plan\"" in page.text
     csp = page.headers["content-security-policy"]
     assert "default-src 'self'" in csp and "sha256-" in csp
-    for path in ("/static/app.js", "/static/view3d.js", "/static/style.css",
+    for path in ("/static/app.js", "/static/plan.js", "/static/common.js", "/static/view3d.js", "/static/style.css",
                  "/static/vendor/three.module.min.js", "/static/vendor/OrbitControls.js",
                  "/static/docs.js", "/docs"):
         res = client.get(path)

@@ -192,6 +192,12 @@ def test_rerun_keeps_unchanged_scenes(mp_root, tmp_path):
     write_annotations(doc, annotation_path(ann, "mpA"))
     (row,) = import_dataset("matterport3d", mp_root, out, **kw)
     assert row["n_transitions"] == 1 and row["transitions_source"] == "annotations"
+    assert (out / "mpA" / "points.npz").stat().st_mtime_ns == stamp  # only the doorways rewritten
+    s = read_scene(out / "mpA")
+    assert len(s.transitions) == 1 and s.meta["transitions_source"] == "annotations"
+    annotation_path(ann, "mpA").unlink()  # back to the portals
+    (row,) = import_dataset("matterport3d", mp_root, out, **kw)
+    assert row["n_transitions"] == 3 and read_scene(out / "mpA").meta["transitions_source"] == "portals"
     (row,) = import_dataset("matterport3d", mp_root, out, **(kw | {"density": 20}))
     assert row["n_points"] > first[0]["n_points"]
 

@@ -173,24 +173,35 @@ def _count_frames(folder: Path) -> int:
     return len(json.loads(index.read_text())["frames"]) if index.is_file() else 0
 
 
-def _import_key(kind: str, scene: str, settings: dict, annotations: Path | None) -> str:
-    """What determines an imported scene folder: importer version, settings and, for
-    Matterport3D, the content of the scan's door annotation file."""
+def _import_key(kind: str, scene: str, settings: dict) -> str:
+    """What determines an imported scene folder: importer version and settings."""
     doc = {"v": IMPORTER_VERSION, "kind": kind, "scene": scene, **settings}
-    if kind == "matterport3d" and annotations is not None:
-        from questmaps.datasets.door_annotations import annotation_path
-
-        f = annotation_path(annotations, scene)
-        doc["annotations_sha1"] = hashlib.sha1(f.read_bytes()).hexdigest() if f.is_file() else None
     return hashlib.sha1(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _existing_row(folder: Path, key: str) -> dict | None:
+def _annotations_sha1(kind: str, scene: str, annotations: Path | None) -> str | None:
+    """The content hash of a Matterport3D scan's door annotation file (None: no file)."""
+    if kind != "matterport3d" or annotations is None:
+        return None
+    from questmaps.datasets.door_annotations import annotation_path
+
+    f = annotation_path(annotations, scene)
+    return hashlib.sha1(f.read_bytes()).hexdigest() if f.is_file() else None
+
+
+def _existing_meta(folder: Path, key: str) -> dict | None:
     try:
         meta = json.loads((folder / "scene.json").read_text()).get("meta", {})
     except (OSError, json.JSONDecodeError):
         return None
-    return meta.get("import_row") if meta.get("import_key") == key else None
+    return meta if meta.get("import_key") == key and "import_row" in meta else None
+
+
+def _set_meta(folder: Path, **fields) -> None:
+    doc = json.loads((folder / "scene.json").read_text())
+    doc["meta"] |= fields
+    with atomic_path(folder / "scene.json") as tmp:
+        tmp.write_text(json.dumps(doc, indent=2, sort_keys=True))
 
 
 def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, density: float = 500.0,
@@ -198,16 +209,25 @@ def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, de
                  max_frames: int | None = None, annotations: str | Path | None = None,
                  resume: bool = True) -> dict:
     """Import one scene into ``out/<scene>`` (scene folder, then its frames/). Returns its row
-    of scenes.parquet. With ``resume``, a folder imported with the same settings (and the same
-    annotation file) is kept as it is."""
+    of scenes.parquet. With ``resume``, a folder imported with the same settings is kept; when
+    only its Matterport3D door annotation file changed, just its transitions are rewritten."""
     if kind not in KINDS:
         raise InputError(f"unknown dataset {kind!r} (one of {', '.join(KINDS)})")
     root, out = Path(root), Path(out)
     ann = Path(annotations) if annotations else None
     settings = {"density": density, "voxel_m": voxel_m, "frames": frames, "frame_stride": frame_stride,
                 "max_frames": max_frames or 0}
-    key = _import_key(kind, scene, settings, ann)
-    if resume and (row := _existing_row(out / scene, key)) is not None:
+    key, ann_sha = _import_key(kind, scene, settings), _annotations_sha1(kind, scene, ann)
+    meta = _existing_meta(out / scene, key) if resume else None
+    if meta is not None:
+        row = meta["import_row"]
+        if meta.get("annotations_sha1") != ann_sha:  # only the doorways changed: rewrite them
+            from questmaps.datasets.mp3d_import import refresh_transitions
+
+            changed = refresh_transitions(root, scene, out / scene, annotations_dir=ann)
+            row = row | {"n_transitions": changed["n_transitions"],
+                         "transitions_source": changed["transitions_source"]}
+            _set_meta(out / scene, annotations_sha1=ann_sha, import_row=row)
         return row
     scene_obj = _load(kind, root, scene, density=density, voxel_m=voxel_m, annotations=ann)
     split = _split_of(kind, root, scene)
@@ -233,10 +253,7 @@ def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, de
         err = frames_cloud_error(folder)
         row["frames_error_m"] = None if err is None else round(err, 4)
     # the key goes in last: a folder whose frames failed is imported again next time
-    doc = json.loads((folder / "scene.json").read_text())
-    doc["meta"] |= {"import_key": key, "import_row": row}
-    with atomic_path(folder / "scene.json") as tmp:
-        tmp.write_text(json.dumps(doc, indent=2, sort_keys=True))
+    _set_meta(folder, import_key=key, import_row=row, annotations_sha1=ann_sha)
     return row
 
 

@@ -140,25 +140,64 @@ def mp3d_scene(house: MPHouse, points: np.ndarray, colors: np.ndarray | None, *,
                  rooms=rooms, transitions=transitions, objects=objects, meta=meta)
 
 
-def load_mp3d_scan(root: str | Path, scan: str, *, density: float, annotations_dir: str | Path | None = None,
-                   seed: int = 0) -> Scene:
-    """Read, check and sample one scan into a Scene (its frames are converted separately)."""
+def _scan_annotations(house: MPHouse, scan: str, annotations_dir: str | Path | None) -> dict | None:
+    """The checked door annotations of a scan, or None when it has no file."""
+    if annotations_dir is None or not annotation_path(annotations_dir, scan).is_file():
+        return None
+    ann_file = annotation_path(annotations_dir, scan)
+    doc = read_annotations(ann_file)
+    known = {r.index: r.level for r in house.regions if r.polygon is not None}
+    problems = annotation_problems(doc, known_regions=known)
+    if doc["scan"] != scan:
+        problems.insert(0, f"annotations are of scan {doc['scan']!r}, not {scan!r}")
+    if problems:
+        raise InputError(problems[0], ann_file)
+    return doc
+
+
+def _read_checked_house(root: str | Path, scan: str) -> tuple[Path, MPHouse]:
     d = scan_dir(root, scan)
     house_file = d / "house_segmentations" / f"{scan}.house"
     house = read_house(house_file)
     check_house(house_file)
-    doc = None
-    if annotations_dir is not None and annotation_path(annotations_dir, scan).is_file():
-        ann_file = annotation_path(annotations_dir, scan)
-        doc = read_annotations(ann_file)
-        known = {r.index: r.level for r in house.regions if r.polygon is not None}
-        problems = annotation_problems(doc, known_regions=known)
-        if doc["scan"] != scan:
-            problems.insert(0, f"annotations are of scan {doc['scan']!r}, not {scan!r}")
-        if problems:
-            raise InputError(problems[0], ann_file)
+    return d, house
+
+
+def load_mp3d_scan(root: str | Path, scan: str, *, density: float, annotations_dir: str | Path | None = None,
+                   seed: int = 0) -> Scene:
+    """Read, check and sample one scan into a Scene (its frames are converted separately)."""
+    d, house = _read_checked_house(root, scan)
+    doc = _scan_annotations(house, scan, annotations_dir)
     points, colors = sample_scan_points(d, scan, density=density, seed=seed)
     scene = mp3d_scene(house, points, colors, annotations=doc, scene_id=scan)
     if doc is not None:
         scene.meta["annotations_file"] = annotation_path(annotations_dir, scan).name
     return scene
+
+
+def refresh_transitions(root: str | Path, scan: str, folder: str | Path, *,
+                        annotations_dir: str | Path | None) -> dict:
+    """Rewrite the transitions of an imported scan's scene folder from its current door
+    annotations (or portals), leaving points and frames as they are. Returns the meta fields
+    that changed (``transitions_source``, ``annotations_revision``, ``annotations_file``) and
+    ``n_transitions``."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    from questmaps.io.atomic import atomic_path
+    from questmaps.io.scene_folder import transitions_table
+
+    _, house = _read_checked_house(root, scan)
+    doc = _scan_annotations(house, scan, annotations_dir)
+    scene = mp3d_scene(house, np.zeros((0, 3), np.float32), None, annotations=doc, scene_id=scan)
+    folder = Path(folder)
+    with atomic_path(folder / "transitions.parquet") as tmp:
+        pq.write_table(transitions_table(scene.transitions), tmp)
+    changed = {k: scene.meta[k] for k in ("transitions_source", "annotations_revision")}
+    changed["annotations_file"] = annotation_path(annotations_dir, scan).name if doc is not None else None
+    meta_doc = json.loads((folder / "scene.json").read_text())
+    meta_doc["meta"] |= changed
+    with atomic_path(folder / "scene.json") as tmp:
+        tmp.write_text(json.dumps(meta_doc, indent=2, sort_keys=True))
+    return changed | {"n_transitions": len(scene.transitions)}

@@ -182,3 +182,4 @@ dataset:
   frame_stride: 10      # every n-th frame (Matterport3D, ScanNet)
   max_frames: 0         # at most this many frames per scene (0: no limit)
   annotations: data/annotations/matterport3d   # door annotations (<scan>.geojson), when there
+  perspective_depth: z  # Structured3D perspective depth: z (along the optical axis) or ray (length)

@@ -187,3 +187,12 @@ def test_voxel_downsample_keeps_one_point_per_voxel():
     p, c = voxel_downsample(pts, cols, 0.1)
     np.testing.assert_array_equal(p, pts[[0, 2, 3]])
     np.testing.assert_array_equal(c, cols[[0, 2, 3]])
+
+
+def test_ray_depth_option(s3d_root, tmp_path):
+    import_dataset("structured3d", s3d_root, tmp_path / "z", progress=False)
+    import_dataset("structured3d", s3d_root, tmp_path / "ray", perspective_depth="ray", progress=False)
+    fz = next(iter_frames(tmp_path / "z" / "scene_03300" / "frames"))
+    fr = next(iter_frames(tmp_path / "ray" / "scene_03300" / "frames"))
+    assert fr.depth_m[12, 16] == pytest.approx(fz.depth_m[12, 16], abs=2e-3)  # the centre ray is the axis
+    assert fr.depth_m[0, 0] < fz.depth_m[0, 0] - 0.1  # a corner ray is longer than its z

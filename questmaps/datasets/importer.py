@@ -61,6 +61,7 @@ class DatasetConfig:
     voxel_m: voxel size (m) that thins back-projected / supplied clouds (0 keeps all).
     frames: convert the posed RGB-D frames. frame_stride / max_frames: which frames.
     annotations: folder of Matterport3D door annotations (``<scan>.geojson``).
+    perspective_depth: ``z`` or ``ray``: how Structured3D's perspective depth is read.
     """
 
     source: str = "synth"
@@ -74,12 +75,15 @@ class DatasetConfig:
     frame_stride: int = 10
     max_frames: int = 0
     annotations: str = "data/annotations/matterport3d"
+    perspective_depth: str = "z"
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
             raise InputError(f"dataset.source must be one of {list(SOURCES)}, got {self.source!r}")
         if self.source != "synth" and not self.root:
             raise InputError(f"dataset.root is needed to import {self.source}")
+        if self.perspective_depth not in ("z", "ray"):
+            raise InputError(f"dataset.perspective_depth must be z or ray, got {self.perspective_depth!r}")
         if self.density <= 0 or self.voxel_m < 0 or self.frame_stride < 1 or self.max_frames < 0:
             raise InputError("dataset: density must be > 0, voxel_m >= 0, frame_stride >= 1, max_frames >= 0")
 
@@ -147,7 +151,7 @@ def _load(kind: str, root: Path, scene: str, *, density: float, voxel_m: float, 
     return load_scannet_scene(root, scene)
 
 
-def _frames(kind: str, root: Path, scene: str, *, stride: int, max_frames: int | None):
+def _frames(kind: str, root: Path, scene: str, *, stride: int, max_frames: int | None, depth_is_ray: bool):
     """(frame iterator, depth scale) or None when the scene has no frames."""
     if kind == "matterport3d":
         from questmaps.datasets import mp3d_frames, mp3d_import
@@ -159,7 +163,7 @@ def _frames(kind: str, root: Path, scene: str, *, stride: int, max_frames: int |
         from questmaps.datasets import s3d_import
 
         if s3d_import.has_s3d_frames(root, scene):
-            return s3d_import.iter_s3d_frames(root, scene, max_frames=max_frames), 1000.0
+            return s3d_import.iter_s3d_frames(root, scene, max_frames=max_frames, depth_is_ray=depth_is_ray), 1000.0
     else:
         from questmaps.datasets import scannet
 
@@ -207,7 +211,7 @@ def _set_meta(folder: Path, **fields) -> None:
 def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, density: float = 500.0,
                  voxel_m: float = 0.02, frames: bool = True, frame_stride: int = 10,
                  max_frames: int | None = None, annotations: str | Path | None = None,
-                 resume: bool = True) -> dict:
+                 perspective_depth: str = "z", resume: bool = True) -> dict:
     """Import one scene into ``out/<scene>`` (scene folder, then its frames/). Returns its row
     of scenes.parquet. With ``resume``, a folder imported with the same settings is kept; when
     only its Matterport3D door annotation file changed, just its transitions are rewritten."""
@@ -217,6 +221,8 @@ def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, de
     ann = Path(annotations) if annotations else None
     settings = {"density": density, "voxel_m": voxel_m, "frames": frames, "frame_stride": frame_stride,
                 "max_frames": max_frames or 0}
+    if kind == "structured3d":
+        settings["perspective_depth"] = perspective_depth
     key, ann_sha = _import_key(kind, scene, settings), _annotations_sha1(kind, scene, ann)
     meta = _existing_meta(out / scene, key) if resume else None
     if meta is not None:
@@ -241,7 +247,8 @@ def import_scene(kind: str, root: str | Path, scene: str, out: str | Path, *, de
     scene_obj.meta |= {"split": split, "scene_id": scene}
     folder = write_scene(scene_obj, out / scene)
     if frames:
-        got = _frames(kind, root, scene, stride=frame_stride, max_frames=max_frames)
+        got = _frames(kind, root, scene, stride=frame_stride, max_frames=max_frames,
+                      depth_is_ray=perspective_depth == "ray")
         if got is not None:
             from questmaps.io.frames import write_frames
 
@@ -285,8 +292,8 @@ def plan_import(kind: str, root: str | Path, *, scenes=None, split: str | None =
 def import_dataset(kind: str, root: str | Path, out: str | Path, *, scenes=None, split: str | None = None,
                    density: float = 500.0, voxel_m: float = 0.02, frames: bool = True,
                    frame_stride: int = 10, max_frames: int | None = None,
-                   annotations: str | Path | None = None, resume: bool = True,
-                   progress: bool = True) -> list[dict]:
+                   annotations: str | Path | None = None, perspective_depth: str = "z",
+                   resume: bool = True, progress: bool = True) -> list[dict]:
     """Import the scenes of a dataset (all, or ``scenes``; only ``split`` when given) into
     ``out`` and write ``out/scenes.parquet``. Returns one summary dict per scene. A scene folder
     already imported with the same settings is kept (``resume``), so a rerun only does what
@@ -296,12 +303,12 @@ def import_dataset(kind: str, root: str | Path, out: str | Path, *, scenes=None,
     out.mkdir(parents=True, exist_ok=True)
     settings = {"kind": kind, "scenes": wanted, "split": split or "", "density": density, "voxel_m": voxel_m,
                 "frames": frames, "frame_stride": frame_stride, "max_frames": max_frames or 0,
-                "annotations": str(annotations) if annotations else ""}
+                "annotations": str(annotations) if annotations else "", "perspective_depth": perspective_depth}
     with atomic_path(out / "import_params.json") as tmp:
         tmp.write_text(json.dumps(settings, indent=2, sort_keys=True))
     rows = [import_scene(kind, root, s, out, density=density, voxel_m=voxel_m, frames=frames,
                          frame_stride=frame_stride, max_frames=max_frames, annotations=annotations,
-                         resume=resume)
+                         perspective_depth=perspective_depth, resume=resume)
             for s in track(wanted, description=f"import {kind}", disable=not progress)]
     write_scenes_table(rows, out)
     return rows
@@ -315,6 +322,7 @@ def import_from_config(cfg: DatasetConfig, *, out: str | Path | None = None, pro
                           density=cfg.density, voxel_m=cfg.voxel_m, frames=cfg.frames,
                           frame_stride=cfg.frame_stride, max_frames=cfg.max_frames or None,
                           annotations=cfg.annotations if cfg.source == "matterport3d" else None,
+                          perspective_depth=cfg.perspective_depth,
                           progress=progress)
 
 

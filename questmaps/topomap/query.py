@@ -157,14 +157,17 @@ class TopoMap:
         return [self._object(i, float("nan")) for i in self._objects_by_room[room_id]]
 
     def _object(self, i: int, score: float) -> ObjectHit:
-        f = self.bundle.objects.frame
+        if not hasattr(self, "_object_columns"):  # numpy copies: pandas access per row is slow
+            f = self.bundle.objects.frame
+            self._object_columns = (
+                f["object_id"].to_numpy(np.int64),
+                f["room_id"].to_numpy(np.int64),
+                f["caption"].astype(str).to_numpy(),
+            )
+        ids, rooms, caps = self._object_columns
         c = self.bundle.objects.centroids[i]
         return ObjectHit(
-            int(f["object_id"].iat[i]),
-            int(f["room_id"].iat[i]),
-            str(f["caption"].iat[i]),
-            score,
-            (float(c[0]), float(c[1]), float(c[2])),
+            int(ids[i]), int(rooms[i]), str(caps[i]), score, (float(c[0]), float(c[1]), float(c[2]))
         )
 
     def query_objects(

@@ -33,6 +33,15 @@ def test_notebook_executes(tmp_path, monkeypatch):
         o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"
     ]
     assert not errors
+    # the notebook maps with the same system as `questmaps map` (the same config, one builder)
+    from questmaps.config import load_config
+    from questmaps.segment.build import build_segmenter, default_segmenter_checkpoint
+    from questmaps.topomap import read_bundle_meta
+
+    config = load_config()
+    if default_segmenter_checkpoint(config).is_file():
+        expected = build_segmenter(config).describe()
+        assert read_bundle_meta(tmp_path / "walk" / "bundle")["segmenter_model"] == expected
     assert (tmp_path / "walk" / "bundle" / "overview.png").is_file()
     assert (tmp_path / "walk" / "heatmap_cook.png").stat().st_size > 10_000
     assert os.listdir(tmp_path / "walk" / "bundle")

@@ -142,14 +142,15 @@ def test_cli_evaluate_segmenter(dataset, tmp_path):
     res = runner.invoke(app, ["evaluate-segmenter", str(dataset), "--segmenter", "geometric", "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert json.loads(out.read_text())["n_scenes"] == 2
-    bad = runner.invoke(app, ["evaluate-segmenter", str(tmp_path / "missing"), "--out", str(out)])
+    bad = runner.invoke(app, ["evaluate-segmenter", str(tmp_path / "missing"), "--segmenter", "geometric",
+                                "--out", str(out)])
     assert bad.exit_code == 2 and "not found" in bad.output
     params = tmp_path / "p.yaml"
     params.write_text("segmenter:\n  geometric:\n    wall_gap: 0.3\n")
     typo = runner.invoke(
         app, ["evaluate-segmenter", str(dataset), "--out", str(out), "--params", str(params)]
     )
-    assert typo.exit_code == 2 and "unknown geometric segmenter parameter" in typo.output
+    assert typo.exit_code == 2 and "segmenter.geometric.wall_gap" in typo.output and "p.yaml" in typo.output
 
 
 def test_visible_transition_scores_ignore_hidden_doorways():

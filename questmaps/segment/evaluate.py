@@ -25,6 +25,7 @@ import json
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -197,6 +198,108 @@ def _round(d: object) -> object:
     return d
 
 
+@dataclass
+class LevelRecord:
+    """One evaluated level: its GT masks, the prediction (every returned instance), the instances
+    kept at the operating threshold, and what the summary groups it by.
+
+    scene: index of its scene in the evaluated list; kinds: per GT transition ``"<kind>,lintel"``
+    or ``",no_lintel"``; tags: the scene's style tags; heldout: its held-out style or None;
+    seconds: the segmenter's wall time; row: its line of ``per_scene.csv``."""
+
+    gt: SceneMasks
+    pred: Segmentation
+    kept: Segmentation
+    scene: int
+    kinds: list[str]
+    tags: list[str]
+    heldout: str | None
+    seconds: float
+    row: dict
+
+
+def evaluate_level(fn: SegmentFn, raster, scene: Scene, *, scene_index: int, tags: list[str],
+                   heldout: str | None, name: str, operating_threshold: float | None, iou: float,
+                   failures: list[dict]) -> LevelRecord:
+    """Segment one level of ``scene`` and score it against its GT (a refusal with InputError is an
+    empty prediction, appended to ``failures``)."""
+    gt = gt_masks(scene.rooms, scene.transitions, raster.grid, level=raster.level, scene_id=scene.scene_id)
+    by_id = {t.transition_id: t for t in scene.transitions}
+    kinds = [f"{by_id[i].kind},{'lintel' if by_id[i].has_lintel else 'no_lintel'}" for i in gt.transition_ids]
+    t0 = time.perf_counter()
+    try:
+        pred = fn(raster)
+    except InputError as exc:
+        pred = Segmentation(grid=raster.grid, level=raster.level, method=name, notes=[str(exc)])
+        failures.append({"scene_id": scene.scene_id, "level": raster.level, "error": str(exc)})
+    seconds = time.perf_counter() - t0
+    if pred.grid.shape != raster.grid.shape:
+        raise InputError(
+            f"{scene.scene_id} level {raster.level}: segmenter returned grid {pred.grid.shape}, "
+            f"raster is {raster.grid.shape}"
+        )
+    kept = at_threshold(pred, operating_threshold)
+    one = prf1([gt], [kept], iou=iou)
+    row = {
+        "scene_id": scene.scene_id,
+        "level": raster.level,
+        "tags": " ".join(tags),
+        "heldout_style": heldout or "",
+        "room_gt": len(gt.rooms),
+        "room_pred": len(kept.rooms),
+        "room_tp": one["room_tp"],
+        "transition_gt": len(gt.transitions),
+        "transition_pred": len(kept.transitions),
+        "transition_tp": one["transition_tp"],
+        "seconds": round(seconds, 4),
+        "notes": " | ".join(kept.notes),
+    }
+    return LevelRecord(gt, pred, kept, scene_index, kinds, tags, heldout, seconds, row)
+
+
+def summarize(records: list[LevelRecord], *, name: str, split: str | None, n_scenes: int,
+              operating_threshold: float | None, iou: float, failures: list[dict]) -> dict:
+    """The metrics dict of a set of evaluated levels (pure: writes nothing)."""
+    gts = [r.gt for r in records]
+    preds = [r.pred for r in records]
+    kept = [r.kept for r in records]
+    kinds = [r.kinds for r in records]
+    seconds = [r.seconds for r in records]
+
+    def subset(keep: Callable[[LevelRecord], bool]) -> dict:
+        sel = [r for r in records if keep(r)]
+        res = scores([r.gt for r in sel], [r.pred for r in sel], [r.kept for r in sel], iou=iou)
+        return {"n_scenes": len({r.scene for r in sel}), **res}
+
+    metrics: dict = {
+        "segmenter": name or (preds[0].method if preds else ""),
+        # what ran, e.g. maskrcnn:compact:multi+tta8+align (test-time augmentation, turned levels)
+        "method": next((p.method for p in preds if p.method), ""),
+        "split": split,
+        "n_scenes": n_scenes,
+        "n_levels": len(gts),
+        "operating_threshold": operating_threshold,
+        "protocol": PROTOCOL,
+        **scores(gts, preds, kept, iou=iou, operating=operating_threshold is not None),
+        "seconds_per_level": float(np.mean(seconds)) if seconds else None,
+        "n_failed_levels": len(failures),
+    }
+    micro = prf1(gts, kept, iou=iou, average="micro")
+    metrics.update({f"micro_{k}": v for k, v in micro.items() if not k.endswith("_tp")})
+    all_tags = sorted({t for r in records for t in r.tags})
+    metrics["per_style"] = {tag: subset(lambda r, tag=tag: tag in r.tags) for tag in all_tags}
+    held_names = sorted({r.heldout for r in records if r.heldout})
+    if held_names:
+        metrics["heldout"] = {
+            "in_distribution": subset(lambda r: r.heldout is None),
+            **{h: subset(lambda r, h=h: r.heldout == h) for h in held_names},
+        }
+    metrics["transition_recall_by_kind"] = _kind_recall(gts, kept, kinds, iou=iou)
+    metrics["visible_transitions"] = visible_transition_metrics(gts, preds, kinds, iou=iou, kept=kept)
+    metrics["failures"] = failures
+    return _round(metrics)
+
+
 def evaluate_segmenter(
     *,
     scenes_dir: str | Path,
@@ -236,110 +339,35 @@ def evaluate_segmenter(
         folders = folders[:max_scenes]
     out_dir = Path(out_dir) if out_dir is not None else None
 
-    gts: list[SceneMasks] = []
-    preds: list[Segmentation] = []
-    kept: list[Segmentation] = []
-    level_scene: list[int] = []
-    kinds: list[list[str]] = []
-    per_scene: list[dict] = []
+    records: list[LevelRecord] = []
     failures: list[dict] = []
-    tags_of: list[list[str]] = []
-    heldout_of: list[str | None] = []
-    seconds: list[float] = []
     for si, folder in enumerate(track(folders, description="evaluating segmenter")):
         scene = read_scene(folder)
         row = rows.get(scene.scene_id, {})
-        tags_of.append(scene_tags(scene))
+        tags = scene_tags(scene)
         held = bool(row.get("heldout_style", False))
-        heldout_of.append(str(row.get("heldout_style_name") or "heldout") if held else None)
-        rasters = rasterize_scene(scene, **(raster_params or {}))
-        for raster in rasters:
-            gt = gt_masks(scene.rooms, scene.transitions, raster.grid, level=raster.level, scene_id=scene.scene_id)
-            by_id = {t.transition_id: t for t in scene.transitions}
-            kinds.append(
-                [f"{by_id[i].kind},{'lintel' if by_id[i].has_lintel else 'no_lintel'}" for i in gt.transition_ids]
-            )
-            t0 = time.perf_counter()
-            try:
-                pred = fn(raster)
-            except InputError as exc:
-                pred = Segmentation(grid=raster.grid, level=raster.level, method=name, notes=[str(exc)])
-                failures.append({"scene_id": scene.scene_id, "level": raster.level, "error": str(exc)})
-            seconds.append(time.perf_counter() - t0)
-            if pred.grid.shape != raster.grid.shape:
-                raise InputError(
-                    f"{scene.scene_id} level {raster.level}: segmenter returned grid {pred.grid.shape}, "
-                    f"raster is {raster.grid.shape}"
-                )
-            gts.append(gt)
-            preds.append(pred)
-            kept.append(at_threshold(pred, operating_threshold))
-            pred = kept[-1]
-            level_scene.append(si)
-            one = prf1([gt], [pred], iou=iou)
-            per_scene.append(
-                {
-                    "scene_id": scene.scene_id,
-                    "level": raster.level,
-                    "tags": " ".join(tags_of[-1]),
-                    "heldout_style": heldout_of[-1] or "",
-                    "room_gt": len(gt.rooms),
-                    "room_pred": len(pred.rooms),
-                    "room_tp": one["room_tp"],
-                    "transition_gt": len(gt.transitions),
-                    "transition_pred": len(pred.transitions),
-                    "transition_tp": one["transition_tp"],
-                    "seconds": round(seconds[-1], 4),
-                    "notes": " | ".join(pred.notes),
-                }
-            )
+        heldout = str(row.get("heldout_style_name") or "heldout") if held else None
+        for raster in rasterize_scene(scene, **(raster_params or {})):
+            rec = evaluate_level(fn, raster, scene, scene_index=si, tags=tags, heldout=heldout, name=name,
+                                 operating_threshold=operating_threshold, iou=iou, failures=failures)
+            records.append(rec)
             if out_dir is not None:
                 from questmaps.viz.segmentation import plot_segmentation
 
+                r, gt, pred = rec.row, rec.gt, rec.kept
                 title = (
-                    f"{scene.scene_id} level {raster.level}  rooms {one['room_tp']}/{len(gt.rooms)} found"
-                    f" ({len(pred.rooms)} predicted), transitions {one['transition_tp']}/{len(gt.transitions)}"
-                    f" ({len(pred.transitions)} predicted)  [{' '.join(tags_of[-1])}]"
+                    f"{scene.scene_id} level {raster.level}  rooms {r['room_tp']}/{len(gt.rooms)} found"
+                    f" ({len(pred.rooms)} predicted), transitions {r['transition_tp']}/{len(gt.transitions)}"
+                    f" ({len(pred.transitions)} predicted)  [{' '.join(tags)}]"
                 )
                 plot_segmentation(raster, pred, out_dir / f"{scene.scene_id}_L{raster.level}.png", gt=gt, title=title)
 
-    def subset(keep: Callable[[int], bool]) -> dict:
-        idx = [i for i, s in enumerate(level_scene) if keep(s)]
-        res = scores([gts[i] for i in idx], [preds[i] for i in idx], [kept[i] for i in idx], iou=iou)
-        return {"n_scenes": len({level_scene[i] for i in idx}), **res}
-
-    metrics: dict = {
-        "segmenter": name or (preds[0].method if preds else ""),
-        # what ran, e.g. maskrcnn:compact:multi+tta8+align (test-time augmentation, turned levels)
-        "method": next((p.method for p in preds if p.method), ""),
-        "split": split,
-        "n_scenes": len(folders),
-        "n_levels": len(gts),
-        "operating_threshold": operating_threshold,
-        "protocol": PROTOCOL,
-        **scores(gts, preds, kept, iou=iou, operating=operating_threshold is not None),
-        "seconds_per_level": float(np.mean(seconds)) if seconds else None,
-        "n_failed_levels": len(failures),
-    }
-    micro = prf1(gts, kept, iou=iou, average="micro")
-    metrics.update({f"micro_{k}": v for k, v in micro.items() if not k.endswith("_tp")})
-    all_tags = sorted({t for ts in tags_of for t in ts})
-    metrics["per_style"] = {tag: subset(lambda s, tag=tag: tag in tags_of[s]) for tag in all_tags}
-    held_names = sorted({h for h in heldout_of if h})
-    if held_names:
-        metrics["heldout"] = {
-            "in_distribution": subset(lambda s: heldout_of[s] is None),
-            **{h: subset(lambda s, h=h: heldout_of[s] == h) for h in held_names},
-        }
-    metrics["transition_recall_by_kind"] = _kind_recall(gts, kept, kinds, iou=iou)
-    metrics["visible_transitions"] = visible_transition_metrics(gts, preds, kinds, iou=iou, kept=kept)
-    metrics["failures"] = failures
-    metrics = _round(metrics)
-
+    metrics = summarize(records, name=name, split=split, n_scenes=len(folders),
+                        operating_threshold=operating_threshold, iou=iou, failures=failures)
     out_metrics = Path(out_metrics)
     with atomic_path(out_metrics) as tmp:
         tmp.write_text(json.dumps(metrics, indent=2))
     if out_dir is not None:
         with atomic_path(out_dir / "per_scene.csv") as tmp:
-            pd.DataFrame(per_scene).to_csv(tmp, index=False)
+            pd.DataFrame([r.row for r in records]).to_csv(tmp, index=False)
     return metrics

@@ -21,6 +21,7 @@ import math
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -179,25 +180,7 @@ def train_segmenter(
         torch.set_num_threads(int(num_threads))
     spec = resolve_arch(profile, arch)
     cache_dir = Path(cache_dir) if cache_dir is not None else out.with_name(out.name + ".cache")
-    train_dirs = list_scenes(Path(scenes_dir), "train")
-    if max_scenes is not None:
-        train_dirs = train_dirs[:max_scenes]
-    main_dirs = list(train_dirs)
-    for extra in extra_scenes_dirs:
-        train_dirs += list_scenes(Path(extra), "train")
-    names = [p.name for p in train_dirs]
-    if len(set(names)) != len(names):
-        dup = sorted({n for n in names if names.count(n) > 1})
-        raise InputError(f"scene {dup[0]} is in more than one training dataset ({len(dup)} such)",
-                         Path(extra_scenes_dirs[0]) if extra_scenes_dirs else scenes_dir)
-    val_dirs = list_scenes(Path(scenes_dir), "val") if (Path(scenes_dir) / "scenes.parquet").is_file() else []
-    if set(val_dirs) == set(main_dirs):
-        val_dirs = []  # no split column: nothing held out to validate on
-    if {p.name for p in val_dirs} & set(names):
-        raise InputError("a validation scene is also a training scene (check the extra datasets' seeds)",
-                         scenes_dir)
-    if not train_dirs:
-        raise InputError("no training scene folders (split 'train') found", scenes_dir)
+    train_dirs, val_dirs = training_scenes(Path(scenes_dir), extra_scenes_dirs, max_scenes=max_scenes)
     train = [s for s in load_samples(train_dirs, raster_kwargs=raster_kwargs, cache_dir=cache_dir)
              if s.rooms or s.transitions]
     val = load_samples(val_dirs, raster_kwargs=raster_kwargs, cache_dir=cache_dir) if val_dirs else []
@@ -224,21 +207,7 @@ def train_segmenter(
     history: list[dict] = []
     start_epoch, best, best_score = 0, None, -1.0
     st = state_path(out)
-    state = None
-    if resume and st.is_file():
-        try:
-            state = torch.load(st, map_location="cpu", weights_only=True)
-        except Exception as exc:  # noqa: BLE001 - torch.load raises many types
-            raise CheckpointError(f"unreadable training state ({exc.__class__.__name__}); delete it to "
-                                  "start over", st) from None
-        if state.get("config_hash") != cfg_hash:
-            if stale_state != "restart":
-                raise CheckpointError("training state was made with other settings or scenes; delete it or "
-                                      "pass --no-resume to start over", st)
-            st.replace(st.with_name(st.name + ".stale"))
-            print(f"note: {st} was made with other settings or scenes; set aside as {st.name}.stale, "
-                  "training starts over", file=sys.stderr)
-            state = None
+    state = load_state(st, cfg_hash, stale_state=stale_state) if resume else None
     if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
@@ -271,34 +240,12 @@ def train_segmenter(
             task = progress.add_task("training", total=total_steps, completed=start_epoch * steps_per_epoch,
                                      loss=float("nan"))
             for epoch in range(start_epoch, epochs):
-                model.train()
-                data.epoch = epoch
-                g = torch.Generator().manual_seed(seed * 100_003 + epoch)
-                loader = torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, generator=g,
-                                                     collate_fn=collate, num_workers=0)
-                sums: dict[str, float] = {}
-                for i, (images, targets) in enumerate(loader):
-                    step = epoch * steps_per_epoch + i
-                    for group in opt.param_groups:
-                        group["lr"] = lr * _lr_factor(step, total_steps, warmup_steps)
-                    images = [im.to(dev) for im in images]
-                    targets = [{k: v.to(dev) for k, v in t.items()} for t in targets]
-                    losses = model(images, targets)
-                    loss = sum(losses.values())
-                    if not torch.isfinite(loss):
-                        raise CheckpointError(f"training diverged at step {step} (loss {loss.item()}); "
-                                              "lower lr", out)
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
-                    opt.step()
-                    for k, v in losses.items():
-                        sums[k] = sums.get(k, 0.0) + float(v.detach())
-                    sums["loss"] = sums.get("loss", 0.0) + float(loss.detach())
-                    progress.update(task, advance=1, loss=float(loss.detach()), description=f"epoch {epoch + 1}/{epochs}")
-                record = {k: v / steps_per_epoch for k, v in sums.items()}
-                record["epoch"] = epoch + 1
-                record["lr"] = opt.param_groups[0]["lr"]
+                def on_step(loss: float, epoch: int = epoch) -> None:
+                    progress.update(task, advance=1, loss=loss, description=f"epoch {epoch + 1}/{epochs}")
+
+                record = train_epoch(model, opt, data, epoch=epoch, seed=seed, batch_size=batch_size, lr=lr,
+                                     total_steps=total_steps, warmup_steps=warmup_steps, device=dev, out=out,
+                                     on_step=on_step)
                 if val and ((epoch + 1) % val_every == 0 or epoch + 1 == epochs):
                     seg = MaskRCNNSegmenter(copy.deepcopy(model), meta=meta_base, score_threshold=score_threshold)
                     m = evaluate_samples(seg, val)
@@ -315,10 +262,7 @@ def train_segmenter(
         final_epoch = history[-1]["epoch"] if history else start_epoch
         if best is not None:
             model.load_state_dict(best)
-        last_val = next((h for h in reversed(history) if "val_room_ap50" in h), None)
-        best_val = max((h for h in history if "val_room_ap50" in h),
-                       key=lambda h: (h.get("val_room_ap50") or 0) + (h.get("val_transition_ap50") or 0),
-                       default=last_val)
+        best_val = best_validation(history)
         meta = {**meta_base, "epochs_run": final_epoch,
                 "metrics": {"val": {k[4:]: v for k, v in (best_val or {}).items() if k.startswith("val_")},
                             "train_loss_last": history[-1]["loss"] if history else None},
@@ -333,6 +277,98 @@ def train_segmenter(
                     run.log_artifact(_preview(seg, s, Path(tmp) / f"preview-{s.scene_id}-L{s.raster.level}.png"),
                                      artifact_path="previews")
     return out
+
+
+def training_scenes(scenes_dir: Path, extra_scenes_dirs, *, max_scenes: int | None = None
+                    ) -> tuple[list[Path], list[Path]]:
+    """(train, val) scene folders: ``scenes_dir``'s ``train`` split (its first ``max_scenes``) plus
+    every extra dataset's ``train`` split; validation is ``scenes_dir``'s ``val`` split. Refuses a
+    scene in two training datasets, a validation scene among the training ones, or no training
+    scene."""
+    train_dirs = list_scenes(scenes_dir, "train")
+    if max_scenes is not None:
+        train_dirs = train_dirs[:max_scenes]
+    main_dirs = list(train_dirs)
+    for extra in extra_scenes_dirs:
+        train_dirs += list_scenes(Path(extra), "train")
+    names = [p.name for p in train_dirs]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise InputError(f"scene {dup[0]} is in more than one training dataset ({len(dup)} such)",
+                         Path(extra_scenes_dirs[0]) if extra_scenes_dirs else scenes_dir)
+    val_dirs = list_scenes(scenes_dir, "val") if (scenes_dir / "scenes.parquet").is_file() else []
+    if set(val_dirs) == set(main_dirs):
+        val_dirs = []  # no split column: nothing held out to validate on
+    if {p.name for p in val_dirs} & set(names):
+        raise InputError("a validation scene is also a training scene (check the extra datasets' seeds)",
+                         scenes_dir)
+    if not train_dirs:
+        raise InputError("no training scene folders (split 'train') found", scenes_dir)
+    return train_dirs, val_dirs
+
+
+def load_state(st: Path, cfg_hash: str, *, stale_state: str) -> dict | None:
+    """The training state at ``st`` if it was made with the same settings and scenes; a state of
+    other settings is refused (``stale_state="error"``) or set aside (``"restart"``)."""
+    if not st.is_file():
+        return None
+    try:
+        state = torch.load(st, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch.load raises many types
+        raise CheckpointError(f"unreadable training state ({exc.__class__.__name__}); delete it to "
+                              "start over", st) from None
+    if state.get("config_hash") == cfg_hash:
+        return state
+    if stale_state != "restart":
+        raise CheckpointError("training state was made with other settings or scenes; delete it or "
+                              "pass --no-resume to start over", st)
+    st.replace(st.with_name(st.name + ".stale"))
+    print(f"note: {st} was made with other settings or scenes; set aside as {st.name}.stale, "
+          "training starts over", file=sys.stderr)
+    return None
+
+
+def train_epoch(model, opt, data, *, epoch: int, seed: int, batch_size: int, lr: float, total_steps: int,
+                warmup_steps: int, device, out: Path, on_step: Callable[[float], None]) -> dict:
+    """One pass over ``data`` (seeded shuffle); the epoch's mean losses, its number and last lr."""
+    model.train()
+    data.epoch = epoch
+    steps_per_epoch = math.ceil(len(data) / batch_size)
+    g = torch.Generator().manual_seed(seed * 100_003 + epoch)
+    loader = torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, generator=g,
+                                         collate_fn=collate, num_workers=0)
+    sums: dict[str, float] = {}
+    for i, (images, targets) in enumerate(loader):
+        step = epoch * steps_per_epoch + i
+        for group in opt.param_groups:
+            group["lr"] = lr * _lr_factor(step, total_steps, warmup_steps)
+        images = [im.to(device) for im in images]
+        targets = [{k: v.to(device) for k, v in t.items()} for t in targets]
+        losses = model(images, targets)
+        loss = sum(losses.values())
+        if not torch.isfinite(loss):
+            raise CheckpointError(f"training diverged at step {step} (loss {loss.item()}); lower lr", out)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+        opt.step()
+        for k, v in losses.items():
+            sums[k] = sums.get(k, 0.0) + float(v.detach())
+        sums["loss"] = sums.get("loss", 0.0) + float(loss.detach())
+        on_step(float(loss.detach()))
+    record = {k: v / steps_per_epoch for k, v in sums.items()}
+    record["epoch"] = epoch + 1
+    record["lr"] = opt.param_groups[0]["lr"]
+    return record
+
+
+def best_validation(history: list[dict]) -> dict | None:
+    """The epoch record with the best validation room + transition AP (the last validated one when
+    none is better; None without validation)."""
+    last_val = next((h for h in reversed(history) if "val_room_ap50" in h), None)
+    return max((h for h in history if "val_room_ap50" in h),
+               key=lambda h: (h.get("val_room_ap50") or 0) + (h.get("val_transition_ap50") or 0),
+               default=last_val)
 
 
 def _save_state(path: Path, model, opt, epoch: int, history: list, best_score: float, best, cfg_hash: str) -> None:

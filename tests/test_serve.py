@@ -336,3 +336,18 @@ def test_label_colours_are_distinct_and_fixed():
     assert len(types) == 23 and len({colors[t] for t in types}) == 23
     assert colors["unlabeled"] == "#bdbdbd" and label_colors(["kitchen"]) == {
         "kitchen": colors["kitchen"]}
+
+
+def test_concurrent_queries_agree(client):
+    from concurrent.futures import ThreadPoolExecutor
+
+    texts = ["oven", "pillow", "toilet", "stove", "bed", "sink"] * 4
+
+    def ask(t):
+        return client.get("/api/query", params={"q": t, "top_k": 1}).json()["rooms"][0]["label"]
+
+    with ThreadPoolExecutor(6) as pool:
+        got = list(pool.map(ask, texts))
+    want = {"oven": "kitchen", "stove": "kitchen", "pillow": "bedroom", "bed": "bedroom",
+            "toilet": "bathroom", "sink": "bathroom"}
+    assert got == [want[t] for t in texts]

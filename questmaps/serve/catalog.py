@@ -7,6 +7,7 @@ no part of a URL ever becomes a file path. Bundles are read once, when the catal
 from __future__ import annotations
 
 import re
+import threading
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -18,7 +19,8 @@ from questmaps.topomap import TopoMap, read_bundle_meta
 
 
 class CachedEmbedder:
-    """A text embedder that remembers its last ``size`` single-text encodings.
+    """A text embedder that remembers its last ``size`` single-text encodings, and lets one
+    request at a time into the model (the server answers requests from a thread pool).
 
     ``answer`` embeds the query once per ranked room; the cache makes that one model call.
     """
@@ -26,16 +28,19 @@ class CachedEmbedder:
     def __init__(self, inner, size: int = 256) -> None:
         self.inner, self.name, self.dim = inner, inner.name, inner.dim
         self._one = lru_cache(maxsize=size)(self._encode_one)
+        self._lock = threading.Lock()
 
     def _encode_one(self, text: str) -> np.ndarray:
-        v = np.asarray(self.inner.encode([text])[0], np.float32)
+        with self._lock:
+            v = np.asarray(self.inner.encode([text])[0], np.float32)
         v.setflags(write=False)
         return v
 
     def encode(self, texts: list[str]) -> np.ndarray:
         if len(texts) == 1:
             return self._one(texts[0])[None]
-        return self.inner.encode(texts)
+        with self._lock:
+            return self.inner.encode(texts)
 
 
 @dataclass

@@ -125,6 +125,30 @@ def doorway_region(strip: np.ndarray, margin_cells: float) -> np.ndarray:
     return (out > 0) | strip
 
 
+def join_open_necks(labels: np.ndarray, necks, barrier: np.ndarray, *, reach_cells: int, max_len_cells: float
+                    ) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Undo the neck splits that are no wall opening.
+
+    A neck split stands only where the neck is an opening in a wall (two jambs, short border); a
+    neck in open space, e.g. furniture narrowing a room, is no room boundary. Returns (roots, the
+    neck pairs that stand): ``roots[label]`` is the region each label now belongs to."""
+    root = np.arange(labels.max() + 1)
+
+    def find(x: int) -> int:
+        while root[x] != x:
+            x = root[x]
+        return x
+
+    split_pairs = []
+    for a, b in necks:
+        ok = neck_opening(labels == a, labels == b, barrier, reach_cells=reach_cells, max_len_cells=max_len_cells)
+        if ok is None:
+            root[find(b)] = find(a)
+        else:
+            split_pairs.append((a, b))
+    return np.array([find(i) for i in range(len(root))]), split_pairs
+
+
 def geometric_segment(
     raster: Raster,
     settings: GeometricConfig | None = None,
@@ -191,30 +215,14 @@ def geometric_segment(
     )
     reach = cells(wall_gap_m / 2.0, cell) + 1
     max_len = max_opening_m / cell + 2
-    # A neck split stands only where the neck is an opening in a wall (two jambs, short border);
-    # a neck in open space, e.g. furniture narrowing a room, is no room boundary.
-    root = np.arange(labels.max() + 1)
-
-    def find(x: int) -> int:
-        while root[x] != x:
-            x = root[x]
-        return x
-
-    split_pairs = []
-    for a, b in necks:
-        ok = neck_opening(labels == a, labels == b, barrier, reach_cells=reach, max_len_cells=max_len)
-        if ok is None:
-            root[find(b)] = find(a)
-        else:
-            split_pairs.append((a, b))
-    roots = np.array([find(i) for i in range(len(root))])
+    roots, split_pairs = join_open_necks(labels, necks, barrier, reach_cells=reach, max_len_cells=max_len)
     labels = roots[labels]
     min_cells = min_room_area_m2 / (cell * cell)
-    areas = np.bincount(labels.ravel(), minlength=len(root))
-    ids = [i for i in range(1, len(root)) if roots[i] == i and areas[i] >= min_cells]
+    areas = np.bincount(labels.ravel(), minlength=len(roots))
+    ids = [i for i in range(1, len(roots)) if roots[i] == i and areas[i] >= min_cells]
     openings = sorted(
-        {tuple(sorted((ids.index(find(a)) + 1, ids.index(find(b)) + 1)))
-         for a, b in split_pairs if find(a) != find(b) and find(a) in ids and find(b) in ids}
+        {tuple(sorted((ids.index(roots[a]) + 1, ids.index(roots[b]) + 1)))
+         for a, b in split_pairs if roots[a] != roots[b] and roots[a] in ids and roots[b] in ids}
     )
     if not ids:
         raise InputError(

@@ -14,6 +14,7 @@ params file with their section loads and one without gets their defaults.
 from __future__ import annotations
 
 import dataclasses
+import os
 import types
 import typing
 from dataclasses import dataclass, field
@@ -30,10 +31,10 @@ REPO_PARAMS = _REPO / "params.yaml"
 
 
 def models_dir() -> Path:
-    """Where the shipped checkpoints are: the repository's ``models/`` (an editable install) or
-    the package's own copy (an installed wheel)."""
-    repo = _REPO / "models"
-    return repo if repo.is_dir() else Path(__file__).resolve().parent / "models"
+    """Where the shipped checkpoints are: ``$QUESTMAPS_MODELS_DIR`` when set, else the
+    repository's ``models/`` (wherever the command runs from)."""
+    env = os.environ.get("QUESTMAPS_MODELS_DIR")
+    return Path(env) if env else _REPO / "models"
 
 
 # --------------------------------------------------------------------------- synth
@@ -75,6 +76,7 @@ class SynthConfig:
     min_rooms: int = 3
     max_rooms: int = 15
     two_storey_share: float = 0.15
+    office_floor_share: float = 0.0
     heldout_styles: tuple[str, ...] = ("curved_walls",)
     heldout_share: float = 0.5
     threads: int = 0

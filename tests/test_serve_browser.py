@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from map_fakes import corridor_bundle
 from serve_browser import browser_missing, chromium_page, live_server
-from serve_fixtures import house_bundle
+from serve_fixtures import grid_bundle, house_bundle
 
 from questmaps.serve import create_app
 from questmaps.topomap import write_bundle
@@ -25,6 +25,7 @@ def maps_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("maps")
     write_bundle(house_bundle(emb), root / "house")
     write_bundle(corridor_bundle(4, embedder=emb), root / "corridor")
+    write_bundle(grid_bundle(40, emb, levels=2), root / "two_levels")
     return root, emb
 
 
@@ -42,6 +43,7 @@ def test_the_page_in_chromium(maps_dir):
         ready = page.evaluate("window.__qm.timings.ready_ms")  # ms since navigation started
         assert ready < 1000, f"the page took {ready:.0f} ms to become interactive"
         assert page.locator("#rooms-layer path.room").count() == 7
+        assert page.locator("#raster-layer image").count() == 1
         assert page.locator("#doors-layer path.door").count() == 6
         assert page.locator("#scalebar-text").inner_text().endswith("m")
         assert "kitchen" in page.locator("#labels-layer").text_content()
@@ -76,6 +78,14 @@ def test_the_page_in_chromium(maps_dir):
         assert "6,000 points" in note, note
         page.wait_for_timeout(300)
         page.screenshot(path=str(SHOTS / "3d.png"))
+
+        page.goto(url + "/?map=two_levels")  # the level selector
+        page.wait_for_selector("body[data-ready='1'] #rooms-layer path.room")
+        assert page.locator("#levels button").count() == 2
+        assert page.locator("#rooms-layer path.room").count() == 25
+        page.click("#levels button[data-level='1']")
+        assert page.locator("#rooms-layer path.room[data-room-id='25']").count() == 1
+        assert page.locator("#rooms-layer path.room").count() == 15
 
         page.goto(url + "/docs")
         page.wait_for_selector(".op h3")

@@ -10,6 +10,7 @@ synth:
   min_rooms: 3
   max_rooms: 15
   two_storey_share: 0.15
+  office_floor_share: 0.0  # share of office floors (questmaps.synth.office); 0 keeps the houses as they were
   # Generator styles kept out of training: tokens of questmaps.synth.style (curved_walls,
   # U_footprint, rotated, ...). Only the test split has them, in heldout_share of its scenes.
   heldout_styles: [curved_walls]
@@ -142,7 +143,7 @@ frames:                 # questmaps.synth.render: posed RGB-D frames filmed in g
   fov_deg: 60.0         # horizontal field of view
   frames_per_room: 24
   camera_height_m: 1.45 # above the room's floor (hand-held)
-  pitch_deg: -20.0      # mean downward tilt; +-8 deg as the walker looks round
+  pitch_deg: -20.0      # mean downward tilt; +-12 deg as the walker looks round
   depth_noise_sigma: 0.005  # m at 1 m, growing with depth squared
   missing_depth_share: 0.02 # pixels per frame with no depth (grazing surfaces first); glass, misses and > max_depth_m also none
   max_depth_m: 8.0

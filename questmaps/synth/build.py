@@ -36,6 +36,7 @@ GENERATOR_VERSION = "1.1"
 # cells wide at 0.05 m, too thin for mask IoU to say anything stable about a detector.
 TRANSITION_MARGIN_M = 0.15
 _ATTEMPTS = 40
+_STREAM_OFFICE = 5  # the office-floor style keys' own random stream of a seed
 
 
 def _dims(rng: np.random.Generator) -> Dims:
@@ -133,19 +134,26 @@ def build_house(
     two_storey_share: float = 0.15,
     style: dict | None = None,
     heldout_styles: tuple[str, ...] = (),
+    office_floor_share: float = 0.0,
 ) -> House:
     """A furnished house with mesh and ground truth, the same for the same arguments.
 
     min_rooms / max_rooms: rooms per storey (hallways and staircases included).
     style: overrides of the drawn style (keys and values: ``questmaps.synth.style``); raises
         InputError on unknown keys or values. heldout_styles: style tokens never drawn.
+    office_floor_share: share of buildings drawn as office floors (``questmaps.synth.office``;
+        0 keeps every other house as it was).
     Returns a ``House`` in world metres (z up): mesh, rooms (interiors), transitions (doorway
     strips through the wall; stairs between storeys), objects, levels, scanner stations, and
     ``meta`` with the seed, the full style and the dimensions drawn.
     """
     rng = np.random.default_rng(seed)
     st = draw_style(rng=rng, min_rooms=min_rooms, max_rooms=max_rooms,
-                    two_storey_share=two_storey_share, style=style, heldout_styles=heldout_styles)
+                    two_storey_share=two_storey_share, style=style, heldout_styles=heldout_styles,
+                    office_floor_share=office_floor_share,
+                    office_rng=np.random.default_rng([seed, _STREAM_OFFICE]))
+    if st["building"] == "office_floor":
+        return _build_office_floor(st, seed, rng)
     n0 = max(st["n_rooms"], 3) if st["two_storey"] else st["n_rooms"]
     n_rooms = [n0]
     if st["two_storey"]:
@@ -170,7 +178,35 @@ def build_house(
                      planned[0].footprint.polygon)
 
 
-def _realise_house(planned, dims: Dims, st: dict, base_z: float, rng: np.random.Generator):
+def _build_office_floor(st: dict, seed: int, rng: np.random.Generator) -> House:
+    """One office floor (``questmaps.synth.office``): corridor plan, passages without a lintel,
+    glass partitions, desks in open-plan rooms."""
+    from questmaps.synth.office import plan_office
+
+    base_z = float(rng.uniform(-0.5, 0.5))
+    offset = rng.uniform(-20.0, 20.0, size=2)
+    extra = {"passage_share": float(rng.uniform(0.1, 0.4)), "glass_share": float(rng.uniform(0.1, 0.5))}
+    for _ in range(_ATTEMPTS):
+        dims = dataclasses.replace(_dims(rng), height=float(rng.uniform(2.7, 3.6)))
+        planned = plan_office(plan=st["office_plan"], size_m=st["floor_m"], ground=True, rng=rng)
+        if planned is None:
+            continue
+        sk, cells = planned
+        house = _realise_house((sk, [cells]), dims, st, base_z, rng, office=extra)
+        if house is not None:
+            break
+    else:  # pragma: no cover - the generator is built so that this does not happen
+        raise RuntimeError(f"seed {seed}: no valid office floor after {_ATTEMPTS} attempts")
+    storeys, stairs = house
+    rot3, to_world, to_world_pts = _world(st["rotation_deg"], offset)
+    built = _assemble(storeys, stairs, dims, st, seed, rot3, to_world, to_world_pts, offset, base_z,
+                      sk.footprint.polygon)
+    built.meta["office"] = extra
+    return built
+
+
+def _realise_house(planned, dims: Dims, st: dict, base_z: float, rng: np.random.Generator,
+                   office: dict | None = None):
     sk, plans = planned
     storeys: list[Storey] = []
     first = 0
@@ -178,7 +214,7 @@ def _realise_house(planned, dims: Dims, st: dict, base_z: float, rng: np.random.
         floor_z = base_z + level * (dims.height + dims.slab)
         s = realise(skeleton=sk, cells=cells, level=level, floor_z=floor_z, first_id=first,
                     dims=dims, open_plan=st["open_plan"], closed_doors=st["closed_doors"],
-                    upper=level > 0, rng=rng)
+                    upper=level > 0, rng=rng, **(office or {}))
         if s is None:
             return None
         storeys.append(s)
@@ -194,7 +230,7 @@ def _realise_house(planned, dims: Dims, st: dict, base_z: float, rng: np.random.
     n_obj = 0
     for s in storeys:
         area = stairs.footprint if stairs is not None else None
-        furnish(s, dims=dims, stair_area=area, first_object_id=n_obj, rng=rng)
+        furnish(s, dims=dims, stair_area=area, first_object_id=n_obj, rng=rng, dense=office is not None)
         n_obj += len(s.objects)
         place_scanners(s, stair_area=area, rng=rng)
     return storeys, stairs

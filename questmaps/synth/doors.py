@@ -129,8 +129,12 @@ def _side_room(interiors: list[Polygon], p: np.ndarray, n: np.ndarray, depth: fl
 def connect_rooms(*, cells: list[Polygon], interiors: list[Polygon], labels: list[str],
                   walls: Polygon, wall_t: float, margin: float, door_top: float,
                   open_plan: float, closed_doors: float, zones: dict[int, Polygon],
-                  rng: np.random.Generator) -> list[Opening] | None:
-    """Interior transitions joining every cell; None when some cell cannot be reached."""
+                  rng: np.random.Generator, passage_share: float = 0.0) -> list[Opening] | None:
+    """Interior transitions joining every cell; None when some cell cannot be reached.
+
+    passage_share: share of the other links into a hallway (no closet, bathroom, ...) that are
+    passages 1.0-2.4 m wide without a lintel (office floors; 0 draws nothing).
+    """
     g = room_graph(cells=cells, interiors=interiors, labels=labels, margin=margin, wall_t=wall_t,
                    zones=zones)
     if len(cells) > 1 and not nx.is_connected(g):
@@ -154,9 +158,13 @@ def connect_rooms(*, cells: list[Polygon], interiors: list[Polygon], labels: lis
         m = 0.1 if halls else margin
         avail = line.length - 2 * m
         both_open = labels[i] in OPEN_TYPES and labels[j] in OPEN_TYPES
+        to_hall = "hallway" in (labels[i], labels[j]) and not {labels[i], labels[j]} & LEAF_TYPES
         if halls or (both_open and rng.random() < open_plan):
             kind, lintel = "opening", False
             width = avail if halls else min(avail, rng.uniform(1.2, 3.5))
+        elif passage_share > 0 and to_hall and rng.random() < passage_share:
+            kind, lintel = "opening", False
+            width = min(avail, rng.uniform(1.0, 2.4))
         else:
             small = bool({labels[i], labels[j]} & LEAF_TYPES)
             width = rng.uniform(0.7, 0.85) if small else (
@@ -189,6 +197,37 @@ def connect_rooms(*, cells: list[Polygon], interiors: list[Polygon], labels: lis
                            z1=door_top if lintel else np.inf, center=p, along=t, width=width,
                            has_lintel=lintel, swing=swing, hinge=int(rng.choice([-1, 1])),
                            leaf_angle=float(rng.uniform(np.radians(60), np.radians(110)))))
+    return out
+
+
+def glass_partitions(*, cells: list[Polygon], interiors: list[Polygon], labels: list[str],
+                     doors: list[Opening], wall_t: float, margin: float, height: float, share: float,
+                     rng: np.random.Generator) -> list[Opening]:
+    """Glass panes in the hallway walls of a ``share`` of the offices, meeting rooms and labs:
+    ``window`` openings (no transition) 1.2-4 m long, beside the room's door, from the floor or
+    from a 0.9 m sill up to 2.1-2.4 m."""
+    out: list[Opening] = []
+    for i, label in enumerate(labels):
+        if label not in ("office", "conference room", "classroom") or rng.random() >= share:
+            continue
+        for j, other in enumerate(labels):
+            if other != "hallway" or not cells[i].buffer(1e-3).intersects(cells[j]):
+                continue
+            line = _door_line(cells, interiors, min(i, j), max(i, j), wall_t, {})
+            if line is None or line.length < 2.0 + 2 * margin:
+                continue
+            width = float(min(rng.uniform(1.2, 4.0), line.length - 2 * margin - 0.4))
+            s = float(rng.uniform(margin + width / 2, line.length - margin - width / 2))
+            p, t = _point_and_tangent(line, s)
+            cutter = rectangle(p, t, width / 2, wall_t / 2 + 0.08)
+            if any(cutter.buffer(0.25).intersects(d.cutter) for d in doors + out):
+                continue
+            z0 = 0.0 if rng.random() < 0.5 else 0.9
+            z1 = min(float(rng.uniform(2.1, 2.4)), height - 0.1)
+            out.append(Opening(kind="window", rooms=(i, -1), strip=rectangle(p, t, width / 2, wall_t / 2),
+                               cutter=cutter, z0=z0, z1=z1, center=p, along=t, width=width,
+                               has_lintel=True))
+            break
     return out
 
 

@@ -81,6 +81,9 @@ def heldout_style_request(name: str, *, rng: np.random.Generator) -> dict:
         for value in options:
             if name == f"{value}{suffix}":
                 return {key: value}
+    for plan in st.OFFICE_PLANS:
+        if name == f"{plan}_office":
+            return {"building": "office_floor", "office_plan": plan}
     if name in ("two_storey", "single_storey"):
         return {"two_storey": name == "two_storey"}
     if name == "open_plan":
@@ -116,6 +119,7 @@ def generate_scene(
     heldout_styles: tuple[str, ...] | list[str] = (),
     scene_id: str | None = None,
     threads: int = 0,
+    office_floor_share: float = 0.0,
 ) -> Scene:
     """One synthetic scanned house with full ground truth. Deterministic per ``seed``.
 
@@ -127,6 +131,7 @@ def generate_scene(
         heldout_styles: styles ``build_house`` must not draw (unless ``style`` asks for one).
         scene_id: defaults to ``synth_<seed:06d>``.
         threads: open3d threads for the ray casting (0 = all cores).
+        office_floor_share: share of buildings drawn as office floors (``build_house``).
 
     Returns:
         Scene: points float32 (N, 3) m and colors uint8 (N, 3); levels, rooms, transitions and
@@ -142,6 +147,7 @@ def generate_scene(
         two_storey_share=two_storey_share,
         style=style,
         heldout_styles=tuple(heldout_styles),
+        **({"office_floor_share": office_floor_share} if office_floor_share else {}),
     )
     rng = np.random.default_rng([seed, _STREAM_DIFFICULTY])
     draws = draw_difficulty(difficulty, rng=rng)
@@ -306,6 +312,7 @@ def generate_dataset(
     difficulty: dict | None = None,
     threads: int = 0,
     progress: bool = True,
+    office_floor_share: float = 0.0,
 ) -> pd.DataFrame:
     """Generate ``n_scenes`` scene folders under ``out`` plus ``out/scenes.parquet``.
 
@@ -323,6 +330,7 @@ def generate_dataset(
         n_scenes=n_scenes, seed=seed, splits=splits, heldout_styles=heldout_styles,
         heldout_share=heldout_share, min_rooms=min_rooms, max_rooms=max_rooms,
         two_storey_share=two_storey_share, difficulty=difficulty,
+        office_floor_share=office_floor_share,
     )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -346,6 +354,7 @@ def dataset_plan(
     max_rooms: int = 15,
     two_storey_share: float = 0.15,
     difficulty: dict | None = None,
+    office_floor_share: float = 0.0,
 ) -> tuple[list[dict], dict]:
     """Validate the dataset settings and plan its scenes (see ``generate_dataset``).
 
@@ -379,10 +388,13 @@ def dataset_plan(
         "difficulty": knobs,
         "generator_version": GENERATOR_VERSION,
     }
+    if office_floor_share:  # recorded only when used: earlier datasets keep their resume keys
+        run_settings["office_floor_share"] = float(office_floor_share)
 
     return plan_dataset(
         n_scenes=n_scenes, seed=seed, names=names, flags=flags, heldout_styles=heldout_styles,
         min_rooms=min_rooms, max_rooms=max_rooms, two_storey_share=two_storey_share, knobs=knobs,
+        office_floor_share=office_floor_share,
     ), run_settings
 
 
@@ -397,6 +409,7 @@ def plan_dataset(
     max_rooms: int,
     two_storey_share: float,
     knobs: dict,
+    office_floor_share: float = 0.0,
 ) -> list[dict]:
     """One settings dict per scene: everything that determines it (and its resume ``key``)."""
     plan: list[dict] = []
@@ -419,6 +432,8 @@ def plan_dataset(
             "generator_version": GENERATOR_VERSION,
             "builder_version": builder_version,
         }
+        if office_floor_share:
+            settings["office_floor_share"] = float(office_floor_share)
         plan.append(
             {"scene_id": f"synth_{s:06d}", "split": names[k], "settings": settings,
              "key": _settings_key(settings)}
@@ -447,6 +462,7 @@ def make_scene_folder(item: dict, out: Path, *, threads: int = 0) -> dict:
             heldout_styles=tuple(settings["heldout_styles"]),
             scene_id=scene_id,
             threads=threads,
+            office_floor_share=settings.get("office_floor_share", 0.0),
         )
         scene.meta |= {
             "scene_id": scene_id,
@@ -485,4 +501,5 @@ def dataset_settings(config: SynthConfig) -> dict:
         "two_storey_share": config.two_storey_share,
         "difficulty": to_plain(config.difficulty),
         "threads": config.threads,
+        "office_floor_share": config.office_floor_share,
     }

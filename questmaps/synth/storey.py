@@ -11,7 +11,13 @@ import shapely
 from shapely.geometry import Polygon
 
 from questmaps.scene import ObjectGT
-from questmaps.synth.doors import Opening, connect_rooms, exterior_openings, keepout
+from questmaps.synth.doors import (
+    Opening,
+    connect_rooms,
+    exterior_openings,
+    glass_partitions,
+    keepout,
+)
 from questmaps.synth.furnish import furnish_room
 from questmaps.synth.geom import polygons_of
 from questmaps.synth.layout import Cell, Skeleton
@@ -59,8 +65,14 @@ class Storey:
 
 def realise(*, skeleton: Skeleton, cells: list[Cell], level: int, floor_z: float, first_id: int,
             dims: Dims, open_plan: float, closed_doors: float, upper: bool,
-            rng: np.random.Generator) -> Storey | None:
-    """Interiors, walls and openings of a planned storey; None if the plan does not work out."""
+            rng: np.random.Generator, passage_share: float = 0.0,
+            glass_share: float = 0.0) -> Storey | None:
+    """Interiors, walls and openings of a planned storey; None if the plan does not work out.
+
+    passage_share: share of the links into a hallway that are passages without a lintel;
+    glass_share: share of the rooms off a hallway whose corridor wall is partly glass (office
+    floors; 0 draws nothing, so houses keep their random stream).
+    """
     inner = skeleton.footprint.polygon.buffer(-dims.ext_t, join_style="mitre")
     interiors = []
     for c in cells:
@@ -81,22 +93,44 @@ def realise(*, skeleton: Skeleton, cells: list[Cell], level: int, floor_z: float
     doors = connect_rooms(cells=[c.polygon for c in cells], interiors=interiors,
                           labels=[c.label for c in cells], walls=walls, wall_t=dims.wall_t,
                           margin=margin, door_top=dims.door_top, open_plan=open_plan,
-                          closed_doors=closed_doors, zones=zones, rng=rng)
+                          closed_doors=closed_doors, zones=zones, rng=rng, passage_share=passage_share)
     if doors is None:
         return None
+    glass = glass_partitions(cells=[c.polygon for c in cells], interiors=interiors,
+                             labels=[c.label for c in cells], doors=doors, wall_t=dims.wall_t,
+                             margin=margin, height=dims.height, share=glass_share,
+                             rng=rng) if glass_share > 0 else []
     exterior = exterior_openings(cells=[c.polygon for c in cells], labels=[c.label for c in cells],
                                  outline=skeleton.footprint.polygon, ext_t=dims.ext_t,
                                  sill=dims.sill, window_top=dims.window_top,
                                  door_top=dims.door_top, front_door=level == 0,
-                                 taken=[d.cutter for d in doors], rng=rng)
+                                 taken=[d.cutter for d in doors + glass], rng=rng) + glass
     return Storey(level=level, floor_z=floor_z, ceiling_z=floor_z + dims.height, first_id=first_id,
                   cells=cells, interiors=interiors, walls=walls, doors=doors, exterior=exterior,
                   stair_index=stair_index)
 
 
+def _desk_areas(interior: Polygon, size: float = 4.5) -> list[Polygon]:
+    """A large room cut into about ``size`` m squares along its longest side (open-plan desks)."""
+    ring = np.asarray(shapely.minimum_rotated_rectangle(interior).exterior.coords)[:4]
+    e0, e1 = ring[1] - ring[0], ring[3] - ring[0]
+    n0, n1 = max(1, round(np.linalg.norm(e0) / size)), max(1, round(np.linalg.norm(e1) / size))
+    out = []
+    for a in range(n0):
+        for b in range(n1):
+            p = ring[0] + e0 * a / n0 + e1 * b / n1
+            q = Polygon([p, p + e0 / n0, p + e0 / n0 + e1 / n1, p + e1 / n1])
+            out.extend(polygons_of(interior.intersection(q), min_area=4.0))
+    return out
+
+
 def furnish(storey: Storey, *, dims: Dims, stair_area: Polygon | None, first_object_id: int,
-            rng: np.random.Generator) -> None:
-    """Fill ``storey.objects`` (furniture per room, clear of door swings and the stair)."""
+            rng: np.random.Generator, dense: bool = False) -> None:
+    """Fill ``storey.objects`` (furniture per room, clear of door swings and the stair).
+
+    dense: large offices and labs (over 30 m^2) are furnished per ~4.5 m square (desk clusters
+    of an open-plan office) rather than as one room.
+    """
     next_id = first_object_id
     for k, (cell, interior) in enumerate(zip(storey.cells, storey.interiors)):
         ko = [keepout(op, room=k, interiors=storey.interiors, wall_t=dims.wall_t)
@@ -105,11 +139,15 @@ def furnish(storey: Storey, *, dims: Dims, stair_area: Polygon | None, first_obj
                for op in storey.exterior if op.kind == "front_door" and op.rooms[0] == k]
         if k == storey.stair_index and stair_area is not None:
             ko.append(stair_area.buffer(0.05))
-        objs = furnish_room(label=cell.label, polygon=interior, room_id=storey.first_id + k,
-                            level=storey.level, floor_z=storey.floor_z, rng=rng,
-                            first_object_id=next_id, keepout=ko, ceiling_z=storey.ceiling_z)
-        storey.objects.extend(objs)
-        next_id += len(objs)
+        areas = [interior]
+        if dense and cell.label in ("office", "classroom") and interior.area > 30.0:
+            areas = _desk_areas(interior) or [interior]
+        for area in areas:
+            objs = furnish_room(label=cell.label, polygon=area, room_id=storey.first_id + k,
+                                level=storey.level, floor_z=storey.floor_z, rng=rng,
+                                first_object_id=next_id, keepout=ko, ceiling_z=storey.ceiling_z)
+            storey.objects.extend(objs)
+            next_id += len(objs)
 
 
 def _footprint(o: ObjectGT) -> Polygon:

@@ -11,6 +11,7 @@ import itertools
 import os
 import statistics
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -59,19 +60,26 @@ def _server_ms(response) -> float:
 
 def _query_bench(benchmark, client, map_id: str) -> float:
     counter = itertools.count()
-    server = []
+    server, encode = [], []
+    embedder = client.app.state.catalog[map_id].topomap.embedder
 
     def ask():
-        r = client.get("/api/query", params={"map": map_id, "q": f"a place to cook {next(counter)}",
+        i = next(counter)
+        r = client.get("/api/query", params={"map": map_id, "q": f"{map_id}: a place to cook {i}",
                                              "top_k": 5})
         assert r.status_code == 200
         server.append(_server_ms(r))
+        t0 = time.perf_counter()  # the encoder's share: one more never-seen string
+        embedder.encode([f"{map_id}: somewhere to sleep {i}"])
+        encode.append(1000 * (time.perf_counter() - t0))
         return r.json()
 
     out = benchmark.pedantic(ask, rounds=40, warmup_rounds=3)
     p50 = statistics.median(server)
     benchmark.extra_info.update(server_p50_ms=round(p50, 2),
-                                server_p90_ms=round(sorted(server)[int(0.9 * len(server))], 2))
+                                server_p90_ms=round(sorted(server)[int(0.9 * len(server))], 2),
+                                encode_p50_ms=round(statistics.median(encode), 2),
+                                load_average=round(os.getloadavg()[0], 2))
     assert len(out["rooms"]) == 5
     return p50
 
@@ -122,6 +130,7 @@ def test_browser_1000_rooms(benchmark, maps):
         timings["grid_query_ms"] = statistics.median(
             page.evaluate(f"window.__qm.ask('somewhere to sleep {i}')") for i in range(5))
         benchmark.extra_info.update({k: round(v, 1) for k, v in timings.items()})
+        benchmark.extra_info["load_average"] = round(os.getloadavg()[0], 2)
         print(timings)
         assert problems == []
         assert timings["house_ready_ms"] < 1000

@@ -208,4 +208,6 @@ def test_config_refuses_unknown_keys_and_wrong_types():
         ObjectMapConfig.from_dict({"min_detections": 2.5})
     with pytest.raises(InputError, match="number"):
         ObjectMapConfig.from_dict({"voxel_m": "fine"})
+    with pytest.raises(InputError, match="voxel_m"):
+        ObjectMapConfig.from_dict({"voxel_m": 0})
     assert ObjectMapConfig.from_dict({"max_depth_m": None, "voxel_m": 1}).voxel_m == 1.0

@@ -6,7 +6,7 @@ and ``slam/utils.py``): lengths in metres, similarities in [-1, 1].
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 from questmaps.errors import InputError
 
@@ -50,27 +50,19 @@ class ObjectMapConfig:
         """The keyword arguments of ``fuse`` (every field)."""
         return asdict(self)
 
+    def __post_init__(self) -> None:
+        for key in ("voxel_m", "dbscan_eps", "spatial_radius_m"):
+            if not getattr(self, key) > 0:
+                raise InputError(f"object_map.{key} must be > 0, got {getattr(self, key)}")
+        if self.max_depth_m is not None and not self.max_depth_m > 0:
+            raise InputError(f"object_map.max_depth_m must be > 0 or null, got {self.max_depth_m}")
+        if not -1.0 <= self.phys_bias <= 1.0:
+            raise InputError(f"object_map.phys_bias must be in [-1, 1], got {self.phys_bias}")
+
     @classmethod
     def from_dict(cls, raw: dict | None) -> ObjectMapConfig:
-        """From a ``params.yaml`` section; unknown keys or wrong types raise ``InputError``."""
-        raw = dict(raw or {})
-        names = {f.name: f for f in fields(cls)}
-        unknown = sorted(set(raw) - set(names))
-        if unknown:
-            raise InputError(f"object_map: unknown key(s) {', '.join(unknown)}")
-        out = {}
-        for key, value in raw.items():
-            default = getattr(cls, key)
-            if value is None and key == "max_depth_m":
-                out[key] = None
-            elif isinstance(default, bool) or isinstance(value, bool):
-                raise InputError(f"object_map.{key}: expected a number, got {value!r}")
-            elif isinstance(default, int) and not isinstance(default, bool):
-                if not isinstance(value, int):
-                    raise InputError(f"object_map.{key}: expected an integer, got {value!r}")
-                out[key] = value
-            else:
-                if not isinstance(value, (int, float)):
-                    raise InputError(f"object_map.{key}: expected a number, got {value!r}")
-                out[key] = float(value)
-        return cls(**out)
+        """From a ``params.yaml`` section through the strict loader (unknown keys, wrong types and
+        bad values raise ``InputError``)."""
+        from questmaps.config import build_section
+
+        return build_section(cls, raw, key="object_map")

@@ -11,6 +11,10 @@ Reads params.yaml ``synth`` (all keys). Each house is generated into the work ca
 ``synth_extra`` section gives their number and first seed (after the benchmark's seeds, so no house
 of the benchmark's val or test split is repeated), and every one of them is in the ``train`` split,
 so none has a held-out style.
+
+When params.yaml ``dataset.source`` names a real dataset (matterport3d, structured3d, scannet),
+the ``synth`` stage imports it instead (``questmaps.datasets``), one Prefect task per scene, into
+the same scene folders: the rest of the DAG runs unchanged on real data.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from prefect import flow, task
 from prefect.cache_policies import INPUTS, TASK_SOURCE
 from prefect.task_runners import ThreadPoolTaskRunner
 
-from questmaps.config import Config, SplitsConfig, SynthConfig, load_config, to_plain
+from questmaps.config import Config, DatasetConfig, SplitsConfig, SynthConfig, load_config, to_plain
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
 from questmaps.synth.generate import dataset_plan, make_scene_folder, write_scenes_table
@@ -74,12 +78,40 @@ def synth_flow(out: Path, cfg: SynthConfig) -> int:
     return len(rows)
 
 
+@task(retries=1)
+def import_one(cfg: DatasetConfig, scene: str, out: str) -> dict:
+    """Import one scene of the configured dataset into ``out`` (resumes an unchanged scene)."""
+    from questmaps.datasets.importer import import_scene
+
+    return import_scene(cfg.source, cfg.root, scene, out, density=cfg.density, voxel_m=cfg.voxel_m,
+                        frames=cfg.frames, frame_stride=cfg.frame_stride, max_frames=cfg.max_frames or None,
+                        annotations=cfg.annotations if cfg.source == "matterport3d" else None,
+                        perspective_depth=cfg.perspective_depth)
+
+
+@flow(name="import", validate_parameters=False, task_runner=ThreadPoolTaskRunner(max_workers=2))
+def import_flow(out: Path, cfg: DatasetConfig) -> int:
+    from questmaps.datasets.importer import plan_import, write_scenes_table
+
+    if not Path(cfg.root).is_dir():
+        raise InputError("dataset.root is not a folder (params.yaml dataset section)", cfg.root or ".")
+    wanted = plan_import(cfg.source, cfg.root, scenes=cfg.scenes or None, split=cfg.split or None)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = [f.result() for f in [import_one.submit(cfg, s, str(out)) for s in wanted]]
+    write_scenes_table(rows, out)
+    return len(rows)
+
+
 def main() -> None:
     p = stage_args(__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--extra", action="store_true", help="extra training houses (params.yaml synth_extra)")
     args = p.parse_args()
     config = load_config(args.params)
+    if not args.extra and config.dataset.source != "synth":
+        n = import_flow(args.out, config.dataset)
+        print(f"import {config.dataset.source}: {n} scenes in {args.out}")
+        return
     cfg = extra_config(config) if args.extra else config.synth
     n = synth_flow(args.out, cfg)
     print(f"synth: {n} scenes in {args.out}")

@@ -294,6 +294,80 @@ def demo(
 
 
 
+@app.command("import")
+def import_(
+    kind: str = typer.Argument(..., help="matterport3d | structured3d | scannet"),
+    root: Path = typer.Argument(..., help="The dataset's folder (e.g. Matterport3D's v1/scans)"),
+    out: Path = typer.Option(..., "--out", help="Folder for the scene folders and scenes.parquet"),
+    scenes: list[str] = typer.Option([], "--scenes", help="Scene ids to import (repeatable; default: all)"),
+    split: str | None = typer.Option(None, "--split", help="Only this split (train | val | test)"),
+    density: float | None = typer.Option(None, "--density", help="Points per m2 sampled from meshes"),
+    frames: bool | None = typer.Option(None, "--frames/--no-frames", help="Convert the posed RGB-D frames"),
+    frame_stride: int | None = typer.Option(None, "--frame-stride", min=1, help="Every n-th frame"),
+    max_frames: int | None = typer.Option(None, "--max-frames", min=1, help="At most this many frames a scene"),
+    annotations: Path | None = typer.Option(None, "--annotations", help="Matterport3D door annotations folder"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (dataset section: the defaults)"),
+) -> None:
+    """Import a real dataset into scene folders (the same as `questmaps synth` writes)."""
+    from rich.console import Console
+
+    from questmaps.datasets.importer import import_dataset, summary_table
+
+    try:
+        cfg = _config(params).dataset
+        ann = annotations if annotations is not None else (Path(cfg.annotations) if cfg.annotations else None)
+        rows = import_dataset(
+            kind, root, out, scenes=list(scenes) or None, split=split,
+            density=cfg.density if density is None else density, voxel_m=cfg.voxel_m,
+            frames=cfg.frames if frames is None else frames,
+            frame_stride=cfg.frame_stride if frame_stride is None else frame_stride,
+            max_frames=max_frames if max_frames is not None else (cfg.max_frames or None),
+            annotations=ann if kind == "matterport3d" and ann is not None and ann.is_dir() else None,
+            perspective_depth=cfg.perspective_depth,
+        )
+        Console().print(summary_table(rows))
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+annotations_app = typer.Typer(add_completion=False, no_args_is_help=True,
+                              help="Matterport3D door annotations (docs/door_annotations.md).")
+app.add_typer(annotations_app, name="annotations")
+
+
+@annotations_app.command("validate")
+def annotations_validate(
+    files: list[Path] = typer.Argument(..., help="Annotation files (<scan>.geojson)"),
+    mp3d_root: Path | None = typer.Option(None, "--mp3d-root", help="Check regions against <root>/<scan>/...house"),
+) -> None:
+    """Check annotation files; print one line per problem, exit 1 when there is any."""
+    from questmaps.datasets.door_annotations import validate_files
+
+    try:
+        problems = validate_files(files, mp3d_root=mp3d_root)
+    except QuestmapsError as exc:
+        _fail(exc)
+    for line in problems:
+        typer.echo(line)
+    if problems:
+        raise typer.Exit(1)
+    typer.echo(f"{len(files)} file(s): no problems")
+
+
+@annotations_app.command("derive")
+def annotations_derive(
+    house_file: Path = typer.Argument(..., help="house_segmentations/<scan>.house"),
+    out: Path = typer.Option(Path("data/annotations/matterport3d"), "--out", help="Annotations folder"),
+) -> None:
+    """Create or update a scan's annotation file from its portals (hand edits are kept)."""
+    from questmaps.datasets.door_annotations import derive_file
+
+    try:
+        typer.echo(f"wrote {derive_file(house_file, out)}")
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
 def main() -> None:  # pragma: no cover - entry point
     try:
         app()

@@ -12,6 +12,7 @@ from questmaps.datasets.importer import (
     import_from_config,
 )
 from questmaps.errors import InputError
+from questmaps.config import build_section
 from questmaps.io.scene_folder import is_scene_folder
 from tests.dataset_fixtures import write_mp3d_scan, write_s3d_scene
 
@@ -19,14 +20,15 @@ from tests.dataset_fixtures import write_mp3d_scan, write_s3d_scene
 def test_config_defaults_and_checks():
     cfg = DatasetConfig()
     assert cfg.source == "synth" and isinstance(cfg.scenes, tuple)
-    cfg = DatasetConfig.from_dict({"source": "structured3d", "root": "/data/s3d", "scenes": ["scene_00001"]})
+    cfg = build_section(DatasetConfig, {"source": "structured3d", "root": "/data/s3d", "scenes": ["scene_00001"]},
+                        key="dataset")
     assert cfg.scenes == ("scene_00001",)
     with pytest.raises(InputError, match="dataset.source must be one of"):
         DatasetConfig(source="replica")
     with pytest.raises(InputError, match="dataset.root is needed"):
         DatasetConfig(source="scannet")
-    with pytest.raises(InputError, match=r"unknown dataset keys \['densty'\]"):
-        DatasetConfig.from_dict({"densty": 3})
+    with pytest.raises(InputError, match=r"unknown key\(s\) dataset.densty"):
+        build_section(DatasetConfig, {"densty": 3}, key="dataset")
     with pytest.raises(InputError, match="density must be > 0"):
         DatasetConfig(density=0)
     with pytest.raises(InputError, match="synth stage"):

@@ -17,16 +17,42 @@ import dataclasses
 import os
 import types
 import typing
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from questmaps.config.sections import (
+    DATASET_SOURCES,
+    LABELER_VARIANTS,
+    MAP_SEGMENTERS,
+    AlignConfig,
+    DatasetConfig,
+    DifficultyConfig,
+    GeometricConfig,
+    HybridConfig,
+    LabelerConfig,
+    MapConfig,
+    RasterConfig,
+    SegmenterConfig,
+    SplitsConfig,
+    SynthConfig,
+    SynthExtraConfig,
+    TaggerConfig,
+    TTAConfig,
+)
 from questmaps.errors import InputError
 
+__all__ = [
+    "DATASET_SOURCES", "LABELER_VARIANTS", "MAP_SEGMENTERS", "REPO_PARAMS", "SECTIONS",
+    "AlignConfig", "Config", "DatasetConfig", "DifficultyConfig", "GeometricConfig", "HybridConfig",
+    "LabelerConfig", "MapConfig", "RasterConfig", "SegmenterConfig", "SplitsConfig", "SynthConfig",
+    "SynthExtraConfig", "TTAConfig", "TaggerConfig", "build_section", "checkpoint_path", "default_config",
+    "flatten", "load_config", "models_dir", "register_section", "to_plain",
+]
+
 # The repository checkout (an editable install) or nothing (an installed wheel).
-_REPO = Path(__file__).resolve().parent.parent
+_REPO = Path(__file__).resolve().parent.parent.parent
 REPO_PARAMS = _REPO / "params.yaml"
 
 
@@ -37,219 +63,11 @@ def models_dir() -> Path:
     return Path(env) if env else _REPO / "models"
 
 
-# --------------------------------------------------------------------------- synth
-
-
-@dataclass(frozen=True)
-class SplitsConfig:
-    train: float = 0.7
-    val: float = 0.1
-    test: float = 0.2
-
-
-@dataclass(frozen=True)
-class DifficultyConfig:
-    """Scan difficulty (``questmaps.synth.difficulty``): a number is fixed, a [lo, hi] pair is
-    drawn uniformly per scene (integers if both ends are integers)."""
-
-    points_target: int = 2_000_000
-    noise_sigma: float | tuple[float, float] = (0.003, 0.015)
-    outlier_share: float | tuple[float, float] = (0.0, 0.01)
-    mixed_pixel_share: float | tuple[float, float] = (0.1, 0.6)
-    registration_sigma_m: float | tuple[float, float] = (0.0, 0.01)
-    registration_sigma_deg: float | tuple[float, float] = (0.0, 0.15)
-    window_return_share: float | tuple[float, float] = (0.05, 0.4)
-    max_range: float | tuple[float, float] = (8.0, 20.0)
-    unscanned_room_share: float = 0.1
-    ceiling_hole_share: float = 0.15
-    ceiling_holes: int | tuple[int, int] = (1, 4)
-    ceiling_hole_radius: float | tuple[float, float] = (0.3, 1.2)
-    scanners_per_room: int | tuple[int, int] = (1, 2)
-
-
-@dataclass(frozen=True)
-class SynthConfig:
-    out: str = "data/scenes"
-    scenes: int = 100
-    seed: int = 0
-    splits: SplitsConfig = field(default_factory=SplitsConfig)
-    min_rooms: int = 3
-    max_rooms: int = 15
-    two_storey_share: float = 0.15
-    office_floor_share: float = 0.0
-    heldout_styles: tuple[str, ...] = ("curved_walls",)
-    heldout_share: float = 0.5
-    threads: int = 0
-    difficulty: DifficultyConfig = field(default_factory=DifficultyConfig)
-
-
-@dataclass(frozen=True)
-class SynthExtraConfig:
-    out: str = "data/scenes-extra"
-    scenes: int = 450
-    seed: int = 100
-
-
-# --------------------------------------------------------------------------- raster
-
-
-@dataclass(frozen=True)
-class RasterConfig:
-    """``questmaps.raster.rasterize_scene``'s settings (see ``questmaps.raster.grid``)."""
-
-    cell: float = 0.05
-    padding_m: float = 0.5
-    min_count: int = 1
-    ceiling_slice: tuple[float, float] = (0.7, 0.9)
-    floor_slice: tuple[float, float] = (0.1, 0.3)
-    default_height: float = 2.6
-    image_size: int = 256
-    level_tilt: bool = True
-
-
-# --------------------------------------------------------------------------- segmenter
-
-
-@dataclass(frozen=True)
-class TTAConfig:
-    enabled: bool = True
-    transforms: tuple[str, ...] = ("identity", "rot90", "rot180", "rot270")
-    classes: tuple[str, ...] = ("room", "transition")
-    candidate_score: float = 0.3
-    group_iou: float = 0.5
-
-
-@dataclass(frozen=True)
-class AlignConfig:
-    enabled: bool = True
-    min_angle_deg: float = 1.0
-    margin_m: float = 0.5
-
-
-@dataclass(frozen=True)
-class GeometricConfig:
-    """``questmaps.segment.geometric.geometric_segment``'s settings (lengths m, areas m2)."""
-
-    wall_gap_m: float = 0.4
-    line_m: float = 0.3
-    line_fill: float = 0.75
-    observed_window_m: float = 0.45
-    neck_ratio: float = 0.7
-    max_opening_m: float = 2.5
-    min_room_area_m2: float = 1.0
-    door_width_m: tuple[float, float] = (0.5, 2.5)
-    door_seen: float = 0.75
-    grow_m: float = 0.05
-    door_margin_m: float = 0.15
-    simplify_m: float | None = None
-
-
-@dataclass(frozen=True)
-class HybridConfig:
-    max_covered: float = 1.0
-    open_m: float = 0.3
-    min_room_m2: float = 3.0
-    score_scale: float = 0.5
-    add_doors: bool = False
-
-
-@dataclass(frozen=True)
-class SegmenterConfig:
-    """Mask R-CNN architecture profile, training and inference settings, and the training-free
-    segmenters' settings. ``profiles``: architecture overrides per profile (checked against
-    ``questmaps.segment.maskrcnn.model.ArchSpec`` when a model is built)."""
-
-    profile: str = "compact"
-    mode: str = "multi"
-    image_size: int = 256
-    max_cell_m: float = 0.1
-    epochs: int = 28
-    batch_size: int = 2
-    lr: float = 0.001
-    warmup_steps: int = 100
-    seed: int = 0
-    augment: bool = True
-    time_limit_s: float | None = 5400.0
-    score_threshold: float = 0.5
-    profiles: dict[str, dict[str, Any]] = field(default_factory=dict)
-    tta: TTAConfig = field(default_factory=TTAConfig)
-    align: AlignConfig = field(default_factory=AlignConfig)
-    geometric: GeometricConfig = field(default_factory=GeometricConfig)
-    hybrid: HybridConfig = field(default_factory=HybridConfig)
-
-    def __post_init__(self) -> None:
-        _choice("segmenter.mode", self.mode, ("multi", "single"))
-        _choice("segmenter.profile", self.profile, ("compact", "paper"))
-
-
-# --------------------------------------------------------------------------- labeler
-
-
-@dataclass(frozen=True)
-class TaggerConfig:
-    """What the synthetic open-vocabulary tagger gets wrong (``questmaps.label.tagger``)."""
-
-    miss_rate: float = 0.15
-    wrong_rate: float = 0.07
-    near_miss_rate: float = 0.15
-    spurious_rate: float = 0.2
-    duplicate_rate: float = 0.05
-    attribute_rate: float = 0.35
-
-
-LABELER_VARIANTS = ("contrastive", "logits", "averaged", "statistical", "embedding", "gnn")
-
-
-@dataclass(frozen=True)
-class LabelerConfig:
-    variant: str = "contrastive"
-    variants: tuple[str, ...] = LABELER_VARIANTS
-    profile: str = "compact"
-    embedder: str = "minilm"
-    clip_model: str = "ViT-H-14"
-    epochs: int | None = None
-    lr: float | None = None
-    temperature: float = 0.5
-    seed: int = 0
-    max_objects: int = 64
-    extra_rooms: int = 3000
-    phrase_wording: str = "auto"
-    furnished_test_rooms: int = 2000
-    tagger: TaggerConfig = field(default_factory=TaggerConfig)
-
-    def __post_init__(self) -> None:
-        _choice("labeler.variant", self.variant, LABELER_VARIANTS)
-        for v in self.variants:
-            _choice("labeler.variants", v, LABELER_VARIANTS)
-        _choice("labeler.profile", self.profile, ("compact", "paper"))
-        _choice("labeler.embedder", self.embedder, ("minilm", "clip"))
-
-
-# --------------------------------------------------------------------------- map
-
-
-MAP_SEGMENTERS = ("maskrcnn", "hybrid", "geometric", "gt")
-
-
-@dataclass(frozen=True)
-class MapConfig:
-    """``questmaps map``: which segmenter (its checkpoint: ``models/segmenter-<profile>-<mode>.pt``
-    of the segmenter section; the labeler's: ``models/labeler-<profile>-<variant>.pt``), the
-    bundle's stored cloud, the tagger of synthetic scenes, the demo house."""
-
-    segmenter: str = "maskrcnn"
-    voxel_m: float = 0.05
-    tagger_seed: int = 0
-    demo_seed: int = 7
-
-    def __post_init__(self) -> None:
-        _choice("map.segmenter", self.segmenter, MAP_SEGMENTERS)
-
-
 def checkpoint_path(name: str) -> Path:
     """A checkpoint named in the config: a bare file name is looked up in ``models_dir()``."""
     p = Path(name)
     return models_dir() / p if len(p.parts) == 1 else p
+
 
 
 # --------------------------------------------------------------------------- the whole file
@@ -262,6 +80,7 @@ SECTIONS: dict[str, type] = {
     "segmenter": SegmenterConfig,
     "labeler": LabelerConfig,
     "map": MapConfig,
+    "dataset": DatasetConfig,
 }
 
 
@@ -269,7 +88,6 @@ SECTIONS: dict[str, type] = {
 _PACKAGE_SECTIONS = {
     "frames": "questmaps.synth.render:RenderConfig",
     "object_map": "questmaps.objects.map_config:ObjectMapConfig",
-    "dataset": "questmaps.datasets.importer:DatasetConfig",
 }
 
 
@@ -451,11 +269,6 @@ def _convert(tp: Any, v: Any, *, key: str, path: Path | None) -> Any:
 
 def _name(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
-
-
-def _choice(key: str, value: str, known: tuple[str, ...]) -> None:
-    if value not in known:
-        raise InputError(f"{key}: {value!r} is not one of {', '.join(known)}")
 
 
 def register_section(name: str, cls: type) -> None:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
-from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -26,6 +25,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from rich.progress import track
 
+from questmaps.config import DatasetConfig
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
 from questmaps.io.scene_folder import write_scene
@@ -49,53 +49,6 @@ SCENES_SCHEMA = pa.schema(
         ("transitions_source", pa.string()),
     ]
 )
-
-
-@dataclass(frozen=True)
-class DatasetConfig:
-    """params.yaml ``dataset``: where the DAG's scenes come from.
-
-    source: ``synth`` (the ``synth`` section generates them) or a dataset to import.
-    root: the dataset's folder (imports only). scenes: scene ids to import (empty: all).
-    split: import only this split (empty: all). density: points per m2 sampled from meshes.
-    voxel_m: voxel size (m) that thins back-projected / supplied clouds (0 keeps all).
-    frames: convert the posed RGB-D frames. frame_stride / max_frames: which frames.
-    annotations: folder of Matterport3D door annotations (``<scan>.geojson``).
-    perspective_depth: ``z`` or ``ray``: how Structured3D's perspective depth is read.
-    """
-
-    source: str = "synth"
-    root: str = ""
-    out: str = "data/scenes"
-    scenes: tuple[str, ...] = ()
-    split: str = ""
-    density: float = 500.0
-    voxel_m: float = 0.02
-    frames: bool = True
-    frame_stride: int = 10
-    max_frames: int = 0
-    annotations: str = "data/annotations/matterport3d"
-    perspective_depth: str = "z"
-
-    def __post_init__(self) -> None:
-        if self.source not in SOURCES:
-            raise InputError(f"dataset.source must be one of {list(SOURCES)}, got {self.source!r}")
-        if self.source != "synth" and not self.root:
-            raise InputError(f"dataset.root is needed to import {self.source}")
-        if self.perspective_depth not in ("z", "ray"):
-            raise InputError(f"dataset.perspective_depth must be z or ray, got {self.perspective_depth!r}")
-        if self.density <= 0 or self.voxel_m < 0 or self.frame_stride < 1 or self.max_frames < 0:
-            raise InputError("dataset: density must be > 0, voxel_m >= 0, frame_stride >= 1, max_frames >= 0")
-
-    @classmethod
-    def from_dict(cls, section: dict) -> DatasetConfig:
-        unknown = sorted(set(section) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise InputError(f"unknown dataset keys {unknown}")
-        sec = dict(section)
-        if "scenes" in sec:
-            sec["scenes"] = tuple(str(s) for s in (sec["scenes"] or ()))
-        return cls(**sec)
 
 
 @lru_cache(maxsize=1)

@@ -351,3 +351,18 @@ def test_concurrent_queries_agree(client):
     want = {"oven": "kitchen", "stove": "kitchen", "pillow": "bedroom", "bed": "bedroom",
             "toilet": "bathroom", "sink": "bathroom"}
     assert got == [want[t] for t in texts]
+
+
+def test_geometry_matches_shapely_geojson():
+    from shapely.geometry import Polygon, box, mapping
+
+    from questmaps.serve.payload import _geometries
+
+    holed = Polygon([(0, 0), (4, 0), (4, 3), (0, 3)], [[(1, 1), (2, 1), (2, 2), (1, 2)]])
+    polys = [box(0, 0, 1, 2), Polygon(), holed, box(5, 5, 6.0004, 7)]
+    got = _geometries(polys)
+    assert [len(g["coordinates"]) for g in got] == [1, 0, 2, 1]
+    for g, p in zip(got, polys):
+        for ring, want in zip(g["coordinates"], mapping(p).get("coordinates", [])):
+            np.testing.assert_allclose(ring, want, atol=5e-4)
+    assert got[3]["coordinates"][0][1][0] == 6.0 and _geometries([]) == []

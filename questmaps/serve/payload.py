@@ -6,7 +6,6 @@ Coordinates are world metres (x, y on the floor plan, z up), as in the bundle.
 from __future__ import annotations
 
 import numpy as np
-from shapely.geometry import mapping
 
 from questmaps.topomap import TopoMap, answer
 
@@ -66,6 +65,34 @@ def similarity_hex(scores: dict[int, float]) -> dict[int, str]:
     return dict(zip(ids.tolist(), (f"#{v:06x}" for v in packed.tolist())))
 
 
+def _geometries(polys) -> list[dict]:
+    """Shapely Polygons as GeoJSON geometries (coordinates rounded to the millimetre), read in
+    one vectorised pass over all their rings."""
+    import shapely
+
+    arr = np.asarray(polys, dtype=object).reshape(-1)
+    if len(arr) == 0:
+        return []
+    rings, owner = [], []
+    ext = shapely.get_exterior_ring(arr)
+    n_int = shapely.get_num_interior_rings(arr)
+    for k, poly in enumerate(arr):
+        if poly.is_empty:
+            continue
+        rings.append(ext[k])
+        owner.append(k)
+        for j in range(int(n_int[k])):  # holes are rare: a loop over them is cheap
+            rings.append(shapely.get_interior_ring(poly, j))
+            owner.append(k)
+    coords, idx = shapely.get_coordinates(np.asarray(rings, dtype=object), return_index=True)
+    flat = np.round(coords, 3).tolist()  # one conversion, then list slices
+    bounds = np.searchsorted(idx, np.arange(len(rings) + 1)).tolist()
+    out = [{"type": "Polygon", "coordinates": []} for _ in arr]
+    for r, k in enumerate(owner):
+        out[k]["coordinates"].append(flat[bounds[r]:bounds[r + 1]])
+    return out
+
+
 def _point(geom) -> list[float]:
     c = geom.centroid
     return [round(c.x, 3), round(c.y, 3)]
@@ -76,7 +103,9 @@ def map_payload(tm: TopoMap, *, map_id: str) -> dict:
     b, g = tm.bundle, tm.graph
     has_emb = {int(i) for i in tm._room_ids}
     rooms = []
-    for r in b.rooms:
+    room_geoms = _geometries([r.polygon for r in b.rooms])
+    door_geoms = _geometries([t.polygon for t in b.transitions])
+    for r, geom in zip(b.rooms, room_geoms):
         node = g.nodes[f"room/{r.room_id}"]
         rooms.append(
             {
@@ -88,7 +117,7 @@ def map_payload(tm: TopoMap, *, map_id: str) -> dict:
                 "centroid": node["centroid"],
                 "num_objects": int(len(tm._objects_by_room[r.room_id])),
                 "queryable": r.room_id in has_emb,
-                "geometry": mapping(r.polygon),
+                "geometry": geom,
             }
         )
     doorways = [
@@ -98,9 +127,9 @@ def map_payload(tm: TopoMap, *, map_id: str) -> dict:
             "room_a": t.room_a,
             "room_b": t.room_b,
             "center": None if t.polygon.is_empty else _point(t.polygon),
-            "geometry": mapping(t.polygon),
+            "geometry": dgeom,
         }
-        for t in b.transitions
+        for t, dgeom in zip(b.transitions, door_geoms)
     ]
     edges = [
         {

@@ -67,6 +67,8 @@ def test_the_page_in_chromium(maps_dir):
         assert text.startswith("bedroom #4 → hallway #0 → kitchen #1"), text
         assert len(page.locator("#route-layer polyline").get_attribute("points").split()) == 5
 
+        page.hover("#rooms-layer path.room[data-room-id='3']", force=True)
+        assert page.locator("#tip").inner_text().startswith("#3 bathroom")
         page.click("#rooms-layer path.room[data-room-id='3']", force=True)  # the bathroom
         page.wait_for_selector("#room-objects li:text('toilet')")
         assert page.locator("#room-title").inner_text().endswith("#3 bathroom")

@@ -34,9 +34,7 @@ export function drawPlan() {
   const roomsLayer = $("rooms-layer"), labels = $("labels-layer"), doors = $("doors-layer");
   const roomFrag = document.createDocumentFragment(), labelFrag = document.createDocumentFragment();
   for (const r of rooms) {
-    const p = el("svg:path", { d: geomPath(r.geometry), class: "room", "data-room-id": r.room_id, fill: roomFill(r) });
-    p.append(el("svg:title", {}, `#${r.room_id} ${r.label} · ${r.area_m2.toFixed(1)} m² · ${r.num_objects} objects`));
-    roomFrag.append(p);
+    roomFrag.append(el("svg:path", { d: geomPath(r.geometry), class: "room", "data-room-id": r.room_id, fill: roomFill(r) }));
     const [x, y] = r.centroid;
     const ring = r.geometry.type === "Polygon" ? r.geometry.coordinates[0] : [[x, y]];
     let x0 = Infinity, x1 = -Infinity;
@@ -58,9 +56,7 @@ export function drawPlan() {
   const doorFrag = document.createDocumentFragment();
   for (const d of m.doorways.filter((d) => d.level === k)) {
     if (d.geometry && d.geometry.coordinates && d.geometry.coordinates.length) {
-      const p = el("svg:path", { d: geomPath(d.geometry), class: "door", "data-door-id": d.transition_id });
-      p.append(el("svg:title", {}, `doorway ${d.transition_id}: rooms ${d.room_a ?? "-"} / ${d.room_b ?? "-"}`));
-      doorFrag.append(p);
+      doorFrag.append(el("svg:path", { d: geomPath(d.geometry), class: "door", "data-door-id": d.transition_id }));
     }
   }
   doors.replaceChildren(doorFrag);
@@ -129,8 +125,32 @@ function svgPoint(evt) {
   return [vb.x + (evt.clientX - r.left) / r.width * vb.width, vb.y + (evt.clientY - r.top) / r.height * vb.height];
 }
 
+// one tooltip for the whole plan (a <title> per room costs thousands of nodes on big maps)
+function tooltipText(target) {
+  if (target.classList.contains("room")) {
+    const r = state.rooms.get(Number(target.dataset.roomId));
+    const s = state.query && state.query.scores[r.room_id];
+    return `#${r.room_id} ${r.label} · ${r.area_m2.toFixed(1)} m² · ${r.num_objects} objects` + (s != null ? ` · similarity ${s.toFixed(3)}` : "");
+  }
+  if (target.classList.contains("door")) {
+    const d = state.map.doorways.find((x) => x.transition_id === Number(target.dataset.doorId));
+    return `doorway ${d.transition_id}: rooms ${d.room_a ?? "-"} / ${d.room_b ?? "-"}`;
+  }
+  return "";
+}
+
 export function setupPanZoom(onRoomClick) {
-  const svg = $("plan");
+  const svg = $("plan"), tip = $("tip");
+  svg.addEventListener("pointermove", (e) => {
+    const text = e.target.classList ? tooltipText(e.target) : "";
+    tip.hidden = !text;
+    if (!text) return;
+    tip.textContent = text;
+    const box = svg.getBoundingClientRect();
+    tip.style.left = `${e.clientX - box.left + 14}px`;
+    tip.style.top = `${e.clientY - box.top + 14}px`;
+  });
+  svg.addEventListener("pointerleave", () => { tip.hidden = true; });
   let drag = null;
   svg.addEventListener("wheel", (e) => {
     e.preventDefault();

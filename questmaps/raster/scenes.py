@@ -27,6 +27,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from rich.progress import track
 
+from questmaps.config import RasterConfig as _R  # the defaults (written once, there)
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_dir, atomic_path
 from questmaps.io.scene_folder import is_scene_folder, read_scene
@@ -60,14 +61,14 @@ RASTER_INDEX_SCHEMA = pa.schema(
 def rasterize_scene(
     scene: Scene,
     *,
-    cell: float = 0.05,
-    padding_m: float = 0.5,
-    min_count: int = 1,
-    ceiling_slice: tuple[float, float] = (0.7, 0.9),
-    floor_slice: tuple[float, float] = (0.1, 0.3),
-    default_height: float = 2.6,
+    cell: float = _R.cell,
+    padding_m: float = _R.padding_m,
+    min_count: int = _R.min_count,
+    ceiling_slice: tuple[float, float] = _R.ceiling_slice,
+    floor_slice: tuple[float, float] = _R.floor_slice,
+    default_height: float = _R.default_height,
     image_size: int | None = None,
-    level_tilt: bool = True,
+    level_tilt: bool = _R.level_tilt,
 ) -> list[Raster]:
     """One raster per level of ``scene``, lowest level first, all on one grid (so they align).
 
@@ -125,14 +126,14 @@ def rasterize_dataset(
     *,
     out: str | Path | None = None,
     preview: bool = True,
-    cell: float = 0.05,
-    padding_m: float = 0.5,
-    min_count: int = 1,
-    ceiling_slice: tuple[float, float] = (0.7, 0.9),
-    floor_slice: tuple[float, float] = (0.1, 0.3),
-    default_height: float = 2.6,
+    cell: float = _R.cell,
+    padding_m: float = _R.padding_m,
+    min_count: int = _R.min_count,
+    ceiling_slice: tuple[float, float] = _R.ceiling_slice,
+    floor_slice: tuple[float, float] = _R.floor_slice,
+    default_height: float = _R.default_height,
     image_size: int | None = None,
-    level_tilt: bool = True,
+    level_tilt: bool = _R.level_tilt,
 ) -> pd.DataFrame:
     """Rasterise a scene folder, or every scene folder inside ``scenes_dir``.
 

@@ -148,7 +148,7 @@ def train_segmenter(
     warmup_steps: int = 100,
     weight_decay: float = 1e-4,
     val_every: int = 1,
-    score_threshold: float = 0.5,
+    score_threshold: float = SegmenterConfig.score_threshold,
     time_limit_s: float | None = None,
     num_threads: int | None = None,
     cache_dir: Path | None = None,

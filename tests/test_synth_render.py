@@ -207,3 +207,19 @@ def test_split_long_triangles():
     assert area(out[parent == 0]).sum() == pytest.approx(area(tri[:1])[0])
     empty, none = split_long_triangles(np.zeros((0, 3, 3)), 2.0)
     assert empty.shape == (0, 3, 3) and none.shape == (0,)
+
+
+def test_walker_keeps_clear_of_door_leaves():
+    from shapely.geometry import Point
+
+    from questmaps.synth.render import door_leaf_footprints
+
+    closed = two_room_house(door_kind="door_closed")
+    leaves = door_leaf_footprints(closed)
+    x0, y0, x1, y1 = leaves.bounds
+    assert 4.0 <= x0 < x1 <= 4.15 and 1.19 <= y0 < y1 <= 2.11
+    assert door_leaf_footprints(two_room_house()).is_empty
+    walk = plan_walk(closed.rooms, closed.transitions, closed.objects, closed.levels,
+                     frames_per_room=8, camera_height_m=1.45, pitch_deg=-20.0,
+                     rng=np.random.default_rng(0), obstacles=leaves)
+    assert min(leaves.distance(Point(*p.position[:2])) for p in walk) > 0.25

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import shapely
 from rich.progress import track
 
 from questmaps.errors import InputError
@@ -46,7 +47,7 @@ class RenderConfig:
 
     width, height: image size (px). fov_deg: horizontal field of view (deg).
     frames_per_room: frames taken in each room. camera_height_m: above the room's floor.
-    pitch_deg: mean tilt of the optical axis (negative = down), +-8 deg as the walker looks round.
+    pitch_deg: mean tilt of the optical axis (negative = down), +-12 deg as the walker looks round.
     depth_noise_sigma: depth noise std (m) at 1 m, growing with depth squared.
     missing_depth_share: share of the pixels of each frame with their depth dropped.
     max_depth_m: no depth beyond this range. depth_scale: depth PNG units per metre.
@@ -95,6 +96,16 @@ def triangle_instances(house: House) -> np.ndarray:
     hit = owner >= 0
     out[cand[hit]] = (ids[owner[hit]] + 1).astype(np.uint16)
     return out
+
+
+def door_leaf_footprints(house: House) -> shapely.Geometry:
+    """The XY footprints (world m) of the house's door leaves, as one geometry."""
+    sel = np.flatnonzero(np.asarray(house.triangle_class) == SURFACE_CLASSES["door_leaf"])
+    if len(sel) == 0:
+        return shapely.GeometryCollection()
+    corners = np.asarray(house.vertices, np.float64)[np.asarray(house.triangles)[sel]][:, :, :2]
+    hulls = shapely.convex_hull(shapely.multipoints(corners))  # lines for vertical faces
+    return shapely.union_all(shapely.buffer(hulls, 0.01))
 
 
 def drifted_poses(
@@ -258,7 +269,7 @@ def render_house_frames(
     walk: list[CameraPose] = plan_walk(
         house.rooms, house.transitions, house.objects, house.levels,
         frames_per_room=frames_per_room, camera_height_m=camera_height_m, pitch_deg=pitch_deg,
-        rng=rng,
+        rng=rng, obstacles=door_leaf_footprints(house),
     )
     true = np.stack([camera_to_world(p.position, p.yaw, p.pitch, p.roll) for p in walk])
     reported = drifted_poses(true, np.array([p.walked_m for p in walk]), drift_m=pose_drift_m,

@@ -25,6 +25,9 @@ from questmaps.scene import Level, ObjectGT, RoomGT, TransitionGT
 _WALL_CLEARANCE = 0.45  # m, how far from walls the walker's stations stay
 _OBJECT_CLEARANCE = 0.25  # m, around furniture footprints
 _GRID = 0.2  # m, candidate station spacing
+_M2_PER_STATION = 10.0  # one more standing point per this much floor (up to max_stations)
+_PITCH_SWING_DEG = 12.0  # the walker looks up and down this much around the mean tilt
+_TURNS = 1.5  # full turns of yaw the walker makes in each room
 _EDGE_WEIGHT = {"door_open": 1.0, "opening": 1.0, "door_closed": 3.0, "stairs": 10.0}
 
 
@@ -58,10 +61,14 @@ def camera_to_world(position: np.ndarray, yaw: float, pitch: float, roll: float 
     return pose
 
 
-def free_floor(room: RoomGT, objects: list[ObjectGT]) -> shapely.Geometry:
-    """Where the walker may stand in ``room``: away from walls and furniture (may be empty)."""
+def free_floor(room: RoomGT, objects: list[ObjectGT],
+               obstacles: shapely.Geometry | None = None) -> shapely.Geometry:
+    """Where the walker may stand in ``room``: away from walls, furniture and ``obstacles``
+    (other footprints in world XY, e.g. open door leaves); may be empty."""
     free = room.polygon.buffer(-_WALL_CLEARANCE)
     feet = [_footprint(o).buffer(_OBJECT_CLEARANCE) for o in objects if o.room_id == room.room_id]
+    if obstacles is not None and not obstacles.is_empty:
+        feet.append(obstacles.buffer(_OBJECT_CLEARANCE))
     if feet:
         free = free.difference(shapely.union_all(feet))
     return free
@@ -74,21 +81,21 @@ def _footprint(o: ObjectGT) -> Polygon:
     return Polygon(corners)
 
 
-def room_stations(room: RoomGT, objects: list[ObjectGT], *, max_stations: int = 3) -> np.ndarray:
+def room_stations(room: RoomGT, objects: list[ObjectGT], *, max_stations: int = 3,
+                  obstacles: shapely.Geometry | None = None) -> np.ndarray:
     """float64 (S, 2) standing points spread over the room's free floor (farthest-point order)."""
-    free = free_floor(room, objects)
-    if free.is_empty or free.area < 1e-3:
-        free = room.polygon.buffer(-0.15)
-    if free.is_empty:
-        return np.array([room.polygon.representative_point().coords[0]], float)
+    free = free_floor(room, objects, obstacles)
+    if free.is_empty or free.area < 1e-3:  # a cramped room: the spot farthest from everything
+        return _clearest_spot(room, objects, obstacles)[None]
     x0, y0, x1, y1 = free.bounds
     gx, gy = np.meshgrid(np.arange(x0, x1 + 1e-9, _GRID), np.arange(y0, y1 + 1e-9, _GRID))
     cand = np.c_[gx.ravel(), gy.ravel()]
     cand = cand[shapely.contains_xy(free, cand[:, 0], cand[:, 1])]
-    start = np.asarray(free.representative_point().coords[0], float)
+    largest = max(shapely.get_parts(free), key=lambda g: g.area)
+    start = np.asarray(shapely.ops.polylabel(largest, tolerance=0.05).coords[0], float)
     if len(cand) == 0:
         return start[None]
-    n = int(np.clip(round(room.polygon.area / 12.0), 1, max_stations))
+    n = int(np.clip(room.polygon.area // _M2_PER_STATION + 1, 1, max_stations))
     chosen = [start]
     dist = np.linalg.norm(cand - start, axis=1)
     for _ in range(n - 1):
@@ -98,6 +105,28 @@ def room_stations(room: RoomGT, objects: list[ObjectGT], *, max_stations: int = 
         chosen.append(cand[k])
         dist = np.minimum(dist, np.linalg.norm(cand - cand[k], axis=1))
     return np.asarray(chosen)
+
+
+def _clearest_spot(room: RoomGT, objects: list[ObjectGT],
+                   obstacles: shapely.Geometry | None) -> np.ndarray:
+    """float64 (2,) the point of the room farthest from its walls and furniture footprints."""
+    inner = room.polygon.buffer(-0.1)
+    inner = room.polygon if inner.is_empty else inner
+    x0, y0, x1, y1 = inner.bounds
+    step = _GRID / 2
+    gx, gy = np.meshgrid(np.arange(x0, x1 + 1e-9, step), np.arange(y0, y1 + 1e-9, step))
+    cand = np.c_[gx.ravel(), gy.ravel()]
+    cand = cand[shapely.contains_xy(inner, cand[:, 0], cand[:, 1])]
+    if len(cand) == 0:
+        return np.asarray(room.polygon.representative_point().coords[0], float)
+    pts = shapely.points(cand)
+    clear = shapely.distance(room.polygon.exterior, pts)
+    for o in objects:
+        if o.room_id == room.room_id:
+            clear = np.minimum(clear, shapely.distance(_footprint(o), pts))
+    if obstacles is not None and not obstacles.is_empty:
+        clear = np.minimum(clear, shapely.distance(obstacles, pts))
+    return cand[int(np.argmax(clear))]
 
 
 def _door_graph(rooms: list[RoomGT], transitions: list[TransitionGT]) -> nx.Graph:
@@ -136,8 +165,12 @@ def plan_walk(
     camera_height_m: float,
     pitch_deg: float,
     rng: np.random.Generator,
+    obstacles: shapely.Geometry | None = None,
 ) -> list[CameraPose]:
-    """The frames of a walk through every room (``frames_per_room`` each), in walking order."""
+    """The frames of a walk through every room (``frames_per_room`` each), in walking order.
+
+    obstacles: footprints (world XY) the walker keeps clear of besides the objects' boxes.
+    """
     if frames_per_room < 1:
         raise InputError(f"frames_per_room must be >= 1, got {frames_per_room}")
     if not rooms:
@@ -152,7 +185,7 @@ def plan_walk(
     for rid in visit_order(rooms, transitions):
         room = by_id[rid]
         z = floor.get(room.level, 0.0) + camera_height_m
-        stations = room_stations(room, objects)
+        stations = room_stations(room, objects, obstacles=obstacles)
         entry = None
         if here is not None and prev_room is not None:
             try:
@@ -186,10 +219,10 @@ def plan_walk(
             heading = float(np.arctan2(d[1], d[0]))
         else:
             heading = float(rng.uniform(0.0, 2.0 * np.pi))
-        turn = 2.0 * np.pi * np.arange(frames_per_room) / frames_per_room
+        turn = _TURNS * 2.0 * np.pi * np.arange(frames_per_room) / frames_per_room
         yaw = heading + rng.choice([-1.0, 1.0]) * turn + rng.normal(0.0, 0.05, frames_per_room)
         phase = rng.uniform(0.0, 2.0 * np.pi)
-        pitch = np.deg2rad(pitch_deg + 8.0 * np.sin(2.0 * turn + phase))
+        pitch = np.deg2rad(pitch_deg + _PITCH_SWING_DEG * np.sin(2.0 * turn + phase))
         bob = rng.normal(0.0, 0.02, frames_per_room)
         roll = np.deg2rad(rng.normal(0.0, 1.0, frames_per_room))
         step = np.r_[0.0, np.linalg.norm(np.diff(pts, axis=0), axis=1)]

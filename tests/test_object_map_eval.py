@@ -130,3 +130,23 @@ def test_empty_maps_score_nan_not_perfect():
         evaluate_object_map(gt_boxes(), ["a"], [])
     with pytest.raises(ValueError):
         association_accuracy([1], [1, 2])
+
+
+def test_scene_folder_with_frames_maps_its_objects(tmp_path):
+    from map_fakes import WordEmbedder
+
+    from questmaps.io.scene_folder import write_scene
+    from questmaps.objects.detect_config import CaptionOptions, DetectConfig
+    from questmaps.objects.export import object_map_for_folder
+    from questmaps.scene import Scene
+
+    scene = Scene("two", np.zeros((10, 3), np.float32), levels=[Level(0, 0.0, 2.6)], objects=_gt_objects())
+    folder = write_scene(scene, tmp_path / "two")
+    write_frames(folder / "frames", render_frames(n_views=6))
+    clean = CaptionOptions(wrong_rate=0.0, near_miss_rate=0.0, attribute_rate=0.0)
+    result = object_map_for_folder(folder, detect=DetectConfig(masks="provided", features="caption", caption=clean),
+                                   embedder=WordEmbedder(), out=tmp_path / "o.parquet", progress=False)
+    table = read_objects_table(tmp_path / "o.parquet", expected_embedder="fake-words")
+    assert len(table) == 2 and sorted(result.records.source_ids) == [1, 2]
+    scores = evaluate_object_map(result.records.boxes, result.records.captions, scene.objects)
+    assert scores["recall"] == 1.0

@@ -127,3 +127,37 @@ class _progress:
     def __exit__(self, *exc) -> None:
         if self._bar is not None:
             self._bar.stop()
+
+
+def object_map_for_folder(
+    folder: str | Path,
+    *,
+    config: ObjectMapConfig | None = None,
+    detect=None,
+    embedder=None,
+    out: str | Path | None = None,
+    progress: bool = True,
+) -> ObjectMapResult:
+    """``build_object_map`` of a scene folder with ``frames/`` or a bare frames folder, detectors
+    built from ``detect`` (a ``DetectConfig``; default: its defaults).
+
+    For a scene folder its levels fill the ``level`` column and its objects' categories caption
+    the ``render`` / ``caption`` detections of generated frames (instance id = object_id + 1);
+    embedder: the caption extractor's text embedder (default: the bundled sentence encoder).
+    """
+    from questmaps.io.scene_folder import is_scene_folder, read_scene
+    from questmaps.objects.detect_config import DetectConfig, build_detectors
+    from questmaps.objects.features import categories_of_objects
+
+    detect = detect or DetectConfig()
+    levels, categories = (), {}
+    if is_scene_folder(folder):
+        scene = read_scene(folder, load_points=False)
+        levels, categories = scene.levels, categories_of_objects(scene.objects)
+    masks, feats = build_detectors(detect, categories=categories, embedder=embedder)
+    return build_object_map(
+        folder, mask_generator=masks, feature_extractor=feats, config=config, levels=levels, out=out,
+        detect_kwargs={"min_mask_px": detect.min_mask_px, "max_box_frac": detect.max_box_frac,
+                       "min_confidence": detect.min_confidence},
+        progress=progress,
+    )

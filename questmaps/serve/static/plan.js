@@ -147,8 +147,9 @@ export function setupPanZoom(onRoomClick) {
     if (!text) return;
     tip.textContent = text;
     const box = svg.getBoundingClientRect();
-    tip.style.left = `${e.clientX - box.left + 14}px`;
-    tip.style.top = `${e.clientY - box.top + 14}px`;
+    const x = e.clientX - box.left, y = e.clientY - box.top;  // keep the tip inside the plan
+    tip.style.left = `${x + 14 + tip.offsetWidth > box.width ? x - 14 - tip.offsetWidth : x + 14}px`;
+    tip.style.top = `${y + 14 + tip.offsetHeight > box.height ? y - 14 - tip.offsetHeight : y + 14}px`;
   });
   svg.addEventListener("pointerleave", () => { tip.hidden = true; });
   let drag = null;

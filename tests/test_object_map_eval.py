@@ -20,7 +20,7 @@ from questmaps.objects.export import build_object_map
 from questmaps.objects.map_config import ObjectMapConfig
 from questmaps.objects.masks import ProvidedMaskGenerator
 from questmaps.objects.records import POINTS_NAME, make_records, read_object_points
-from questmaps.objects.rooms import assign_records, gt_room_segmentations
+from questmaps.objects.rooms import assign_records, gt_room_segmentations, room_id_map
 from questmaps.objects.table import read_objects_table
 from questmaps.scene import Level, ObjectGT, RoomGT
 
@@ -90,6 +90,8 @@ def test_objects_go_to_the_gt_room_that_holds_them_or_the_nearest():
     assert list(out.room_ids) == [0, 1, 0, 2]  # (0.5, 3) lies outside: the kitchen's cells are nearest
     assert list(how.inside) == [True, True, False, True] and list(out.levels) == [0, 0, 0, 1]
     assert gt_room_segmentations([]) == []
+    shifted = [RoomGT(10, 0, "x", rect(0.1, -1, 2, 1)), RoomGT(11, 0, "y", rect(5, 5, 6, 6))]
+    assert room_id_map(gt_room_segmentations(shifted), rooms) == {10: 0}
     empty, _ = assign_records(make_records(captions=[], embeddings=np.zeros((0, 4)), boxes=[], dim=4),
                               segmentations=segs)
     assert len(empty.room_ids) == 0

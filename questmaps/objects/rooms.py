@@ -54,3 +54,25 @@ def assign_records(
     out = dataclasses.replace(records, room_ids=result.room_id.astype(np.int64),
                               levels=result.level.astype(np.int64))
     return out, result
+
+
+def room_id_map(segmentations: Sequence[Segmentation], gt_rooms: Sequence[RoomGT], *,
+                min_iou: float = 0.5) -> dict[int, int]:
+    """Predicted room id -> the GT room on its level whose polygon overlaps it most (IoU >=
+    ``min_iou``), for ``evaluate_object_map(room_map=...)``; unmatched predicted rooms are left out."""
+    out: dict[int, int] = {}
+    for seg in segmentations:
+        gts = [r for r in gt_rooms if r.level == seg.level and not r.polygon.is_empty]
+        if not gts:
+            continue
+        gpolys = np.array([r.polygon for r in gts], dtype=object)
+        for room in seg.rooms:
+            if room.polygon.is_empty:
+                continue
+            inter = shapely.area(shapely.intersection(room.polygon, gpolys))
+            union = shapely.area(shapely.union(room.polygon, gpolys))
+            iou = np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+            best = int(np.argmax(iou))
+            if iou[best] >= min_iou:
+                out[room.room_id] = gts[best].room_id
+    return out

@@ -27,9 +27,12 @@ from questmaps.raster.scenes import rasterize_dataset
 
 
 def scene_fingerprint(scene_dir: Path) -> str:
-    """What a scene's rasters depend on: its scene.json and the size of its points file."""
+    """What a scene's rasters depend on: the content of its scene.json and of its points file
+    (a changed cloud of the same size is a new fingerprint)."""
     h = hashlib.sha256((scene_dir / "scene.json").read_bytes())
-    h.update(str((scene_dir / "points.npz").stat().st_size).encode())
+    with open(scene_dir / "points.npz", "rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            h.update(block)
     return h.hexdigest()[:16]
 
 
@@ -53,7 +56,11 @@ def rasterize_flow(scenes: Path, out: Path, raster: dict) -> int:
     rows: list[dict] = []
     out.mkdir(parents=True, exist_ok=True)
     for d, cache, fut in jobs:
-        rows.extend(fut.result())
+        result = fut.result()
+        if not (cache / d.name).is_dir():  # the work cache was deleted but the task result kept
+            result = rasterize_one.with_options(refresh_cache=True)(str(d), scene_fingerprint(d), raster,
+                                                                    str(cache))
+        rows.extend(result)
         link_tree(cache / d.name, out / d.name)
     with atomic_path(out / "rasters.parquet") as tmp:
         pd.DataFrame(rows).to_parquet(tmp, index=False)

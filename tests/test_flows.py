@@ -149,6 +149,23 @@ def test_synth_and_rasterize_flows_cache_each_scene(harness, work_cache, tmp_pat
     for sid in table["scene_id"]:
         assert (tmp_path / "r" / sid / "preview.png").is_file()
 
+    # deleting the work cache only causes recomputation (the task results say "done")
+    import shutil
+
+    shutil.rmtree(work_cache / "rasterize")
+    assert rasterize_flow(tmp_path / "a", tmp_path / "r2", raster) == 3
+    assert all((tmp_path / "r2" / sid / "preview.png").is_file() for sid in table["scene_id"])
+    # a changed cloud of the same size is a new fingerprint
+    from flows.rasterize import scene_fingerprint
+
+    one = tmp_path / "a" / table["scene_id"][0]
+    before = scene_fingerprint(one)
+    data = bytearray((one / "points.npz").read_bytes())
+    data[-100] ^= 0xFF
+    (one / "points.npz").unlink()  # a hard link into the synth cache: write a new file
+    (one / "points.npz").write_bytes(bytes(data))
+    assert scene_fingerprint(one) != before
+
 
 def test_ship_models_writes_checkpoints_and_cards(harness, tmp_path):
     from labeler_fixtures import HashEmbedder, toy_rooms

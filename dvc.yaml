@@ -233,7 +233,7 @@ stages:
     metrics:
       - metrics/segmenter-${item.mode}.json:
           cache: false
-    outs:
+    plots:
       - plots/segmenter-${item.mode}
 
   evaluate_geometric:
@@ -280,7 +280,7 @@ stages:
     metrics:
       - metrics/segmenter-geometric.json:
           cache: false
-    outs:
+    plots:
       - plots/segmenter-geometric
 
   evaluate_hybrid:
@@ -328,7 +328,7 @@ stages:
     metrics:
       - metrics/segmenter-hybrid.json:
           cache: false
-    outs:
+    plots:
       - plots/segmenter-hybrid
 
   evaluate_tta:
@@ -376,7 +376,7 @@ stages:
     metrics:
       - metrics/segmenter-tta.json:
           cache: false
-    outs:
+    plots:
       - plots/segmenter-tta
 
   # The alignment ablation: the default segmenter with the levels left as scanned.
@@ -425,7 +425,7 @@ stages:
     metrics:
       - metrics/segmenter-tta-unaligned.json:
           cache: false
-    outs:
+    plots:
       - plots/segmenter-tta-unaligned
 
   train_labeler:
@@ -518,7 +518,7 @@ stages:
     metrics:
       - metrics/labeler.json:
           cache: false
-    outs:
+    plots:
       - plots/labeler
 
   ship_models:

@@ -16,7 +16,7 @@ export DVC_SITE_CACHE_DIR := $(CURDIR)/.dvc_site_cache
 export DVC_NO_ANALYTICS := 1
 export MPLBACKEND := Agg
 
-.PHONY: demo test bench repro setup
+.PHONY: demo test bench repro setup browser
 setup: $(STAMP)
 
 $(STAMP): pyproject.toml
@@ -27,9 +27,18 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(VENV)/bin/questmaps demo --out out/demo
+	@echo "look at it in a browser:  $(VENV)/bin/questmaps serve out/demo/bundle   # http://127.0.0.1:8000/"
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(PY) -m pytest
+
+# Debian's chromium for the viewer's real-browser test (installed when run as root; skipped otherwise).
+CHROMIUM := /usr/bin/chromium
+browser:
+	@if [ -x $(CHROMIUM) ]; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	else echo "chromium not installed and not root: the browser test will be skipped (sudo apt-get install chromium)"; fi
 
 bench: $(STAMP)
 	$(PY) -m pytest benchmarks --benchmark-only --benchmark-enable -p no:cacheprovider

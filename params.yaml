@@ -168,6 +168,7 @@ object_map:
   min_object_points: 0
   merge_overlap: 0.7      # final post-merge: point overlap above this ...
   merge_cosine: 0.7       # ... and feature cosine above this
+  merge_box_overlap: 0.0  # then alike pairs whose boxes overlap more than this share of the smaller (0: off)
 
 # Where the DAG's scenes come from (questmaps.datasets.importer.DatasetConfig): generated
 # (source: synth, the synth section) or imported from a licensed dataset you hold.
@@ -184,3 +185,12 @@ dataset:
   max_frames: 0         # at most this many frames per scene (0: no limit)
   annotations: data/annotations/matterport3d   # door annotations (<scan>.geojson), when there
   perspective_depth: z  # Structured3D perspective depth: z (along the optical axis) or ray (length)
+
+# questmaps serve: the map viewer (questmaps.serve)
+serve:
+  host: 127.0.0.1         # loopback unless told otherwise (--host)
+  port: 8000
+  max_query_chars: 200    # longer queries: 422
+  max_top_k: 50
+  objects_per_room: 5
+  cloud_max_points: 200000  # the 3D view's cloud is subsampled to this many points

@@ -294,6 +294,24 @@ def demo(
 
 
 
+@app.command()
+def serve(
+    bundle: Path = typer.Argument(..., help="A map bundle folder, or a folder of bundles"),
+    host: str | None = typer.Option(None, "--host", help="Address to listen on (default: params serve.host, 127.0.0.1)"),
+    port: int | None = typer.Option(None, "--port", help="Port (default: params serve.port, 8000)"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (serve section)"),
+) -> None:
+    """Open a map in the browser: floor plans, a query box, routes, objects and the 3D scan."""
+    from questmaps.serve import serve as serve_map
+
+    try:
+        _quiet_model_loading()
+        cfg = _config(params).serve
+        serve_map(bundle, host=host or cfg.host, port=cfg.port if port is None else port, params=cfg)
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
 @app.command("import")
 def import_(
     kind: str = typer.Argument(..., help="matterport3d | structured3d | scannet"),

@@ -35,6 +35,7 @@ from questmaps.config.sections import (
     MapConfig,
     RasterConfig,
     SegmenterConfig,
+    ServeConfig,
     SplitsConfig,
     SynthConfig,
     SynthExtraConfig,
@@ -46,7 +47,7 @@ from questmaps.errors import InputError
 __all__ = [
     "DATASET_SOURCES", "LABELER_VARIANTS", "MAP_SEGMENTERS", "REPO_PARAMS", "SECTIONS",
     "AlignConfig", "Config", "DatasetConfig", "DifficultyConfig", "GeometricConfig", "HybridConfig",
-    "LabelerConfig", "MapConfig", "RasterConfig", "SegmenterConfig", "SplitsConfig", "SynthConfig",
+    "LabelerConfig", "MapConfig", "RasterConfig", "SegmenterConfig", "ServeConfig", "SplitsConfig", "SynthConfig",
     "SynthExtraConfig", "TTAConfig", "TaggerConfig", "build_section", "checkpoint_path", "default_config",
     "flatten", "load_config", "models_dir", "register_section", "to_plain",
 ]
@@ -81,6 +82,7 @@ SECTIONS: dict[str, type] = {
     "labeler": LabelerConfig,
     "map": MapConfig,
     "dataset": DatasetConfig,
+    "serve": ServeConfig,
 }
 
 

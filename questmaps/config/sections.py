@@ -266,3 +266,24 @@ class DatasetConfig:
             raise InputError(f"dataset.perspective_depth must be z or ray, got {self.perspective_depth!r}")
         if self.density <= 0 or self.voxel_m < 0 or self.frame_stride < 1 or self.max_frames < 0:
             raise InputError("dataset: density must be > 0, voxel_m >= 0, frame_stride >= 1, max_frames >= 0")
+
+
+# --------------------------------------------------------------------------- serve
+
+
+@dataclass(frozen=True)
+class ServeConfig:
+    """``questmaps serve``. host / port: where it listens (loopback unless told otherwise).
+
+    max_query_chars: the longest query text accepted (longer: 422).
+    max_top_k: the most rooms one query may ask for (more: 422).
+    objects_per_room: objects listed with each ranked room (best match first).
+    cloud_max_points: the 3D view's cloud is subsampled to at most this many points.
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    max_query_chars: int = 200
+    max_top_k: int = 50
+    objects_per_room: int = 5
+    cloud_max_points: int = 200_000

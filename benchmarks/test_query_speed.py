@@ -18,8 +18,8 @@ from shapely.geometry import box
 
 from questmaps.objects.table import ObjectsTable
 from questmaps.scene import Level
-from questmaps.topomap.bundle import MapBundle, MapRoom
 from questmaps.topomap.query import TopoMap
+from questmaps.topomap.records import MapBundle, MapRoom
 
 N_ROOMS = 1000
 

@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 from shapely.geometry import box
 
-from questmaps.topomap.bundle import MapBundle, MapRoom, MapTransition
 from questmaps.objects.table import ObjectsTable
 from questmaps.scene import Level
+from questmaps.topomap.records import MapBundle, MapRoom, MapTransition
 
 ROOM_WORDS = {
     "kitchen": "kitchen stove oven fridge cook",

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from shapely.geometry import box
 
-from questmaps.objects.assign import NO_ROOM, assign_objects, object_levels
 from questmaps.errors import InputError
+from questmaps.objects.assign import NO_ROOM, assign_objects, object_levels
 from questmaps.raster.grid import GridSpec
 from questmaps.scene import Level
 from questmaps.segment.polygons import polygon_to_mask

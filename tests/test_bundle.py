@@ -8,15 +8,10 @@ import pytest
 from map_fakes import WordEmbedder, corridor_bundle
 from shapely.geometry import box
 
-from questmaps.topomap.bundle import (
-    BUNDLE_SCHEMA_VERSION,
-    MapTransition,
-    empty_objects,
-    read_bundle,
-    write_bundle,
-)
 from questmaps.errors import BundleError
 from questmaps.raster.grid import rasterize
+from questmaps.topomap.bundle import BUNDLE_SCHEMA_VERSION, read_bundle, write_bundle
+from questmaps.topomap.records import MapTransition, empty_objects
 
 
 def _with_extras(b):

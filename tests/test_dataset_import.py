@@ -5,6 +5,7 @@ from __future__ import annotations
 import pyarrow.parquet as pq
 import pytest
 
+from questmaps.config import build_section
 from questmaps.datasets.importer import (
     SCENES_SCHEMA,
     DatasetConfig,
@@ -12,7 +13,6 @@ from questmaps.datasets.importer import (
     import_from_config,
 )
 from questmaps.errors import InputError
-from questmaps.config import build_section
 from questmaps.io.scene_folder import is_scene_folder
 from tests.dataset_fixtures import write_mp3d_scan, write_s3d_scene
 

@@ -12,9 +12,9 @@ from questmaps.label.data import RoomObjects
 from questmaps.label.gnn import GNNLabeler, proximity_edges
 from questmaps.label.llm import ZeroShotLLMLabeler, room_prompt
 from questmaps.label.registry import load_classifier
+from questmaps.label.room_types import LABEL_INDEX
 from questmaps.label.sentence_mlp import SentenceMLPLabeler, room_sentence
 from questmaps.label.statistical import StatisticalLabeler
-from questmaps.label.room_types import LABEL_INDEX
 from tests.labeler_fixtures import HashEmbedder, toy_rooms
 
 torch.set_num_threads(1)

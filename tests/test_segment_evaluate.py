@@ -7,10 +7,10 @@ from typer.testing import CliRunner
 
 from questmaps.cli import app
 from questmaps.errors import InputError
-from questmaps.segment.gt import GTSegmenter
 from questmaps.io.scene_folder import write_scene
 from questmaps.segment.evaluate import evaluate_segmenter, scene_tags
 from questmaps.segment.geometric.segmenter import GeometricSegmenter
+from questmaps.segment.gt import GTSegmenter
 from questmaps.segment.types import Segmentation
 
 

@@ -5,9 +5,10 @@ import pytest
 from map_fakes import WordEmbedder, corridor_bundle
 from shapely.geometry import box
 
-from questmaps.topomap.bundle import MapRoom, MapTransition, write_bundle
 from questmaps.errors import BundleError, InputError
+from questmaps.topomap.bundle import write_bundle
 from questmaps.topomap.query import TopoMap, answer, build_graph, room_node
+from questmaps.topomap.records import MapRoom, MapTransition
 
 
 @pytest.fixture()

@@ -27,8 +27,8 @@ from shapely.geometry import Point, Polygon, box
 from questmaps.embed.text import TextEmbedder
 from questmaps.errors import InputError
 from questmaps.io.scene_folder import is_scene_folder, read_scene
-from questmaps.label.tagger import tag_objects
 from questmaps.label.room_types import LABEL_INDEX, ROOM_LABELS, room_types
+from questmaps.label.tagger import tag_objects
 from questmaps.scene import Scene
 
 SPLITS = ("train", "val", "test")

@@ -16,8 +16,8 @@ import numpy as np
 from questmaps.errors import CheckpointError
 from questmaps.label.data import RoomObjects
 from questmaps.label.labeler import LabelResult, label_prior_from, result_from_probs, softmax
-from questmaps.label.sentence_mlp import room_sentence
 from questmaps.label.room_types import ROOM_LABELS
+from questmaps.label.sentence_mlp import room_sentence
 
 NOT_RUN_REASON = "no local causal language model given (llm_path)"
 

@@ -33,7 +33,8 @@ from questmaps.pipeline.summary import MapSummary
 from questmaps.raster.grid import Raster
 from questmaps.scene import Level, Scene
 from questmaps.segment.types import Segmentation, Segmenter
-from questmaps.topomap.bundle import MapBundle, MapRoom, MapTransition, empty_objects, write_bundle
+from questmaps.topomap.bundle import write_bundle
+from questmaps.topomap.records import MapBundle, MapRoom, MapTransition, empty_objects
 
 
 class Labeler(Protocol):
@@ -316,19 +317,19 @@ def map_scene(
 def _with_levels(scene: Scene) -> Scene:
     """``scene`` with storeys: a scene folder's own, or (a bare scan) levelled and estimated.
 
-    A bare scan is first rotated so its floor is level (``questmaps.levels.correct_tilt``); the
+    A bare scan is first rotated so its floor is level (``questmaps.levels.level_scan``); the
     whole map is then in that levelled frame and ``meta["levelling_rotation"]`` records the
     rotation (3x3, row-major; levelled = R @ original), absent when none was needed.
     """
     if scene.levels:
         return scene
-    from questmaps.levels import correct_tilt, estimate_levels
+    from questmaps.levels import level_scan
 
-    points, rotation = correct_tilt(scene.points)
+    points, rotation, levels = level_scan(scene.points)
     if not np.allclose(rotation, np.eye(3)):
         scene.points = np.asarray(points, np.float32)
         scene.meta["levelling_rotation"] = np.round(rotation, 6).tolist()
-    scene.levels = list(estimate_levels(scene.points))
+    scene.levels = list(levels)
     if not scene.levels:
         raise InputError("no floor found in the point cloud", scene.meta.get("source"))
     return scene

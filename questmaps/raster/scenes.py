@@ -31,7 +31,7 @@ from questmaps.config import RasterConfig as _R  # the defaults (written once, t
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_dir, atomic_path
 from questmaps.io.scene_folder import is_scene_folder, read_scene
-from questmaps.levels import correct_tilt, estimate_levels, split_levels
+from questmaps.levels import level_scan, split_levels
 from questmaps.raster.grid import Raster, fit_grid, rasterize, save_raster
 from questmaps.scene import Scene
 
@@ -84,10 +84,8 @@ def rasterize_scene(
     points, rotation = scene.points, None
     levels = sorted(scene.levels, key=lambda lv: lv.floor_z)
     if not levels:
-        if level_tilt:
-            points, rot = correct_tilt(points)
-            rotation = None if np.allclose(rot, np.eye(3)) else rot
-        levels = estimate_levels(points)
+        points, rot, levels = level_scan(points, level_tilt=level_tilt)
+        rotation = None if np.allclose(rot, np.eye(3)) else rot
     grid = fit_grid(points[:, :2], cell=cell, padding_m=padding_m)
     rasters = []
     for lv, idx in zip(levels, split_levels(points, levels), strict=True):

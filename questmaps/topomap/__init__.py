@@ -3,15 +3,11 @@
 ``bundle`` reads and writes the map bundle (the folder ``questmaps map`` writes); ``graph`` builds
 the levels > rooms > objects graph with room <-> room doorway edges; ``query`` is ``TopoMap``
 (rank rooms for a text, objects in a room, routes) and ``answer``. Imports go
-bundle <- graph <- query, never back.
+records <- graph <- bundle <- query, never back.
 """
 
 from questmaps.topomap.bundle import (
     BUNDLE_SCHEMA_VERSION,
-    MapBundle,
-    MapRoom,
-    MapTransition,
-    empty_objects,
     geojson,
     read_bundle,
     read_bundle_meta,
@@ -19,6 +15,7 @@ from questmaps.topomap.bundle import (
 )
 from questmaps.topomap.graph import build_graph, level_node, object_node, room_node
 from questmaps.topomap.query import ObjectHit, RoomHit, Route, TopoMap, answer, answer_table
+from questmaps.topomap.records import MapBundle, MapRoom, MapTransition, empty_objects
 
 __all__ = [
     "BUNDLE_SCHEMA_VERSION",

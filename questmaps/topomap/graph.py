@@ -8,13 +8,10 @@ room's centroid through the doorway's centre to the other's).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import networkx as nx
 import numpy as np
 
-if TYPE_CHECKING:
-    from questmaps.topomap.bundle import MapBundle
+from questmaps.topomap.records import MapBundle
 
 
 def level_node(k: int) -> str:

@@ -17,8 +17,9 @@ import networkx as nx
 import numpy as np
 
 from questmaps.errors import BundleError, InputError
-from questmaps.topomap.bundle import MapBundle, read_bundle
+from questmaps.topomap.bundle import read_bundle
 from questmaps.topomap.graph import build_graph, room_node
+from questmaps.topomap.records import MapBundle
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from questmaps.topomap.bundle import MapBundle
 from questmaps.io.atomic import atomic_path
+from questmaps.topomap.records import MapBundle
 from questmaps.viz.overview import DOOR_COLOR, _background, _panels, level_indices
 
 NO_SCORE_GREY = np.array([0.82, 0.82, 0.82])

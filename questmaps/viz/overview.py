@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from questmaps.topomap.bundle import MapBundle
 from questmaps.io.atomic import atomic_path
+from questmaps.topomap.records import MapBundle
 
 DOOR_COLOR = "#d62728"
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from questmaps.topomap.bundle import MapBundle
 from questmaps.errors import BundleError
 from questmaps.io.atomic import atomic_path
+from questmaps.topomap.records import MapBundle
 from questmaps.viz.heatmap import similarity_colors
 from questmaps.viz.overview import room_colors
 

@@ -1,8 +1,10 @@
 """Storeys of a scan: tilt correction, floor/ceiling heights, and the split of a cloud into levels.
 
 All functions take float32 (N, 3) points in metres (world frame, z up). The cloud is first reduced
-to voxels (``voxel_m``) with open3d, which evens out the scanner's point density; surface normals
-(16 nearest voxels) separate horizontal surfaces (floors, ceilings, furniture tops) from walls.
+to voxels (``voxel_m``), which evens out the scanner's point density; surface normals (the
+covariance of the voxels in a cell of 3 voxels a side, wider where the scan is sparse) separate
+horizontal surfaces (floors, ceilings, furniture tops) from walls. All of it is sorting and
+``np.bincount`` over the voxels: no neighbour search.
 
 * ``correct_tilt``: the mean orientation of near-horizontal normals, refined by a least-squares
   plane through the largest floor band, gives the rotation that makes the floor level.
@@ -11,12 +13,14 @@ to voxels (``voxel_m``) with open3d, which evens out the scanner's point density
   ceiling when they run *down* to it. Storeys then follow the floor-ceiling-floor-ceiling...
   order, which also sets furniture tops aside; a level without a ceiling gets
   ``ceiling_z=None`` and a logged warning.
+* ``level_scan``: both of the above on one voxelisation (what the map runs).
 * ``split_levels``: the point indices of each level, cut halfway between one level's ceiling and
   the next level's floor.
 """
 
 from __future__ import annotations
 
+import inspect
 import logging
 from dataclasses import dataclass
 from itertools import pairwise
@@ -48,14 +52,111 @@ class _Peak:
         return self.walls_above >= self.walls_below
 
 
-def _voxels_with_normals(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Voxel centroids float64 (M, 3) and unit normals float64 (M, 3) (unoriented)."""
-    from questmaps.o3d import o3d
+# Normals come from the voxel centroids inside a cell of NORMAL_CELLS[k] x voxel_m on each side:
+# the smallest cell holding at least MIN_NORMAL_VOXELS voxels, so dense scans get local normals
+# and sparse ones a wider neighbourhood. Moments per cell are sums over voxels (np.bincount),
+# which costs a few passes over the voxels instead of a k-nearest-neighbour search per voxel.
+NORMAL_CELLS = (3, 6, 12)
+MIN_NORMAL_VOXELS = 6
 
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
-    cloud = cloud.voxel_down_sample(voxel_m)
-    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=16))
-    return np.asarray(cloud.points), np.asarray(cloud.normals)
+
+def _column_bounds(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column min and max of (N, C): one 1-D pass per column (``a.min(axis=0)`` on a narrow
+    array walks it row by row, about ten times slower)."""
+    return (np.array([a[:, d].min() for d in range(a.shape[1])]),
+            np.array([a[:, d].max() for d in range(a.shape[1])]))
+
+
+def _voxelize(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel centroids float64 (M, 3) m and integer voxel coordinates int64 (M, 3)."""
+    pts = np.asarray(points, np.float32)
+    lo, hi = _column_bounds(pts)
+    inv_m = np.float32(1.0 / voxel_m)
+    dims = ((hi - lo) * inv_m).astype(np.int64) + 1
+    key = np.zeros(len(pts), np.int64)
+    for d, mult in ((0, dims[1] * dims[2]), (1, dims[2]), (2, 1)):
+        col = ((pts[:, d] - lo[d]) * inv_m).astype(np.int64)
+        np.clip(col, 0, dims[d] - 1, out=col)
+        key += col * mult
+    uniq, inv, count = np.unique(key, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    cent = np.empty((len(uniq), 3))
+    for d in range(3):
+        cent[:, d] = np.bincount(inv, weights=pts[:, d], minlength=len(uniq))
+    cent /= count[:, None]
+    vox_ijk = np.stack([uniq // (dims[1] * dims[2]), (uniq // dims[2]) % dims[1], uniq % dims[2]], -1)
+    return cent, vox_ijk
+
+
+def _smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
+    """Unit eigenvectors (K, 3) of the smallest eigenvalue of symmetric (K, 3, 3) matrices, in
+    closed form (trigonometric eigenvalues, then a cross product of two rows of A - lambda I);
+    zero where the matrix is isotropic or degenerate (no direction stands out)."""
+    a00, a11, a22 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
+    a01, a02, a12 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
+    q = (a00 + a11 + a22) / 3
+    p1 = a01**2 + a02**2 + a12**2
+    p = np.sqrt(((a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2 * p1) / 6)
+    safe = np.where(p > 0, p, 1.0)
+    b00, b11, b22 = (a00 - q) / safe, (a11 - q) / safe, (a22 - q) / safe
+    b01, b02, b12 = a01 / safe, a02 / safe, a12 / safe
+    det = b00 * (b11 * b22 - b12**2) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02)
+    phi = np.arccos(np.clip(det / 2, -1.0, 1.0)) / 3
+    lam = q + 2 * p * np.cos(phi + 2 * np.pi / 3)
+    r0 = np.stack([a00 - lam, a01, a02], -1)
+    r1 = np.stack([a01, a11 - lam, a12], -1)
+    r2 = np.stack([a02, a12, a22 - lam], -1)
+    cands = np.stack([np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)], 1)
+    norms = np.linalg.norm(cands, axis=-1)
+    best = np.argmax(norms, axis=1)
+    vec = cands[np.arange(len(cov)), best]
+    n = norms[np.arange(len(cov)), best]
+    ok = (n > 1e-12 * np.maximum(q, 1e-30) ** 2) & (p > 0)
+    out = np.zeros_like(vec)
+    out[ok] = vec[ok] / n[ok, None]
+    return out
+
+
+def _cell_normals(cent: np.ndarray, ijk: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per voxel: the unit normal (M, 3) of the voxels in its cell of ``cells`` voxels a side
+    (smallest eigenvector of their covariance), and the number of voxels in that cell (M,)."""
+    c = ijk // cells
+    dims = _column_bounds(c)[1] + 1
+    key = (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+    _, inv, count = np.unique(key, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    k = len(count)
+    # centred on the cell's first voxel so the sums of squares keep their precision
+    first = np.zeros(k, np.int64)
+    first[inv[::-1]] = np.arange(len(inv))[::-1]
+    x = cent - cent[first][inv]
+    mean = np.stack([np.bincount(inv, weights=x[:, d], minlength=k) for d in range(3)], -1)
+    mean /= count[:, None]
+    cov = np.empty((k, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[:, a, b] = cov[:, b, a] = (
+                np.bincount(inv, weights=x[:, a] * x[:, b], minlength=k) / count
+                - mean[:, a] * mean[:, b]
+            )
+    return _smallest_eigenvectors(cov)[inv], count[inv]
+
+
+def _voxels_with_normals(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel centroids float64 (M, 3) and unit normals float64 (M, 3) (unoriented; all zero
+    where no cell of ``NORMAL_CELLS`` holds ``MIN_NORMAL_VOXELS`` voxels: neither floor nor wall)."""
+    cent, ijk = _voxelize(points, voxel_m)
+    normals = np.zeros_like(cent)
+    todo = np.ones(len(cent), bool)
+    for cells in NORMAL_CELLS:
+        n, count = _cell_normals(cent[todo], ijk[todo], cells)
+        ok = count >= MIN_NORMAL_VOXELS
+        idx = np.flatnonzero(todo)
+        normals[idx[ok]] = n[ok]
+        todo[idx[ok]] = False
+        if not todo.any():
+            break
+    return cent, normals
 
 
 def _check(points: np.ndarray) -> np.ndarray:
@@ -81,6 +182,43 @@ def _rotation_to_z(normal: np.ndarray) -> np.ndarray:
     return Rotation.from_rotvec(axis / s * np.arctan2(s, n[2])).as_matrix()
 
 
+def _tilt_rotation(vox: np.ndarray, normals: np.ndarray, *, voxel_m: float, max_tilt_deg: float,
+                   min_tilt_deg: float) -> np.ndarray:
+    """The levelling rotation (3, 3) from voxel centroids and normals (see ``correct_tilt``);
+    the identity when the tilt is below ``min_tilt_deg`` or cannot be measured."""
+    cos_lim = np.cos(np.deg2rad(max_tilt_deg + HORIZONTAL_DEG / 2))
+    horiz = np.abs(normals[:, 2]) >= cos_lim
+    if horiz.sum() < 10:
+        log.warning("no horizontal surfaces found; the scan is left as it is")
+        return np.eye(3)
+    nh = normals[horiz]
+    _, vecs = np.linalg.eigh(nh.T @ nh)
+    rot = _rotation_to_z(vecs[:, -1])
+
+    # Refine on the strongest band (its voxels only): a plane fit is far more precise than
+    # averaged normals, which carry the noise of their cell's fit.
+    hv = vox[horiz] @ rot.T
+    bin_m = max(voxel_m / 2, 0.01)
+    zb = np.floor((hv[:, 2] - hv[:, 2].min()) / bin_m).astype(np.int64)
+    counts = np.convolve(np.bincount(zb), np.ones(5), mode="same")
+    peak = int(np.argmax(counts))
+    band = vox[horiz][np.abs(zb - peak) <= 3]
+    if len(band) >= 10:
+        centred = band - band.mean(axis=0)
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        normal = vt[-1]
+        if np.degrees(np.arccos(min(1.0, abs(normal[2])))) <= max_tilt_deg + 1:
+            rot = _rotation_to_z(normal)
+
+    angle = np.degrees(np.arccos(np.clip(rot[2, 2], -1.0, 1.0)))
+    if angle > max_tilt_deg + 1:
+        log.warning("estimated tilt %.1f° exceeds %.1f°; the scan is left as it is", angle, max_tilt_deg)
+        return np.eye(3)
+    if angle < min_tilt_deg:
+        return np.eye(3)
+    return rot
+
+
 def correct_tilt(
     points: np.ndarray,
     *,
@@ -103,36 +241,10 @@ def correct_tilt(
     """
     points = _check(points)
     vox, normals = _voxels_with_normals(points, voxel_m)
-    cos_lim = np.cos(np.deg2rad(max_tilt_deg + HORIZONTAL_DEG / 2))
-    horiz = np.abs(normals[:, 2]) >= cos_lim
-    if horiz.sum() < 10:
-        log.warning("no horizontal surfaces found; the scan is left as it is")
-        return points, np.eye(3)
-    nh = normals[horiz]
-    _, vecs = np.linalg.eigh(nh.T @ nh)
-    rot = _rotation_to_z(vecs[:, -1])
-
-    # Refine on the strongest band (its voxels only): a plane fit is far more precise than
-    # averaged normals, which carry the noise of 16-neighbour fits.
-    hv = vox[horiz] @ rot.T
-    bin_m = max(voxel_m / 2, 0.01)
-    zb = np.floor((hv[:, 2] - hv[:, 2].min()) / bin_m).astype(np.int64)
-    counts = np.convolve(np.bincount(zb), np.ones(5), mode="same")
-    peak = int(np.argmax(counts))
-    band = vox[horiz][np.abs(zb - peak) <= 3]
-    if len(band) >= 10:
-        centred = band - band.mean(axis=0)
-        _, _, vt = np.linalg.svd(centred, full_matrices=False)
-        normal = vt[-1]
-        if np.degrees(np.arccos(min(1.0, abs(normal[2])))) <= max_tilt_deg + 1:
-            rot = _rotation_to_z(normal)
-
-    angle = np.degrees(np.arccos(np.clip(rot[2, 2], -1.0, 1.0)))
-    if angle > max_tilt_deg + 1:
-        log.warning("estimated tilt %.1f° exceeds %.1f°; the scan is left as it is", angle, max_tilt_deg)
-        return points, np.eye(3)
-    if angle < min_tilt_deg:
-        return points, np.eye(3)
+    rot = _tilt_rotation(vox, normals, voxel_m=voxel_m, max_tilt_deg=max_tilt_deg,
+                         min_tilt_deg=min_tilt_deg)
+    if np.array_equal(rot, np.eye(3)):
+        return points, rot
     return (points @ rot.T).astype(np.float32), rot
 
 
@@ -305,6 +417,20 @@ def estimate_levels(
     if len(points) > max_points:
         points = points[:: int(np.ceil(len(points) / max_points))]
     vox, normals = _voxels_with_normals(points, voxel_m)
+    return _levels_from_voxels(
+        vox, normals, bin_m=bin_m, min_level_height=min_level_height, band_m=band_m,
+        min_floor_share=min_floor_share, min_ceiling_share=min_ceiling_share,
+        min_area_m2=min_area_m2, cover_cell_m=cover_cell_m, wall_window=wall_window,
+        max_slab_m=max_slab_m, floor_merge_m=floor_merge_m,
+    )
+
+
+def _levels_from_voxels(
+    vox: np.ndarray, normals: np.ndarray, *, bin_m: float, min_level_height: float, band_m: float,
+    min_floor_share: float, min_ceiling_share: float, min_area_m2: float, cover_cell_m: float,
+    wall_window: tuple[float, float], max_slab_m: float, floor_merge_m: float,
+) -> list[Level]:
+    """``estimate_levels`` on voxel centroids and normals (levelled frame)."""
     peaks = _find_peaks(
         vox, normals, bin_m=bin_m, band_m=band_m, cover_cell_m=cover_cell_m,
         wall_window=wall_window, min_area_share=min_floor_share, min_area_m2=min_area_m2,
@@ -325,6 +451,32 @@ def estimate_levels(
             )
         levels.append(Level(k, round(f.z, 4), None if c is None else round(c.z, 4)))
     return levels
+
+
+def level_scan(
+    points: np.ndarray, *, level_tilt: bool = True, voxel_m: float = 0.05,
+    max_points: int = 3_000_000,
+) -> tuple[np.ndarray, np.ndarray, list[Level]]:
+    """``correct_tilt`` then ``estimate_levels`` with one voxelisation: ``(levelled, rotation,
+    levels)`` with the defaults of both.
+
+    points: float32 (N, 3) metres. The voxels (of a stride subsample of at most ``max_points``
+    points) and their normals are computed once; when the scan is tilted they are turned with it
+    instead of being recomputed. level_tilt: False keeps the scan as it is (rotation identity).
+    Raises ``InputError`` when no floor is found.
+    """
+    points = _check(points)
+    sub = points[:: int(np.ceil(len(points) / max_points))] if len(points) > max_points else points
+    vox, normals = _voxels_with_normals(sub, voxel_m)
+    rot = np.eye(3)
+    if level_tilt:
+        rot = _tilt_rotation(vox, normals, voxel_m=voxel_m, max_tilt_deg=10.0, min_tilt_deg=0.1)
+    if not np.array_equal(rot, np.eye(3)):
+        points = (points @ rot.T).astype(np.float32)
+        vox, normals = vox @ rot.T, normals @ rot.T
+    defaults = {k: v.default for k, v in inspect.signature(estimate_levels).parameters.items()
+                if k not in ("points", "voxel_m", "max_points")}
+    return points, rot, _levels_from_voxels(vox, normals, **defaults)
 
 
 def split_levels(points: np.ndarray, levels: list[Level], *, margin_m: float = 0.1) -> list[np.ndarray]:

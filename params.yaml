@@ -108,6 +108,24 @@ segmenter:
     min_room_m2: 3.0          # ... joins as a room when its largest piece has this much floor
     score_scale: 0.5          # joining instances rank below the network's
     add_doors: false          # geometric doorways too (raised transition AP on val, lowered F1)
+  # Doorways from wall gaps (questmaps.segment.doorways): where two predicted rooms meet and the
+  # floor slice shows a door-width gap in the wall between them, a doorway is added or a predicted
+  # one confirmed, linked to exactly those two rooms.
+  doorways:
+    enabled: false
+    add: true                 # add gaps no predicted doorway overlaps (scored add_score)
+    confirm: true             # a predicted doorway on a gap scores at least confirm_score, linked to its two rooms
+    room_score: 0.5           # rooms considered (an evaluation keeps low-score rooms for AP)
+    add_score: 0.6
+    confirm_score: 0.7
+    band_m: 0.4               # a gap lies within this of both rooms
+    min_width_m: 0.5          # gap seen along the wall (jambs and leaves narrow a 0.6 m door)
+    max_width_m: 2.5
+    min_floor_share: 0.5      # share of the gap with scan points (glass, unscanned walls show none)
+    margin_m: 0.15            # the doorway mask reaches this far into each room (as the GT zone)
+    flank_m: 0.3              # wall seen within this beyond both ends
+    chance: 0.01              # the run of misses must be this unlikely for the wall's own hit rate ...
+    window_m: 1.5             # ... read this far beside it
 
 labeler:
   variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)
@@ -194,3 +212,36 @@ serve:
   max_top_k: 50
   objects_per_room: 5
   cloud_max_points: 200000  # the 3D view's cloud is subsampled to this many points
+
+detections:             # questmaps.objects.detect_config: per-frame masks + features for the object map
+  masks: render         # render (generated frames, with faults) | provided (instance PNGs) | sam (checkpoint file)
+  features: caption     # caption (tagger captions -> bundled sentence encoder) | clip (open_clip crops, weights file)
+  min_mask_px: 25       # ConceptGraphs' mask filters: fewer pixels (or valid-depth pixels) dropped
+  max_box_frac: 0.5     # boxes over this share of the image dropped (background)
+  min_confidence: 0.25
+  render:               # faults of the render masks (rates per mask)
+    seed: 0
+    miss_small_rate: 0.3  # objects under small_px pixels missed
+    small_px: 300
+    partial_rate: 0.1     # only partial_keep of the mask kept
+    partial_keep: [0.4, 0.8]
+    split_rate: 0.08      # over-segmentation: split in two
+    merge_rate: 0.05      # under-segmentation: merged with a touching neighbour
+  provided:
+    folder: null          # <frame id>.png instance images; null: the frames' own instances/
+  sam:
+    checkpoint: null      # e.g. sam_vit_h_4b8939.pth (user-supplied)
+    model_type: vit_h
+    device: cpu
+    points_per_side: 32
+    pred_iou_thresh: 0.88
+    stability_score_thresh: 0.95
+  caption:                # the synthetic tagger's confusion of generated objects' categories
+    seed: 0
+    wrong_rate: 0.07
+    near_miss_rate: 0.15
+    attribute_rate: 0.35
+  clip:
+    weights: null         # open_clip weights file (user-supplied), e.g. ViT-H-14 laion2b_s32b_b79k
+    model_name: ViT-H-14
+    pad_px: 20            # box crop padding (ConceptGraphs)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from questmaps.datasets.matterport3d import house_to_scene, read_house, rooms_from_house
+from questmaps.datasets.matterport3d import read_house, rooms_from_house
+from questmaps.datasets.mp3d_import import house_to_scene
 from questmaps.errors import InputError
 from tests.labeler_fixtures import HashEmbedder
 

@@ -22,6 +22,15 @@ from typing import Any
 
 import yaml
 
+from questmaps.config.frames import (
+    CaptionOptions,
+    ClipOptions,
+    DetectConfig,
+    ProvidedMaskOptions,
+    RenderConfig,
+    RenderMaskOptions,
+    SamOptions,
+)
 from questmaps.config.sections import (
     DATASET_SOURCES,
     LABELER_VARIANTS,
@@ -48,7 +57,8 @@ __all__ = [
     "DATASET_SOURCES", "LABELER_VARIANTS", "MAP_SEGMENTERS", "REPO_PARAMS", "SECTIONS",
     "AlignConfig", "Config", "DatasetConfig", "DifficultyConfig", "GeometricConfig", "HybridConfig",
     "LabelerConfig", "MapConfig", "RasterConfig", "SegmenterConfig", "ServeConfig", "SplitsConfig", "SynthConfig",
-    "SynthExtraConfig", "TTAConfig", "TaggerConfig", "build_section", "checkpoint_path", "default_config",
+    "SynthExtraConfig", "TTAConfig", "RenderConfig", "DetectConfig", "RenderMaskOptions",
+    "ProvidedMaskOptions", "SamOptions", "CaptionOptions", "ClipOptions", "TaggerConfig", "build_section", "checkpoint_path", "default_config",
     "flatten", "load_config", "models_dir", "register_section", "to_plain",
 ]
 
@@ -83,12 +93,13 @@ SECTIONS: dict[str, type] = {
     "map": MapConfig,
     "dataset": DatasetConfig,
     "serve": ServeConfig,
+    "frames": RenderConfig,
+    "detections": DetectConfig,
 }
 
 
 #: Sections whose dataclass lives with its package (imported when a config is loaded).
 _PACKAGE_SECTIONS = {
-    "frames": "questmaps.synth.render:RenderConfig",
     "object_map": "questmaps.objects.map_config:ObjectMapConfig",
 }
 

@@ -133,6 +133,26 @@ class HybridConfig:
 
 
 @dataclass(frozen=True)
+class DoorwaysConfig:
+    """Doorways from wall gaps between predicted rooms (``questmaps.segment.doorways``)."""
+
+    enabled: bool = False
+    add: bool = True
+    confirm: bool = True
+    room_score: float = 0.5
+    add_score: float = 0.6
+    confirm_score: float = 0.7
+    band_m: float = 0.4
+    min_width_m: float = 0.5
+    max_width_m: float = 2.5
+    min_floor_share: float = 0.5
+    margin_m: float = 0.15
+    flank_m: float = 0.3
+    chance: float = 0.01
+    window_m: float = 1.5
+
+
+@dataclass(frozen=True)
 class SegmenterConfig:
     """Mask R-CNN architecture profile, training and inference settings, and the training-free
     segmenters' settings. ``profiles``: architecture overrides per profile (checked against
@@ -155,6 +175,7 @@ class SegmenterConfig:
     align: AlignConfig = field(default_factory=AlignConfig)
     geometric: GeometricConfig = field(default_factory=GeometricConfig)
     hybrid: HybridConfig = field(default_factory=HybridConfig)
+    doorways: DoorwaysConfig = field(default_factory=DoorwaysConfig)
 
     def __post_init__(self) -> None:
         _choice("segmenter.mode", self.mode, ("multi", "single"))

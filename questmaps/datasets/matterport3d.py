@@ -19,7 +19,7 @@ from shapely.ops import unary_union
 
 from questmaps.errors import InputError
 from questmaps.label.room_types import label_from_mp3d_code
-from questmaps.scene import Level, Scene
+from questmaps.scene import Level
 
 # mpcat40 classes that are structure or nothing, not objects a room is recognised by.
 NON_OBJECT_MPCAT40 = frozenset({"void", "wall", "floor", "ceiling", "unlabeled", "misc", "objects", ""})
@@ -175,15 +175,6 @@ def read_house(path: str | Path) -> MPHouse:
         c = categories.get(cat)
         objects.append(MPObject(idx, region, cat, c.name if c else "", c.mpcat40 if c else "", v[0:3], axes, v[9:12]))
     return MPHouse(name, levels, regions, portals, categories, objects)
-
-
-def house_to_scene(house: MPHouse, *, scene_id: str | None = None) -> Scene:
-    """The GT of a house as a Scene without points: ``questmaps.datasets.mp3d_import.mp3d_scene``
-    (levels lowest first, rooms, portal doorways, mpcat40 objects) with an empty cloud. The
-    importer (``questmaps.datasets.importer``) adds the mesh samples and door annotations."""
-    from questmaps.datasets.mp3d_import import mp3d_scene
-
-    return mp3d_scene(house, np.zeros((0, 3), np.float32), None, scene_id=scene_id)
 
 
 def rooms_from_house(house: MPHouse, *, embedder) -> list:

@@ -201,3 +201,10 @@ def refresh_transitions(root: str | Path, scan: str, folder: str | Path, *,
     with atomic_path(folder / "scene.json") as tmp:
         tmp.write_text(json.dumps(meta_doc, indent=2, sort_keys=True))
     return changed | {"n_transitions": len(scene.transitions)}
+
+
+def house_to_scene(house: MPHouse, *, scene_id: str | None = None) -> Scene:
+    """The GT of a house as a Scene without points: ``mp3d_scene`` (levels lowest first, rooms,
+    portal doorways, mpcat40 objects) with an empty cloud. The importer
+    (``questmaps.datasets.importer``) adds the mesh samples and door annotations."""
+    return mp3d_scene(house, np.zeros((0, 3), np.float32), None, scene_id=scene_id)

@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from questmaps.config import DetectConfig
 from questmaps.errors import InputError
 from questmaps.io.frames import Frame
-from questmaps.objects.detect_config import DetectConfig
 from questmaps.objects.detections import Detection2D
 from questmaps.objects.features import FeatureExtractor, mask_boxes
 from questmaps.objects.masks import MaskGenerator

@@ -22,10 +22,10 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from questmaps.config import CaptionOptions, ClipOptions
 from questmaps.errors import InputError
 from questmaps.io.frames import Frame
 from questmaps.label import tagger
-from questmaps.objects.detect_config import CaptionOptions, ClipOptions
 from questmaps.objects.masks import Mask
 from questmaps.scene import ObjectGT
 

@@ -24,9 +24,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from scipy import ndimage
 
+from questmaps.config import RenderMaskOptions, SamOptions
 from questmaps.errors import CheckpointError, InputError
 from questmaps.io.frames import Frame, read_label_image
-from questmaps.objects.detect_config import RenderMaskOptions, SamOptions
 
 Mask = tuple[np.ndarray, float, int]
 _R = RenderMaskOptions()

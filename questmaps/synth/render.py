@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import shapely
 from rich.progress import track
 
+from questmaps.config import RenderConfig
 from questmaps.errors import InputError
 from questmaps.io.frames import Frame, intrinsics_matrix, write_frames
 from questmaps.o3d import o3d
@@ -39,36 +39,6 @@ _ROOM_PROBE = 0.08  # m, step back toward the camera to find the room a wall fac
 _SKY_RGB = np.array([205, 212, 222], np.uint8)  # what a ray leaving the house sees
 _BATCH = 8  # frames per cast_rays call
 _MAX_EDGE_M = 2.0  # longer mesh triangles are split before ray casting
-
-
-@dataclass(frozen=True)
-class RenderConfig:
-    """The ``frames:`` section of params.yaml: how generated houses are filmed.
-
-    width, height: image size (px). fov_deg: horizontal field of view (deg).
-    frames_per_room: frames taken in each room. camera_height_m: above the room's floor.
-    pitch_deg: mean tilt of the optical axis (negative = down), +-12 deg as the walker looks round.
-    depth_noise_sigma: depth noise std (m) at 1 m, growing with depth squared.
-    missing_depth_share: share of the pixels of each frame with their depth dropped.
-    max_depth_m: no depth beyond this range. depth_scale: depth PNG units per metre.
-    pose_drift_m / pose_drift_deg: std of the reported pose's error per sqrt(metre walked)
-        (translation, yaw; roll and pitch at a quarter of the yaw's).
-    seed: the walk's and the sensor's random stream (with the house's seed).
-    """
-
-    width: int = 320
-    height: int = 240
-    fov_deg: float = 60.0
-    frames_per_room: int = 24
-    camera_height_m: float = 1.45
-    pitch_deg: float = -20.0
-    depth_noise_sigma: float = 0.005
-    missing_depth_share: float = 0.02
-    max_depth_m: float = 8.0
-    depth_scale: float = 1000.0
-    pose_drift_m: float = 0.01
-    pose_drift_deg: float = 0.2
-    seed: int = 0
 
 
 _D = RenderConfig()

@@ -1,0 +1,121 @@
+"""The sections of ``params.yaml`` for posed RGB-D frames and the detections made on them.
+
+``frames``: how generated houses are filmed (``questmaps.synth.render``); ``detections``: which
+mask generator and feature extractor make each frame's detections (``questmaps.objects``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """The ``frames:`` section of params.yaml: how generated houses are filmed.
+
+    width, height: image size (px). fov_deg: horizontal field of view (deg).
+    frames_per_room: frames taken in each room. camera_height_m: above the room's floor.
+    pitch_deg: mean tilt of the optical axis (negative = down), +-12 deg as the walker looks round.
+    depth_noise_sigma: depth noise std (m) at 1 m, growing with depth squared.
+    missing_depth_share: share of the pixels of each frame with their depth dropped.
+    max_depth_m: no depth beyond this range. depth_scale: depth PNG units per metre.
+    pose_drift_m / pose_drift_deg: std of the reported pose's error per sqrt(metre walked)
+        (translation, yaw; roll and pitch at a quarter of the yaw's).
+    seed: the walk's and the sensor's random stream (with the house's seed).
+    """
+
+    width: int = 320
+    height: int = 240
+    fov_deg: float = 60.0
+    frames_per_room: int = 24
+    camera_height_m: float = 1.45
+    pitch_deg: float = -20.0
+    depth_noise_sigma: float = 0.005
+    missing_depth_share: float = 0.02
+    max_depth_m: float = 8.0
+    depth_scale: float = 1000.0
+    pose_drift_m: float = 0.01
+    pose_drift_deg: float = 0.2
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RenderMaskOptions:
+    """Faults of the ``render`` masks (rates per mask; see ``RenderMaskGenerator``)."""
+
+    seed: int = 0
+    miss_small_rate: float = 0.3
+    small_px: int = 300
+    partial_rate: float = 0.1
+    partial_keep: tuple[float, float] = (0.4, 0.8)
+    split_rate: float = 0.08
+    merge_rate: float = 0.05
+
+
+@dataclass(frozen=True)
+class ProvidedMaskOptions:
+    """``provided`` masks: a folder of ``<frame id>.png`` instance images (None: the frames' own)."""
+
+    folder: str | None = None
+
+
+@dataclass(frozen=True)
+class SamOptions:
+    """``sam`` masks: the user's checkpoint file and the automatic mask generator's settings."""
+
+    checkpoint: str | None = None
+    model_type: str = "vit_h"
+    device: str = "cpu"
+    points_per_side: int = 32
+    pred_iou_thresh: float = 0.88
+    stability_score_thresh: float = 0.95
+
+
+@dataclass(frozen=True)
+class CaptionOptions:
+    """``caption`` features: the tagger confusion of the captions and its seed."""
+
+    seed: int = 0
+    wrong_rate: float = 0.07
+    near_miss_rate: float = 0.15
+    attribute_rate: float = 0.35
+
+
+@dataclass(frozen=True)
+class ClipOptions:
+    """``clip`` features: open_clip model, the user's weights file, crop padding (px)."""
+
+    weights: str | None = None
+    model_name: str = "ViT-H-14"
+    pad_px: int = 20
+
+
+@dataclass(frozen=True)
+class DetectConfig:
+    """masks: ``render`` | ``provided`` | ``sam``; features: ``caption`` | ``clip``.
+
+    min_mask_px: masks under this many pixels are dropped (also masks with fewer valid-depth
+    pixels); max_box_frac: masks whose box covers more of the image are dropped (background);
+    min_confidence: masks the generator scores lower are dropped.
+    """
+
+    masks: str = "render"
+    features: str = "caption"
+    min_mask_px: int = 25
+    max_box_frac: float = 0.5
+    min_confidence: float = 0.25
+    render: RenderMaskOptions = field(default_factory=RenderMaskOptions)
+    provided: ProvidedMaskOptions = field(default_factory=ProvidedMaskOptions)
+    sam: SamOptions = field(default_factory=SamOptions)
+    caption: CaptionOptions = field(default_factory=CaptionOptions)
+    clip: ClipOptions = field(default_factory=ClipOptions)
+
+    def mask_kwargs(self) -> dict:
+        """Keyword arguments of ``build_mask_generator(self.masks, ...)``."""
+        return asdict(getattr(self, self.masks)) if self.masks in ("render", "provided", "sam") \
+            else {}
+
+    def feature_kwargs(self) -> dict:
+        """Keyword arguments of ``build_feature_extractor(self.features, ...)``."""
+        return asdict(getattr(self, self.features)) if self.features in ("caption", "clip") \
+            else {}

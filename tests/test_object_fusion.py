@@ -211,3 +211,19 @@ def test_config_refuses_unknown_keys_and_wrong_types():
     with pytest.raises(InputError, match="voxel_m"):
         ObjectMapConfig.from_dict({"voxel_m": 0})
     assert ObjectMapConfig.from_dict({"max_depth_m": None, "voxel_m": 1}).voxel_m == 1.0
+
+
+def test_box_overlap_post_merge_joins_two_sides_of_one_object():
+    rng = np.random.default_rng(0)
+    front = np.c_[rng.uniform(0, 1, 400), rng.uniform(0, 0.15, 400), rng.uniform(0, 1, 400)].astype(np.float32)
+    side = np.c_[np.ones(400), rng.uniform(0, 1, 400), rng.uniform(0, 1, 400)].astype(np.float32)
+    top = np.c_[rng.uniform(0.1, 0.9, 400), rng.uniform(0.05, 0.9, 400), np.full(400, 0.9)].astype(np.float32)
+
+    def objs():
+        return [_Obj(front.copy(), class_feature(0), 3, Counter(["desk"]), Counter([1])),
+                _Obj(np.concatenate([side, top]), class_feature(0), 3, Counter(["desk"]), Counter([1]))]
+
+    kw = dict(radius=0.025, overlap=0.7, cosine=0.7, voxel_m=0.025)
+    assert _post_merge(objs(), **kw)[1] == 0  # no shared points: ConceptGraphs' rule keeps both
+    merged, n = _post_merge(objs(), box_overlap=0.5, **kw)
+    assert n == 1 and len(merged) == 1 and merged[0].n_det == 6

@@ -104,19 +104,25 @@ def fit_gravity_box(points: np.ndarray) -> OrientedBox:
     return OrientedBox(center=center, axes=axes, extent=extent)
 
 
-def box_iou_matrix(a: list[OrientedBox], b: list[OrientedBox]) -> np.ndarray:
-    """float64 (len(a), len(b)) 3D IoU: footprint intersection area x z overlap over the union volume."""
+def box_overlap_matrices(a: list[OrientedBox], b: list[OrientedBox]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(intersection volume (len(a), len(b)) m3, volumes of a (len(a),), volumes of b (len(b),)):
+    footprint intersection area (shapely) x z overlap."""
     if not a or not b:
-        return np.zeros((len(a), len(b)))
+        return np.zeros((len(a), len(b))), np.zeros(len(a)), np.zeros(len(b))
     fa = np.array([x.footprint() for x in a], dtype=object)
     fb = np.array([x.footprint() for x in b], dtype=object)
     za = np.array([x.z_range() for x in a])
     zb = np.array([x.z_range() for x in b])
     inter_xy = shapely.area(shapely.intersection(fa[:, None], fb[None, :]))
     dz = np.clip(np.minimum(za[:, None, 1], zb[None, :, 1]) - np.maximum(za[:, None, 0], zb[None, :, 0]), 0, None)
-    inter = inter_xy * dz
     vol_a = shapely.area(fa) * (za[:, 1] - za[:, 0])
     vol_b = shapely.area(fb) * (zb[:, 1] - zb[:, 0])
+    return inter_xy * dz, vol_a, vol_b
+
+
+def box_iou_matrix(a: list[OrientedBox], b: list[OrientedBox]) -> np.ndarray:
+    """float64 (len(a), len(b)) 3D IoU: footprint intersection area x z overlap over the union volume."""
+    inter, vol_a, vol_b = box_overlap_matrices(a, b)
     union = vol_a[:, None] + vol_b[None, :] - inter
     return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
 

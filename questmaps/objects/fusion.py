@@ -32,7 +32,7 @@ from scipy.spatial import cKDTree
 
 from questmaps.errors import InputError
 from questmaps.io.frames import pose_problem
-from questmaps.objects.boxes import OrientedBox, fit_gravity_box
+from questmaps.objects.boxes import OrientedBox, box_overlap_matrices, fit_gravity_box
 from questmaps.objects.detections import Detection2D
 from questmaps.objects.lift import largest_cluster, lift_mask, voxel_downsample
 from questmaps.objects.map_config import ObjectMapConfig
@@ -213,22 +213,40 @@ def _denoise(objs: list[_Obj], *, voxel_m: float, eps: float, min_points: int) -
         o.denoised = True
 
 
-def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: float, voxel_m: float) -> tuple[list[_Obj], int]:
+def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: float, voxel_m: float,
+                box_overlap: float = 0.0) -> tuple[list[_Obj], int]:
     """Merge pairs with point overlap > ``overlap`` and feature cosine > ``cosine``, most overlap first.
 
     overlap[i, j] = share of j's points within ``radius`` of i's (ConceptGraphs'
-    ``compute_overlap_matrix_general``); computed once on the map before merging.
+    ``compute_overlap_matrix_general``); computed once on the map before merging. With
+    ``box_overlap`` > 0, a second pass also merges alike pairs whose gravity boxes overlap by more
+    than that share of the smaller box (views of different sides of one object share no points).
     """
     n = len(objs)
     if n < 2 or overlap <= 0:
         return objs, 0
     ov = _spatial_similarity([o.points for o in objs], objs, radius).T  # [i, j]: j's points near i
-    np.fill_diagonal(ov, 0.0)
+    objs, merges = _merge_pairs(objs, ov, overlap=overlap, cosine=cosine, voxel_m=voxel_m)
+    if box_overlap > 0 and len(objs) > 1:
+        boxes = [fit_gravity_box(o.points) for o in objs]
+        inter, vol, _ = box_overlap_matrices(boxes, boxes)
+        share = inter / np.maximum(np.minimum(vol[:, None], vol[None, :]), 1e-12)
+        objs, more = _merge_pairs(objs, share, overlap=box_overlap, cosine=cosine, voxel_m=voxel_m)
+        merges += more
+    return objs, merges
+
+
+def _merge_pairs(objs: list[_Obj], score: np.ndarray, *, overlap: float, cosine: float,
+                 voxel_m: float) -> tuple[list[_Obj], int]:
+    """One greedy pass: pairs (i, j) with score > ``overlap`` and cosine > ``cosine``, best first,
+    i merged into j while both are still kept."""
+    score = score.copy()
+    np.fill_diagonal(score, 0.0)
     feats = np.stack([o.feature for o in objs])
     cos = feats @ feats.T
-    ii, jj = np.nonzero((ov > overlap) & (cos > cosine))
-    order = np.argsort(-ov[ii, jj], kind="stable")
-    kept = np.ones(n, bool)
+    ii, jj = np.nonzero((score > overlap) & (cos > cosine))
+    order = np.argsort(-score[ii, jj], kind="stable")
+    kept = np.ones(len(objs), bool)
     merges = 0
     for i, j in zip(ii[order], jj[order]):
         if kept[i] and kept[j]:
@@ -273,6 +291,7 @@ def fuse(
     min_object_points: int = _D.min_object_points,
     merge_overlap: float = _D.merge_overlap,
     merge_cosine: float = _D.merge_cosine,
+    merge_box_overlap: float = _D.merge_box_overlap,
     on_frame: Callable[[int], None] | None = None,
 ) -> ObjectMap:
     """Fuse per-frame 2D detections into 3D objects (see the module docstring; defaults: ConceptGraphs').
@@ -326,7 +345,7 @@ def fuse(
     stats["objects_before_filter"] = len(objs)
     objs = [o for o in objs if o.n_det >= min_detections and len(o.points) >= min_object_points]
     objs, merges = _post_merge(objs, radius=spatial_radius_m, overlap=merge_overlap,
-                               cosine=merge_cosine, voxel_m=voxel_m)
+                               cosine=merge_cosine, voxel_m=voxel_m, box_overlap=merge_box_overlap)
     stats["post_merges"] = merges
     stats["objects"] = len(objs)
     skipped = {k: v for k, v in stats.items() if "skipped" in k and v}

@@ -30,6 +30,8 @@ class ObjectMapConfig:
     min_object_points: objects with fewer points are dropped at the end.
     merge_overlap: final post-merge of two objects whose overlap exceeds this ...
     merge_cosine: ... and whose features' cosine exceeds this.
+    merge_box_overlap: then also alike pairs whose boxes overlap by more than this share of the
+        smaller box (0: off, ConceptGraphs' rule only).
     """
 
     max_depth_m: float | None = None
@@ -45,6 +47,7 @@ class ObjectMapConfig:
     min_object_points: int = 0
     merge_overlap: float = 0.7
     merge_cosine: float = 0.7
+    merge_box_overlap: float = 0.0
 
     def fuse_kwargs(self) -> dict:
         """The keyword arguments of ``fuse`` (every field)."""

@@ -187,7 +187,6 @@ object_map:
   merge_overlap: 0.7      # final post-merge: point overlap above this ...
   merge_cosine: 0.7       # ... and feature cosine above this
   merge_box_overlap: 0.0  # then alike pairs whose boxes overlap more than this share of the smaller (0: off)
-  merge_box_overlap: 0.0  # then alike pairs whose boxes overlap more than this share of the smaller (0: off)
 
 # Where the DAG's scenes come from (questmaps.datasets.importer.DatasetConfig): generated
 # (source: synth, the synth section) or imported from a licensed dataset you hold.

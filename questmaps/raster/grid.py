@@ -73,8 +73,10 @@ def fit_grid(xy: np.ndarray, *, cell: float, padding_m: float) -> GridSpec:
         raise InputError("no points to rasterise")
     if not cell > 0 or padding_m < 0:
         raise InputError(f"need cell > 0 and padding_m >= 0, got cell={cell}, padding_m={padding_m}")
-    lo = xy.min(axis=0).astype(np.float64) - padding_m
-    hi = xy.max(axis=0).astype(np.float64) + padding_m
+    # one 1-D pass per column: min/max(axis=0) of a narrow (N, 2) view walks it row by row,
+    # several times slower on millions of points
+    lo = np.array([xy[:, d].min() for d in range(xy.shape[1])], np.float64) - padding_m
+    hi = np.array([xy[:, d].max() for d in range(xy.shape[1])], np.float64) + padding_m
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
         raise InputError("points contain NaN/inf coordinates")
     lo = np.floor(lo / cell) * cell

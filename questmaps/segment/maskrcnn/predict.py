@@ -216,20 +216,30 @@ class MaskRCNNSegmenter:
 
 
 def _merge_duplicates(d: Detections, thr: float, iou: float = 0.5) -> Detections:
-    """Greedy per-class de-duplication of tile detections by mask IoU (highest score first)."""
-    order = np.argsort(-d.scores)
-    keep: list[int] = []
+    """Greedy per-class de-duplication of tile detections by mask IoU (highest score first).
+
+    Exactly the pairwise mask IoU of the binarised masks, computed only for pairs of one class
+    whose tight mask boxes overlap, and only inside the overlap of the two boxes (the union is
+    area_i + area_j - intersection): a few cropped comparisons instead of full-raster ones.
+    """
+    n = len(d.scores)
+    if n == 0:
+        return d
     binm = d.probs > thr
     for i in order:
         dup = False
-        for j in keep:
-            if d.labels[j] != d.labels[i]:
-                continue
-            inter = np.logical_and(binm[i], binm[j]).sum()
-            union = np.logical_or(binm[i], binm[j]).sum()
-            if union and inter / union > iou:
-                dup = True
-                break
+        if has[i] and keep:
+            k = np.asarray(keep)
+            y0, y1 = np.maximum(r0[k], r0[i]), np.minimum(r1[k], r1[i])
+            x0, x1 = np.maximum(c0[k], c0[i]), np.minimum(c1[k], c1[i])
+            cand = k[(d.labels[k] == d.labels[i]) & has[k] & (y1 > y0) & (x1 > x0)]
+            for j in cand:
+                ya, yb = max(r0[i], r0[j]), min(r1[i], r1[j])
+                xa, xb = max(c0[i], c0[j]), min(c1[i], c1[j])
+                inter = np.count_nonzero(binm[i, ya:yb, xa:xb] & binm[j, ya:yb, xa:xb])
+                if inter / (area[i] + area[j] - inter) > iou:
+                    dup = True
+                    break
         if not dup:
             keep.append(int(i))
     k = np.asarray(keep, np.int64)
@@ -243,6 +253,13 @@ def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, not
     seg = Segmentation(grid=grid, level=level, method=method, notes=list(notes or []))
     cell_area = grid.cell * grid.cell
     keep = det.scores >= score_threshold
+    rows, cols = binm.any(axis=2), binm.any(axis=1)  # (N, H), (N, W)
+    area = binm.sum(axis=(1, 2))
+    has = area > 0
+    r0, r1 = np.argmax(rows, axis=1), rows.shape[1] - np.argmax(rows[:, ::-1], axis=1)
+    c0, c1 = np.argmax(cols, axis=1), cols.shape[1] - np.argmax(cols[:, ::-1], axis=1)
+    order = np.argsort(-d.scores, kind="stable")
+    keep: list[int] = []
     by_class = {}
     for cls in (ROOM_CLASS, TRANSITION_CLASS):
         idx = np.where(keep & (det.labels == cls))[0]

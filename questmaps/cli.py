@@ -59,6 +59,34 @@ def rasterize(
         _fail(exc)
 
 
+@app.command()
+def frames(
+    path: Path = typer.Argument(..., help="A generated scene folder, or a dataset folder (scenes.parquet)"),
+    splits: str | None = typer.Option(None, "--splits", help="Only these splits, e.g. train,val (datasets)"),
+    force: bool = typer.Option(False, "--force", help="Render again even when the frames are up to date"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (frames section)"),
+) -> None:
+    """Render posed RGB-D frames (colour, depth, instance ids) of generated scenes into frames/."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from questmaps.synth.render_folders import render_dataset_frames, render_scene_folder
+
+    try:
+        cfg = _config(params).frames
+        if (path / "scenes.parquet").is_file():
+            wanted = tuple(s.strip() for s in splits.split(",")) if splits else None
+            rows = render_dataset_frames(path, config=cfg, splits=wanted).to_dict("records")
+        else:
+            rows = [render_scene_folder(path, config=cfg, force=force)]
+        table = Table("scene", "frames", "seconds", "rendered", title=f"frames of {path}")
+        for r in rows:
+            table.add_row(str(r["scene_id"]), str(r["n_frames"]), f"{r['seconds']:.1f}", str(r["rendered"]))
+        Console().print(table)
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
 @app.command("train-segmenter")
 def train_segmenter(
     scenes: Path = typer.Option(..., "--scenes", help="Folder of scene folders (+ scenes.parquet with a split column)"),

@@ -21,11 +21,18 @@ def downsample_cloud(
         return pts, None, np.zeros(0, np.int32)
     # One point per occupied voxel (the first in scan order): exact integer voxel keys and one
     # np.unique, a third of the CPU time of open3d's voxel_down_sample with its float64 copies.
-    voxel = np.floor((pts - pts.min(0)) / voxel_m).astype(np.int64)
-    span = voxel.max(0) + 1
-    _, keep = np.unique(
-        voxel[:, 0] + span[0] * (voxel[:, 1] + span[1] * voxel[:, 2]), return_index=True
-    )
+    # Column by column (the same keys as whole-array arithmetic): a reduction over axis 0 of a
+    # narrow (N, 3) array walks it row by row, and (N, 3) int64 temporaries triple the memory.
+    key = np.zeros(len(pts), np.int64)
+    mult = 1
+    for d in range(3):
+        col = pts[:, d]
+        v = np.floor((col - col.min()) / voxel_m).astype(np.int64)
+        span = int(v.max()) + 1
+        v *= mult
+        key += v
+        mult *= span
+    _, keep = np.unique(key, return_index=True)
     out = pts[keep]
     cols = scene.colors[keep] if scene.colors is not None else None
     rooms = np.full(len(out), NO_ROOM, np.int32)

@@ -55,6 +55,7 @@ segmenter:
   mode: multi           # multi {D, O_ceiling, O_floor} | single (D only: the paper's ablation)
   image_size: 256       # px, square model input
   max_cell_m: 0.1       # coarsest model cell: larger rasters are tiled rather than shrunk further
+  stitch_tiles: false   # instances cut by inner tile borders stitched across tiles (else dropped)
   epochs: 28            # ~165 s an epoch on one core for the 520 training houses: fits time_limit_s
   batch_size: 2
   lr: 0.001             # AdamW; the paper's 2e-4 learns too slowly from scratch on the CPU budget

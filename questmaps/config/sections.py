@@ -162,6 +162,7 @@ class SegmenterConfig:
     mode: str = "multi"
     image_size: int = 256
     max_cell_m: float = 0.1
+    stitch_tiles: bool = False
     epochs: int = 28
     batch_size: int = 2
     lr: float = 0.001

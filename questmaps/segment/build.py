@@ -6,7 +6,8 @@ config builds the same system everywhere. Segmenters by name:
 
 - ``maskrcnn``: the checkpoint (default ``models/segmenter-<profile>-<mode>.pt``), wrapped in
   test-time augmentation when ``segmenter.tta.enabled`` and turned onto the walls' axes when
-  ``segmenter.align.enabled`` (``tta=`` / ``align=`` override those two switches);
+  ``segmenter.align.enabled`` (``tta=`` / ``align=`` override those two switches), its doorways
+  confirmed / added from wall gaps when ``segmenter.doorways.enabled``;
 - ``hybrid``: the same with geometric fill-in (``segmenter.hybrid``);
 - ``geometric``: training-free (``segmenter.geometric``);
 - ``gt``: a scene's ground-truth rooms (needs ``scene=``).
@@ -75,7 +76,7 @@ def build_segmenter(
 
     network = load_segmenter(
         path, score_threshold=settings.score_threshold if score_threshold is None else score_threshold,
-        max_cell_m=settings.max_cell_m,
+        max_cell_m=settings.max_cell_m, stitch=settings.stitch_tiles,
     )
     seg: Segmenter = network
     if settings.tta.enabled if tta is None else tta:
@@ -86,6 +87,10 @@ def build_segmenter(
         from questmaps.segment.align import AlignedSegmenter
 
         seg = AlignedSegmenter.from_config(seg, settings.align)
+    if settings.doorways.enabled:
+        from questmaps.segment.doorways import GapDoorwaySegmenter
+
+        seg = GapDoorwaySegmenter(seg, asdict(settings.doorways))
     if name == "hybrid":
         from questmaps.segment.geometric import GeometricSegmenter
         from questmaps.segment.hybrid import HybridSegmenter

@@ -97,14 +97,16 @@ class MaskRCNNSegmenter:
 
     score_threshold: minimum detection score kept (both classes); mask_threshold: on the mask
     probability; min_room_m2 / min_transition_m2: smaller instances (after overlap resolution) are
-    dropped; tile_overlap: share of a tile shared with its neighbour when tiling.
+    dropped; tile_overlap: share of a tile shared with its neighbour when tiling; stitch: instances
+    cut by inner tile borders are stitched across tiles (``stitch``) rather than dropped (an
+    instance longer than a tile, e.g. a corridor, is otherwise lost).
     A single-channel checkpoint reads only D from a Raster (the other channels are ignored);
     an array with the wrong channel count is an InputError.
     """
 
     def __init__(self, model: MaskRCNN, *, meta: dict, score_threshold: float = 0.5, mask_threshold: float = 0.5,
                  min_room_m2: float = 0.4, min_transition_m2: float = 0.01, tile_overlap: float = 0.5,
-                 max_cell_m: float | None = None):
+                 max_cell_m: float | None = None, stitch: bool = False):
         self.model = model.eval()
         self.meta = meta
         self.mode = str(meta["mode"])
@@ -116,6 +118,7 @@ class MaskRCNNSegmenter:
         self.min_room_m2 = min_room_m2
         self.min_transition_m2 = min_transition_m2
         self.tile_overlap = tile_overlap
+        self.stitch = stitch
 
     @property
     def name(self) -> str:
@@ -166,19 +169,39 @@ class MaskRCNNSegmenter:
             img[:, :crop.shape[1], :crop.shape[2]] = crop
             images.append(torch.from_numpy(img))
         labels, scores, probs, boxes = [], [], [], []
+        cut: dict[str, list] = {"labels": [], "scores": [], "probs": [], "boxes": [], "windows": []}
         for (x, y), det in zip(windows, self._run(images)):
             for b, lab, sc, pm in zip(det["boxes"].numpy(), det["labels"].numpy(), det["scores"].numpy(),
                                       det["masks"]):
-                # An instance cut by an inner tile edge is whole in the overlapping neighbour.
-                if tiled and ((b[0] < 1 and x > 0) or (b[1] < 1 and y > 0)
-                              or (b[2] > size - 1 and x + size < sw) or (b[3] > size - 1 and y + size < sh)):
-                    continue
                 if sc < self.score_threshold:
                     continue  # pasting is the costly part: skip what post-processing drops anyway
-                probs.append(paste_mask(pm[0], b, (h, w), (sx, sy), (x, y)))
-                labels.append(int(lab))
-                scores.append(float(sc))
-                boxes.append([(b[0] + x) / sx, (b[1] + y) / sy, (b[2] + x) / sx, (b[3] + y) / sy])
+                # An instance cut by an inner tile edge is whole in an overlapping neighbour, or,
+                # when longer than a tile, stitched from its pieces (``stitch``) when ``stitch``.
+                is_cut = tiled and ((b[0] < 1 and x > 0) or (b[1] < 1 and y > 0)
+                                    or (b[2] > size - 1 and x + size < sw) or (b[3] > size - 1 and y + size < sh))
+                if is_cut and not self.stitch:
+                    continue
+                out = cut if is_cut else {"labels": labels, "scores": scores, "probs": probs, "boxes": boxes}
+                out["probs"].append(paste_mask(pm[0], b, (h, w), (sx, sy), (x, y)))
+                out["labels"].append(int(lab))
+                out["scores"].append(float(sc))
+                out["boxes"].append([(b[0] + x) / sx, (b[1] + y) / sy, (b[2] + x) / sx, (b[3] + y) / sy])
+                if is_cut:
+                    cut["windows"].append([int(y / sy), int(math.ceil((y + size) / sy)),
+                                           int(x / sx), int(math.ceil((x + size) / sx))])
+        if cut["labels"]:
+            from questmaps.segment.maskrcnn.stitch import stitch_pieces
+
+            whole = [p > self.mask_threshold for p in probs]
+            sl, ss, sp, sb = stitch_pieces(
+                np.asarray(cut["labels"], np.int64), np.asarray(cut["scores"], np.float32),
+                np.stack(cut["probs"]), np.asarray(cut["boxes"], np.float32),
+                np.asarray(cut["windows"], np.int64), whole_masks=whole,
+                whole_labels=np.asarray(labels, np.int64), thr=self.mask_threshold)
+            labels += sl.tolist()
+            scores += ss.tolist()
+            probs += list(sp)
+            boxes += sb.tolist()
         d = Detections(np.asarray(labels, np.int64), np.asarray(scores, np.float32),
                        np.stack(probs) if probs else np.zeros((0, h, w), np.float32),
                        np.asarray(boxes, np.float32).reshape(-1, 4))

@@ -1,0 +1,256 @@
+"""Doorways from geometry: gaps of door width in the wall between two predicted rooms.
+
+Where two predicted rooms face each other across a wall, the floor slice ``O_floor`` shows the
+wall as occupied cells and a doorway as a gap in it. For every pair of rooms within
+``2 * band_m`` of each other, the cells about as far from one room as from the other
+(``|d_a - d_b| <= 1`` cell, both within ``band_m``) trace the line between them; the runs of that
+line that have no floor-slice wall within ``wall_pad_m`` are gaps. A gap is a doorway when
+
+- it is ``min_width_m``-``max_width_m`` long along the line (door widths 0.6-2.5 m),
+- wall is seen on that line beyond both of its ends (a gap in a wall, not the end of one),
+- at least ``min_floor_share`` of it holds scan points (``D`` > 0): the scanner saw floor
+  through it; an unscanned stretch of wall or a pane of glass shows (almost) nothing there.
+
+A predicted transition overlapping such a gap is *confirmed*: it is linked to exactly the two
+rooms the gap joins and scores at least ``confirm_score`` (so a doorway the network saw faintly is
+kept). A gap no predicted transition overlaps is *added*, scored ``add_score``: its mask is the gap
+widened by ``margin_m`` into the two rooms (walls left out), the threshold zone of a ground-truth
+doorway. Only rooms scoring at least ``room_score`` count (an evaluation keeps low-score rooms for
+AP). No network, no training: ``questmaps evaluate-segmenter`` measures what it adds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from questmaps.raster.grid import Raster
+from questmaps.segment.polygons import link_transition, mask_to_polygon
+from questmaps.segment.types import Segmentation, TransitionInstance
+
+
+@dataclass(frozen=True)
+class Gap:
+    """A doorway found in the geometry: ``mask`` bool (H, W) on the raster grid, the two rooms
+    (``room_id``, a < b) it joins, its width along the wall (m)."""
+
+    mask: np.ndarray
+    room_a: int
+    room_b: int
+    width_m: float
+
+
+def _disk(radius: int) -> np.ndarray:
+    y, x = np.ogrid[-radius : radius + 1, -radius : radius + 1]
+    return x * x + y * y <= radius * radius
+
+
+def _crop(box: tuple[int, int, int, int], shape: tuple[int, int], pad: int) -> tuple[slice, slice]:
+    r0, r1, c0, c1 = box
+    return (slice(max(r0 - pad, 0), min(r1 + pad, shape[0])), slice(max(c0 - pad, 0), min(c1 + pad, shape[1])))
+
+
+def find_gaps(
+    raster: Raster, room_masks: list[np.ndarray], room_ids: list[int], *, band_m: float = 0.4,
+    min_width_m: float = 0.5, max_width_m: float = 2.5, min_floor_share: float = 0.5,
+    margin_m: float = 0.15, flank_m: float = 0.3, chance: float = 0.01, window_m: float = 1.5,
+) -> list[Gap]:
+    """Door-width gaps in the floor-slice walls between pairs of rooms (see the module doc).
+
+    raster: a level's raster (its ``D`` and ``O_floor`` channels are read); room_masks: bool
+    (H, W) each, disjoint, on the raster grid; room_ids: one per mask.
+
+    Per pair, the strip of cells within ``band_m`` of both rooms is read as a 1-D profile along
+    its main axis (one bin per cell): a bin is wall when any floor-slice cell of the strip falls
+    in it, so a sparse scan of a wall (hits on either face, a few per metre) still reads as wall,
+    while a doorway is a run of empty bins. ``flank_m``: wall must show within this distance
+    beyond both ends of the run. ``chance``: a run is kept only when a wall scanned as sparsely
+    as this one (its share of bins with a hit) would show such a run of misses with at most
+    this probability (``window_m``: how far beside the run the wall's hit rate is read).
+    ``min_width_m`` is a little under the narrowest door: jambs and leaves narrow the gap seen.
+    """
+    grid = raster.grid
+    cell = grid.cell
+    shape = grid.shape
+    if len(room_masks) < 2:
+        return []
+    observed = np.asarray(raster.density) > 0
+    wall = np.asarray(raster.o_floor, bool)
+    band = max(2, int(round(band_m / cell)))
+    margin = margin_m / cell
+    flank = max(1, int(round(flank_m / cell)))
+    window = max(flank, int(round(window_m / cell)))
+    lo_bins, hi_bins = min_width_m / cell, max_width_m / cell
+    boxes = []
+    for m in room_masks:
+        rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+        boxes.append((rows[0], rows[-1] + 1, cols[0], cols[-1] + 1) if len(rows) else None)
+    gaps: list[Gap] = []
+    for i in range(len(room_masks)):
+        for j in range(i + 1, len(room_masks)):
+            bi, bj = boxes[i], boxes[j]
+            if bi is None or bj is None:
+                continue
+            box = (max(bi[0], bj[0]) - band, min(bi[1], bj[1]) + band,
+                   max(bi[2], bj[2]) - band, min(bi[3], bj[3]) + band)
+            if box[0] >= box[1] or box[2] >= box[3]:
+                continue
+            sl = _crop(box, shape, band)
+            a, b = room_masks[i][sl], room_masks[j][sl]
+            if not a.any() or not b.any():
+                continue
+            da = ndimage.distance_transform_edt(~a)
+            db = ndimage.distance_transform_edt(~b)
+            zone = (da <= band) & (db <= band)
+            line = zone & (np.abs(da - db) <= 1.0)
+            if line.sum() < lo_bins:
+                continue
+            for mask_crop, width in _runs(zone, line, wall[sl], observed[sl], da, db, lo_bins=lo_bins,
+                                          hi_bins=hi_bins, flank=flank, min_floor_share=min_floor_share,
+                                          margin=margin, chance=chance, window=window):
+                mask = np.zeros(shape, bool)
+                mask[sl] = mask_crop
+                gaps.append(Gap(mask=mask, room_a=int(min(room_ids[i], room_ids[j])),
+                                room_b=int(max(room_ids[i], room_ids[j])), width_m=float(width * cell)))
+    return gaps
+
+
+def _runs(zone, line, wall, observed, da, db, *, lo_bins, hi_bins, flank, min_floor_share, margin,
+          chance, window):
+    """(mask, width in cells) of each doorway run of one pair's strip (crop arrays)."""
+    rr, cc = np.nonzero(line)
+    pts = np.c_[rr, cc].astype(np.float64)
+    centre = pts.mean(0)
+    _, _, vt = np.linalg.svd(pts - centre, full_matrices=False)
+    axis = vt[0]
+    zr, zc = np.nonzero(zone)
+    s = np.floor((zr - centre[0]) * axis[0] + (zc - centre[1]) * axis[1]).astype(np.int64)
+    s_line = np.floor((pts - centre) @ axis).astype(np.int64)
+    lo = min(s.min(), s_line.min())
+    n = int(max(s.max(), s_line.max()) - lo + 1)
+    has_line = np.bincount(s_line - lo, minlength=n) > 0
+    # Wall hits count between the two rooms only (an open door leaf stands inside a room).
+    sep = float(np.median(da[rr, cc] + db[rr, cc]))
+    between = np.maximum(da[zr, zc], db[zr, zc]) <= sep + 1.5
+    hit = np.bincount(s - lo, weights=wall[zr, zc] & between, minlength=n) > 0
+    # floor seen through the gap: cells of neither room (the wall's footprint), else the line
+    inside = (np.minimum(da[zr, zc], db[zr, zc]) >= 1) & between
+    seen = np.bincount(s - lo, weights=observed[zr, zc] & inside, minlength=n) > 0
+    seen |= np.bincount(s - lo, weights=inside, minlength=n) == 0
+    # a slanted line skips a bin now and then: close those one-bin holes
+    has_line = ndimage.binary_closing(np.r_[True, has_line, True], structure=np.ones(3, bool))[1:-1]
+    free = has_line & ~hit
+    out = []
+    k = 0
+    while k < n:
+        if not free[k]:
+            k += 1
+            continue
+        e = k
+        while e + 1 < n and free[e + 1]:
+            e += 1
+        width = e - k + 1
+        ok = lo_bins <= width <= hi_bins
+        ok = ok and hit[max(k - flank, 0):k].any() and hit[e + 1:e + 1 + flank].any()
+        ok = ok and seen[k:e + 1].mean() >= min_floor_share
+        # How often the scan shows this wall beside the run (window bins each side): a run of
+        # misses this long by chance in so sparse a wall is no door.
+        side = np.r_[max(k - window, 0):k, e + 1:min(e + 1 + window, n)]
+        p_hit = float(hit[side].sum()) / max(float(has_line[side].sum()), 1.0)
+        ok = ok and (1.0 - min(p_hit, 1.0)) ** width <= chance
+        if ok:
+            on = (s_line - lo >= k) & (s_line - lo <= e)
+            reach = float(np.median((da[rr, cc] + db[rr, cc])[on])) + margin
+            sel = (s - lo >= k) & (s - lo <= e)
+            mask = np.zeros(zone.shape, bool)
+            mask[zr[sel], zc[sel]] = True
+            mask &= (da <= reach) & (db <= reach) & ~wall
+            if mask.any():
+                out.append((mask, width))
+        k = e + 1
+    return out
+
+
+def add_geometric_doorways(
+    seg: Segmentation, raster: Raster, *, room_score: float = 0.5, add_score: float = 0.6,
+    confirm_score: float = 0.7, add: bool = True, confirm: bool = True, **gap_kwargs,
+) -> Segmentation:
+    """``seg`` with its doorways confirmed or added from the wall gaps between its rooms (a new
+    Segmentation; ``seg`` is unchanged). ``gap_kwargs`` go to :func:`find_gaps`."""
+    rooms = [r for r in seg.rooms if r.score >= room_score]
+    gaps = find_gaps(raster, [r.mask for r in rooms], [r.room_id for r in rooms], **gap_kwargs)
+    transitions = list(seg.transitions)
+    confirmed = added = 0
+    used: set[int] = set()
+    for g in gaps:
+        hits = [k for k, t in enumerate(transitions) if (t.mask & g.mask).any()]
+        if hits:
+            if not confirm:
+                continue
+            k = max(hits, key=lambda k: transitions[k].score)
+            t = transitions[k]
+            if k not in used:
+                transitions[k] = TransitionInstance(
+                    transition_id=t.transition_id, level=t.level, mask=t.mask, polygon=t.polygon,
+                    score=max(t.score, confirm_score), room_a=g.room_a, room_b=g.room_b)
+                used.add(k)
+                confirmed += 1
+            continue
+        if not add:
+            continue
+        transitions.append(TransitionInstance(
+            transition_id=len(transitions), level=seg.level, mask=g.mask,
+            polygon=mask_to_polygon(g.mask, seg.grid), score=add_score, room_a=g.room_a, room_b=g.room_b))
+        used.add(len(transitions) - 1)
+        added += 1
+    notes = list(seg.notes)
+    if gaps:
+        notes.append(f"doorways from wall gaps: {added} added, {confirmed} confirmed")
+    out = Segmentation(grid=seg.grid, level=seg.level, rooms=list(seg.rooms), transitions=transitions,
+                       method=seg.method + "+gaps", notes=notes)
+    if added and rooms:
+        _relink_unlinked(out, rooms)
+    return out
+
+
+def _relink_unlinked(seg: Segmentation, rooms) -> None:
+    masks, ids = [r.mask for r in rooms], [r.room_id for r in rooms]
+    for k, t in enumerate(seg.transitions):
+        if t.room_b is None:
+            a, b = link_transition(t.mask, masks, ids)
+            seg.transitions[k] = TransitionInstance(t.transition_id, t.level, t.mask, t.polygon, t.score, a, b)
+
+
+@dataclass
+class GapDoorwaySegmenter:
+    """A segmenter whose doorways are confirmed / added from wall gaps (``add_geometric_doorways``).
+
+    inner: the segmenter that finds the rooms (and doorways); settings: ``DoorwaysConfig`` fields.
+    """
+
+    inner: object
+    settings: dict
+
+    @property
+    def name(self) -> str:
+        return f"{getattr(self.inner, 'name', 'segmenter')}+gaps"
+
+    def describe_parts(self) -> list[str]:
+        inner = getattr(self.inner, "describe_parts", None)
+        parts = inner() if callable(inner) else [getattr(self.inner, "name", "segmenter")]
+        return [*parts, "doorways from wall gaps"]
+
+    def describe(self) -> str:
+        return f"maskrcnn ({', '.join(self.describe_parts())})"
+
+    @property
+    def network(self):
+        return getattr(self.inner, "network", self.inner)
+
+    def segment(self, raster: Raster) -> Segmentation:
+        seg = self.inner.segment(raster)
+        s = dict(self.settings)
+        s.pop("enabled", None)
+        return add_geometric_doorways(seg, raster, **s)

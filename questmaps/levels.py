@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import inspect
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import pairwise
 
 import numpy as np
@@ -435,6 +435,13 @@ def _levels_from_voxels(
         vox, normals, bin_m=bin_m, band_m=band_m, cover_cell_m=cover_cell_m,
         wall_window=wall_window, min_area_share=min_floor_share, min_area_m2=min_area_m2,
     )
+    # A band above the lowest one without a single wall voxel near it (a scan of slabs only, no
+    # walls) cannot be told from a floor by the walls; a storey's floor has walls rising from it,
+    # so such a band is taken as a ceiling.
+    peaks = [
+        replace(p, walls_below=0.5) if k and p.walls_above == p.walls_below == 0 else p
+        for k, p in enumerate(peaks)
+    ]
     if not any(p.is_floor for p in peaks):
         raise InputError("no floor found: the scan has no large horizontal surface with walls above it")
     strong = max(min_area_m2, min_ceiling_share * max(p.area for p in peaks))

@@ -58,6 +58,29 @@ RASTER_INDEX_SCHEMA = pa.schema(
 )
 
 
+#: The largest raster (cells per level) a map is made of: 4 M cells is 100 m x 100 m at 0.05 m
+#: (generated office floors reach 80 m x 60 m, 1.9 M cells). Beyond it the segmenter's per-instance
+#: masks alone would take gigabytes, so such floors are refused with a message instead.
+MAX_LEVEL_CELLS = 4_000_000
+
+
+def check_grid_size(grid, *, max_cells: int = MAX_LEVEL_CELLS, source=None) -> None:
+    """Raise ``InputError`` (one line, naming ``source``) when ``grid`` has more than
+    ``max_cells`` cells: the floor's extent, the cell count and what to do."""
+    n = grid.width * grid.height
+    if n <= max_cells:
+        return
+    w_m, h_m = grid.width * grid.cell, grid.height * grid.cell
+    side = (max_cells**0.5) * grid.cell
+    raise InputError(
+        f"the scan spans {w_m:.0f} m x {h_m:.0f} m ({grid.width} x {grid.height} cells of "
+        f"{grid.cell:g} m, {n / 1e6:.1f} M cells); a level may have at most {max_cells / 1e6:.1f} M "
+        f"cells (about {side:.0f} m x {side:.0f} m at this cell): crop the scan to one building "
+        f"(stray far points widen it too) or map with a larger raster cell",
+        source,
+    )
+
+
 def rasterize_scene(
     scene: Scene,
     *,
@@ -69,12 +92,15 @@ def rasterize_scene(
     default_height: float = _R.default_height,
     image_size: int | None = None,
     level_tilt: bool = _R.level_tilt,
+    max_cells: int = MAX_LEVEL_CELLS,
 ) -> list[Raster]:
     """One raster per level of ``scene``, lowest level first, all on one grid (so they align).
 
     Levels: ``scene.levels`` when the scene has them (its frame is then taken as level);
-    otherwise the scan is levelled with ``correct_tilt`` (when ``level_tilt``) and its levels are
-    estimated with ``estimate_levels``; the rasters then record the levelling rotation.
+    otherwise the scan is levelled and its levels are estimated (``questmaps.levels.level_scan``;
+    no levelling unless ``level_tilt``); the rasters then record the levelling rotation.
+    max_cells: the largest grid (cells per level) mapped; a larger floor raises ``InputError``
+    before anything is allocated (see ``check_grid_size``).
     cell / padding_m (m), min_count, ceiling_slice / floor_slice (fractions of h),
     default_height (m, for levels without a ceiling): see ``questmaps.raster.grid.rasterize``.
     image_size: recorded in each raster's metadata only (see the module docstring).
@@ -87,8 +113,11 @@ def rasterize_scene(
         points, rot, levels = level_scan(points, level_tilt=level_tilt)
         rotation = None if np.allclose(rot, np.eye(3)) else rot
     grid = fit_grid(points[:, :2], cell=cell, padding_m=padding_m)
+    check_grid_size(grid, max_cells=max_cells, source=scene.meta.get("source"))
+    # one level: all points, no index copy (a 20 M-point scan would be copied whole)
+    parts = [slice(None)] if len(levels) == 1 else split_levels(points, levels)
     rasters = []
-    for lv, idx in zip(levels, split_levels(points, levels), strict=True):
+    for lv, idx in zip(levels, parts, strict=True):
         rasters.append(
             rasterize(
                 points[idx], floor_z=lv.floor_z, ceiling_z=lv.ceiling_z, level=lv.index, grid=grid,

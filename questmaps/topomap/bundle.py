@@ -155,6 +155,17 @@ def geojson(bundle: MapBundle) -> dict:
     return {"type": "FeatureCollection", "name": bundle.scene_id, "features": feats}
 
 
+def _savez_fast(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez_compressed`` at deflate level 1: read back by ``np.load`` as any .npz, written
+    several times faster than at zlib's default level, for a file a few percent larger."""
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for name, arr in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
+
+
 def write_bundle(
     bundle: MapBundle, path: str | Path, *, figures: Callable[[MapBundle, Path], None] | None = None
 ) -> Path:
@@ -195,7 +206,7 @@ def write_bundle(
             }
             if bundle.point_colors is not None:
                 arrays["colors"] = np.asarray(bundle.point_colors, np.uint8)
-            np.savez_compressed(tmp / "points.npz", **arrays)
+            _savez_fast(tmp / "points.npz", arrays)
         doc = {
             "schema_version": BUNDLE_SCHEMA_VERSION,
             "scene_id": bundle.scene_id,

@@ -1,6 +1,7 @@
 """Coloured PLY clouds for 3D viewers (MeshLab, CloudCompare, open3d): by room or by similarity.
 
-Points are the bundle's downsampled cloud (world metres, z up); written with open3d as binary PLY.
+Points are the bundle's downsampled cloud (world metres, z up), written as binary PLY (float
+coordinates, uchar colours).
 """
 
 from __future__ import annotations
@@ -10,7 +11,6 @@ from pathlib import Path
 import numpy as np
 
 from questmaps.errors import BundleError
-from questmaps.io.atomic import atomic_path
 from questmaps.topomap.records import MapBundle
 from questmaps.viz.heatmap import similarity_colors
 from questmaps.viz.overview import room_colors
@@ -19,17 +19,12 @@ OUTSIDE_GREY = np.array([0.6, 0.6, 0.6])
 
 
 def write_ply(points: np.ndarray, colors: np.ndarray, path: str | Path) -> Path:
-    """Write float (M, 3) metres with float (M, 3) RGB in [0, 1] as a binary PLY (atomically)."""
-    from questmaps.o3d import o3d
+    """Write float (M, 3) metres with float (M, 3) RGB in [0, 1] as a binary PLY (atomically):
+    float x y z and uchar red green blue (``questmaps.io.pointcloud.write_points``; no open3d)."""
+    from questmaps.io.pointcloud import write_points
 
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
-    pc.colors = o3d.utility.Vector3dVector(np.clip(np.asarray(colors, np.float64), 0, 1))
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        # open3d picks the format from the extension, so the temporary name must end in .ply
-        if not o3d.io.write_point_cloud(str(tmp), pc, write_ascii=False):
-            raise OSError(f"open3d could not write {path}")
-    return path
+    rgb = np.rint(np.clip(np.asarray(colors, np.float64), 0, 1) * 255).astype(np.uint8)
+    return write_points(Path(path), np.asarray(points, np.float32), rgb)
 
 
 def _require_points(bundle: MapBundle) -> None:
@@ -41,9 +36,14 @@ def write_room_ply(bundle: MapBundle, path: str | Path) -> Path:
     """The cloud coloured by room (the overview's palette); points outside every room grey."""
     _require_points(bundle)
     palette = room_colors([r.room_id for r in bundle.rooms])
-    colors = np.tile(OUTSIDE_GREY, (len(bundle.points), 1))
-    for rid, c in palette.items():
-        colors[bundle.point_rooms == rid] = c
+    rooms = np.asarray(bundle.point_rooms, np.int64)
+    colors = np.tile(OUTSIDE_GREY, (len(rooms), 1))
+    if palette:
+        # one sorted lookup instead of a pass over the points per room
+        ids = np.array(sorted(palette), np.int64)
+        pos = np.clip(np.searchsorted(ids, rooms), 0, len(ids) - 1)
+        hit = ids[pos] == rooms
+        colors[hit] = np.array([palette[i] for i in ids])[pos[hit]]
     return write_ply(bundle.points, colors, path)
 
 

@@ -142,6 +142,7 @@ class DoorwaysConfig:
     room_score: float = 0.5
     add_score: float = 0.6
     confirm_score: float = 0.7
+    confirm_iou: float = 0.3
     band_m: float = 0.4
     min_width_m: float = 0.5
     max_width_m: float = 2.5

@@ -175,10 +175,14 @@ def _runs(zone, line, wall, observed, da, db, *, lo_bins, hi_bins, flank, min_fl
 
 def add_geometric_doorways(
     seg: Segmentation, raster: Raster, *, room_score: float = 0.5, add_score: float = 0.6,
-    confirm_score: float = 0.7, add: bool = True, confirm: bool = True, **gap_kwargs,
+    confirm_score: float = 0.7, add: bool = True, confirm: bool = True, confirm_iou: float = 0.3,
+    **gap_kwargs,
 ) -> Segmentation:
     """``seg`` with its doorways confirmed or added from the wall gaps between its rooms (a new
-    Segmentation; ``seg`` is unchanged). ``gap_kwargs`` go to :func:`find_gaps`."""
+    Segmentation; ``seg`` is unchanged). ``gap_kwargs`` go to :func:`find_gaps`.
+
+    confirm_iou: a predicted doorway is confirmed only when its mask and the gap's overlap this
+    much (IoU); a stray low-score detection that merely touches a gap is left as it is."""
     rooms = [r for r in seg.rooms if r.score >= room_score]
     gaps = find_gaps(raster, [r.mask for r in rooms], [r.room_id for r in rooms], **gap_kwargs)
     transitions = list(seg.transitions)
@@ -187,9 +191,11 @@ def add_geometric_doorways(
     for g in gaps:
         hits = [k for k, t in enumerate(transitions) if (t.mask & g.mask).any()]
         if hits:
-            if not confirm:
-                continue
             k = max(hits, key=lambda k: transitions[k].score)
+            inter = np.count_nonzero(transitions[k].mask & g.mask)
+            iou = inter / max(np.count_nonzero(transitions[k].mask | g.mask), 1)
+            if not confirm or iou < confirm_iou:
+                continue
             t = transitions[k]
             if k not in used:
                 transitions[k] = TransitionInstance(

@@ -89,9 +89,9 @@ def _config_reads(tree: ast.AST) -> set[tuple[str, str | None]]:
 
 def params_read(closure: set[Path]) -> set[str]:
     """The config keys the closure reads (``section`` or ``section.key``)."""
-    from questmaps.config import _sections
+    from questmaps.config import SECTIONS
 
-    sections = _sections()
+    sections = SECTIONS
     keys: set[str] = set()
     for p in closure:
         for sec, key in _config_reads(ast.parse(p.read_text())):

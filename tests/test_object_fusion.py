@@ -18,13 +18,13 @@ from object_fixtures import (
     render_frames,
 )
 
+from questmaps.config import ObjectMapConfig, build_section
 from questmaps.errors import InputError
 from questmaps.io.frames import Frame, intrinsics_matrix
 from questmaps.objects.boxes import OrientedBox, box_from_corners, box_iou_matrix, fit_gravity_box
 from questmaps.objects.detections import Detection2D
 from questmaps.objects.fusion import _Obj, _post_merge, fuse
 from questmaps.objects.lift import backproject, largest_cluster, voxel_downsample
-from questmaps.objects.map_config import ObjectMapConfig
 
 
 @pytest.fixture(scope="module")
@@ -197,20 +197,20 @@ def test_post_merge_joins_overlapping_alike_objects_only():
 
 def test_params_section_matches_the_defaults():
     params = yaml.safe_load((Path(__file__).parents[1] / "params.yaml").read_text())
-    assert ObjectMapConfig.from_dict(params["object_map"]) == ObjectMapConfig()
+    assert build_section(ObjectMapConfig, params["object_map"], key="object_map") == ObjectMapConfig()
     assert set(ObjectMapConfig().fuse_kwargs()) <= set(fuse.__kwdefaults__)
 
 
 def test_config_refuses_unknown_keys_and_wrong_types():
     with pytest.raises(InputError, match="unknown"):
-        ObjectMapConfig.from_dict({"voxel": 0.1})
+        build_section(ObjectMapConfig, {"voxel": 0.1}, key="object_map")
     with pytest.raises(InputError, match="integer"):
-        ObjectMapConfig.from_dict({"min_detections": 2.5})
+        build_section(ObjectMapConfig, {"min_detections": 2.5}, key="object_map")
     with pytest.raises(InputError, match="number"):
-        ObjectMapConfig.from_dict({"voxel_m": "fine"})
+        build_section(ObjectMapConfig, {"voxel_m": "fine"}, key="object_map")
     with pytest.raises(InputError, match="voxel_m"):
-        ObjectMapConfig.from_dict({"voxel_m": 0})
-    assert ObjectMapConfig.from_dict({"max_depth_m": None, "voxel_m": 1}).voxel_m == 1.0
+        build_section(ObjectMapConfig, {"voxel_m": 0}, key="object_map")
+    assert build_section(ObjectMapConfig, {"max_depth_m": None, "voxel_m": 1}, key="object_map").voxel_m == 1.0
 
 
 def test_box_overlap_post_merge_joins_two_sides_of_one_object():

@@ -7,6 +7,7 @@ import pytest
 from object_fixtures import TWO_BOXES, class_feature, gt_boxes, render_frames
 from shapely.geometry import box as rect
 
+from questmaps.config import ObjectMapConfig
 from questmaps.errors import InputError
 from questmaps.io.frames import write_frames
 from questmaps.objects.boxes import OrientedBox
@@ -17,7 +18,6 @@ from questmaps.objects.evaluate import (
     match_boxes,
 )
 from questmaps.objects.export import build_object_map
-from questmaps.objects.map_config import ObjectMapConfig
 from questmaps.objects.masks import ProvidedMaskGenerator
 from questmaps.objects.records import POINTS_NAME, make_records, read_object_points
 from questmaps.objects.rooms import assign_records, gt_room_segmentations, room_id_map

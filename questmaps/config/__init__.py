@@ -7,8 +7,8 @@ Entry points (CLI, flows, notebook, benchmarks, the Python API) load it once and
 the builders (``questmaps.segment.build_segmenter``, ``questmaps.label.build_room_labeler``);
 library functions take explicit keyword arguments.
 
-Sections added by other packages register themselves in ``SECTIONS`` (a name -> dataclass), so a
-params file with their section loads and one without gets their defaults.
+Every section is in ``SECTIONS`` (a name -> dataclass); ``register_section`` adds one (a plugin's),
+so a params file with it loads and one without gets its defaults.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from questmaps.config.frames import (
     CaptionOptions,
     ClipOptions,
     DetectConfig,
+    ObjectMapConfig,
     ProvidedMaskOptions,
     RenderConfig,
     RenderMaskOptions,
@@ -57,7 +58,7 @@ __all__ = [
     "DATASET_SOURCES", "LABELER_VARIANTS", "MAP_SEGMENTERS", "REPO_PARAMS", "SECTIONS",
     "AlignConfig", "Config", "DatasetConfig", "DifficultyConfig", "GeometricConfig", "HybridConfig",
     "LabelerConfig", "MapConfig", "RasterConfig", "SegmenterConfig", "ServeConfig", "SplitsConfig", "SynthConfig",
-    "SynthExtraConfig", "TTAConfig", "RenderConfig", "DetectConfig", "RenderMaskOptions",
+    "SynthExtraConfig", "TTAConfig", "RenderConfig", "DetectConfig", "ObjectMapConfig", "RenderMaskOptions",
     "ProvidedMaskOptions", "SamOptions", "CaptionOptions", "ClipOptions", "TaggerConfig", "build_section", "checkpoint_path", "default_config",
     "flatten", "load_config", "models_dir", "register_section", "to_plain",
 ]
@@ -95,26 +96,8 @@ SECTIONS: dict[str, type] = {
     "serve": ServeConfig,
     "frames": RenderConfig,
     "detections": DetectConfig,
+    "object_map": ObjectMapConfig,
 }
-
-
-#: Sections whose dataclass lives with its package (imported when a config is loaded).
-_PACKAGE_SECTIONS = {
-    "object_map": "questmaps.objects.map_config:ObjectMapConfig",
-}
-
-
-def _sections() -> dict[str, type]:
-    import importlib
-
-    for name, target in _PACKAGE_SECTIONS.items():
-        if name not in SECTIONS:
-            module, cls = target.split(":")
-            try:
-                SECTIONS[name] = getattr(importlib.import_module(module), cls)
-            except (ImportError, AttributeError):
-                continue
-    return SECTIONS
 
 
 class Config:
@@ -179,7 +162,7 @@ def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def default_config() -> Config:
-    return Config({name: cls() for name, cls in _sections().items()})
+    return Config({name: cls() for name, cls in SECTIONS.items()})
 
 
 def load_config(path: str | Path | None = None) -> Config:
@@ -201,7 +184,7 @@ def load_config(path: str | Path | None = None) -> Config:
         raise InputError(f"invalid YAML ({exc.__class__.__name__})", p) from None
     if not isinstance(doc, dict):
         raise InputError("params file must be a mapping of sections", p)
-    known = _sections()
+    known = SECTIONS
     unknown = sorted(set(doc) - set(known))
     if unknown:
         raise InputError(f"unknown section(s) {unknown} (known: {sorted(known)})", p)

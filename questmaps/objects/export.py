@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from questmaps.config import ObjectMapConfig
 from questmaps.io.frames import FrameStats, iter_frames, read_frames_index, resolve_frames_folder
 from questmaps.objects.detect import DetectStats, detect_frame
 from questmaps.objects.fusion import ObjectMap, fuse
-from questmaps.objects.map_config import ObjectMapConfig
 from questmaps.objects.records import ObjectRecords, make_records, write_object_records
 from questmaps.scene import Level
 

@@ -30,12 +30,12 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial import cKDTree
 
+from questmaps.config import ObjectMapConfig
 from questmaps.errors import InputError
 from questmaps.io.frames import pose_problem
 from questmaps.objects.boxes import OrientedBox, box_overlap_matrices, fit_gravity_box
 from questmaps.objects.detections import Detection2D
 from questmaps.objects.lift import largest_cluster, lift_mask, voxel_downsample
-from questmaps.objects.map_config import ObjectMapConfig
 
 log = logging.getLogger(__name__)
 

@@ -122,8 +122,6 @@ def write_points(path: str | Path, points: np.ndarray, colors: np.ndarray | None
 
 
 def _read_open3d(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    from questmaps.o3d import o3d
-
     with path.open("rb") as f:
         head = f.read(4096)
     if path.suffix.lower() == ".ply" and not head.startswith(b"ply"):
@@ -131,6 +129,12 @@ def _read_open3d(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     if path.suffix.lower() == ".pcd" and b"FIELDS" not in head.upper():
         raise InputError("not a PCD file (no FIELDS header line)", path)
     _check_not_truncated(path, head)
+    if path.suffix.lower() == ".ply":
+        fast = _read_binary_ply(path, head)
+        if fast is not None:
+            return fast
+    from questmaps.o3d import o3d
+
     # open3d reports parse failures on stderr and returns an empty cloud; check the result.
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         cloud = o3d.io.read_point_cloud(str(path))
@@ -148,6 +152,47 @@ _TYPE_BYTES = {
     "uint16": 2, "int": 4, "uint": 4, "float": 4, "int32": 4, "uint32": 4, "float32": 4,
     "double": 8, "float64": 8,
 }
+
+
+_PLY_DTYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "<i2", "int16": "<i2",
+    "ushort": "<u2", "uint16": "<u2", "int": "<i4", "int32": "<i4", "uint": "<u4", "uint32": "<u4",
+    "float": "<f4", "float32": "<f4", "double": "<f8", "float64": "<f8",
+}
+
+
+def _read_binary_ply(path: Path, head: bytes) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """The common PLY layout read straight into numpy (no open3d import, no float64 copy):
+    binary little-endian, the vertex element first, scalar properties with x, y, z and
+    optionally uchar red, green, blue. None for anything else (open3d reads it)."""
+    text = head.decode("latin-1")
+    end = text.find("end_header")
+    if end < 0 or "format binary_little_endian" not in text[:end]:
+        return None
+    elements: list[tuple[str, int, list[tuple[str, str]]]] = []
+    for words in (line.split() for line in text[:end].splitlines()):
+        if words[:1] == ["element"] and len(words) == 3:
+            elements.append((words[1], int(words[2]), []))
+        elif words[:1] == ["property"] and elements:
+            if len(words) != 3 or words[1] not in _PLY_DTYPES:
+                return None  # list properties (faces) or unknown types
+            elements[-1][2].append((words[2], _PLY_DTYPES[words[1]]))
+    if not elements or elements[0][0] != "vertex":
+        return None
+    _, count, props = elements[0]
+    names = [n for n, _ in props]
+    if len(set(names)) != len(names) or not {"x", "y", "z"} <= set(names):
+        return None
+    rgb = ("red", "green", "blue")
+    has_rgb = all(c in names for c in rgb)
+    if has_rgb and any(dict(props)[c] != "u1" for c in rgb):
+        return None  # float colours: open3d's scaling
+    rows = np.fromfile(path, dtype=np.dtype(props), count=count, offset=text.index("\n", end) + 1)
+    if len(rows) < count:
+        return None
+    points = np.stack([rows["x"], rows["y"], rows["z"]], axis=-1)
+    colors = np.stack([rows[c] for c in rgb], axis=-1).astype(np.uint8) if has_rgb else None
+    return points, colors
 
 
 def _check_not_truncated(path: Path, head: bytes) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from questmaps.errors import QuestmapsError
+from questmaps.errors import InputError, QuestmapsError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
 
@@ -83,6 +83,83 @@ def frames(
         for r in rows:
             table.add_row(str(r["scene_id"]), str(r["n_frames"]), f"{r['seconds']:.1f}", str(r["rendered"]))
         Console().print(table)
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+@app.command()
+def objects(
+    path: Path = typer.Argument(..., metavar="SCENE_OR_FRAMES", help="A scene folder with frames/, or a frames folder"),
+    out: Path = typer.Option(..., "--out", help="Objects table to write (Parquet); object_points.npz goes beside it"),
+    masks: str | None = typer.Option(None, "--masks", help="render | provided | sam (default: params detections.masks)"),
+    masks_folder: Path | None = typer.Option(None, "--masks-folder", help="provided masks: <frame id>.png instance images"),
+    sam_checkpoint: Path | None = typer.Option(None, "--sam-checkpoint", help="sam masks: the checkpoint file"),
+    features: str | None = typer.Option(None, "--features", help="caption | clip (default: params detections.features)"),
+    clip_weights: Path | None = typer.Option(None, "--clip-weights", help="clip features: open_clip weights file"),
+    progress: bool = typer.Option(True, help="Show a progress bar over the frames"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (detections and object_map sections)"),
+) -> None:
+    """Fuse posed RGB-D frames into a 3D object map (ConceptGraphs-style) and write its objects table."""
+    from dataclasses import replace
+
+    from questmaps.objects.export import object_map_for_folder
+
+    try:
+        _quiet_model_loading()
+        config = _config(params)
+        det = config.detections
+        det = replace(det, masks=masks or det.masks, features=features or det.features,
+                      provided=replace(det.provided, folder=str(masks_folder) if masks_folder else det.provided.folder),
+                      sam=replace(det.sam, checkpoint=str(sam_checkpoint) if sam_checkpoint else det.sam.checkpoint),
+                      clip=replace(det.clip, weights=str(clip_weights) if clip_weights else det.clip.weights))
+        res = object_map_for_folder(path, config=config.object_map, detect=det, out=out, progress=progress)
+        fr, dt = res.frames, res.detect
+        skipped = ", ".join(f"{k} {v}" for k, v in fr.skipped.items()) or "none"
+        dropped = ", ".join(f"{k} {v}" for k, v in dt.dropped.items()) or "none"
+        typer.echo(f"frames: {fr.read} read of {fr.listed} (skipped: {skipped})")
+        typer.echo(f"masks: {dt.masks}, kept {dt.kept} (dropped: {dropped})")
+        typer.echo(f"wrote {out}: {len(res.records)} objects ({res.embedder})")
+    except QuestmapsError as exc:
+        _fail(exc)
+
+
+@app.command("objects-import")
+def objects_import(
+    kind: str = typer.Argument(..., help="conceptgraphs | scannet | boxes"),
+    source: Path = typer.Argument(..., help="conceptgraphs: pcd_saves/*.pkl.gz; scannet: the scans folder; boxes: CSV/Parquet"),
+    scene: str | None = typer.Option(None, "--scene", help="scannet: the scene id (sceneXXXX_XX)"),
+    out: Path = typer.Option(..., "--out", help="Objects table to write (Parquet)"),
+    reembed: bool = typer.Option(False, "--reembed", help="conceptgraphs: embed the class names with the sentence "
+                                 "encoder instead of keeping the saved CLIP features"),
+) -> None:
+    """Import an object map you already have (ConceptGraphs save, ScanNet instances, a box table)."""
+    from questmaps.embed import build_text_embedder
+    from questmaps.objects.importers import (
+        read_box_table,
+        read_conceptgraphs_map,
+        read_scannet_instances,
+    )
+    from questmaps.objects.records import write_object_records
+
+    try:
+        _quiet_model_loading()
+        if kind == "conceptgraphs":
+            emb = build_text_embedder("minilm") if reembed else None
+            records = read_conceptgraphs_map(source, text_embedder=emb)
+            name = emb.name if emb is not None else "open_clip:ViT-H-14"
+        elif kind in ("scannet", "boxes"):
+            emb = build_text_embedder("minilm")
+            if kind == "scannet":
+                if not scene:
+                    raise InputError("scannet needs --scene SCENE_ID", source)
+                records = read_scannet_instances(source, scene, text_embedder=emb)
+            else:
+                records = read_box_table(source, text_embedder=emb)
+            name = emb.name
+        else:
+            raise InputError(f"unknown object map kind {kind!r} (conceptgraphs | scannet | boxes)")
+        write_object_records(records, out, embedder=name)
+        typer.echo(f"wrote {out}: {len(records)} objects ({name})")
     except QuestmapsError as exc:
         _fail(exc)
 

@@ -198,3 +198,21 @@ def test_renumber_keeps_ids_that_are_already_unique(raster):
     out = renumber([low, high])
     assert [r.room_id for s in out for r in s.rooms] == [3, 8]
     assert (out[0].transitions[0].room_a, out[0].transitions[0].room_b) == (3, 8)
+
+
+def test_a_scene_folder_with_frames_gets_its_objects_from_them(tmp_path):
+    """``questmaps map`` on a scene folder with posed RGB-D frames fuses its objects from them
+    (not from ground truth), so a scan with frames gets labels and answers queries."""
+    from synth_fixtures import two_room_house
+
+    from questmaps.synth.render import render_scene_frames
+    from questmaps.topomap import read_bundle_meta
+
+    folder = write_scene(two_room_scene(points_target=40_000), tmp_path / "scene")
+    render_scene_frames(two_room_house(), folder, width=160, height=120, frames_per_room=16,
+                        progress=False, threads=1)
+    s = map_scene(folder, out=tmp_path / "bundle", segmenter="gt", progress=False, pictures=False)
+    meta = read_bundle_meta(tmp_path / "bundle")
+    assert meta["objects_source"] == "3D object map from the posed RGB-D frames"
+    assert any("fused from 32 posed RGB-D frames" in n for n in s.notes)
+    assert s.objects >= 1 and s.queryable_rooms >= 1

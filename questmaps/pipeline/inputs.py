@@ -131,3 +131,31 @@ def scene_objects(scene: Scene, *, embedder, seed: int) -> ObjectsTable:
         }
     )
     return ObjectsTable(frame, cents.reshape(-1, 3), emb, embedder.name)
+
+
+def frames_objects(folder: Path, *, config, embedder, progress: bool = True) -> tuple[ObjectsTable, str]:
+    """The 3D object map fused from a scene folder's posed RGB-D ``frames/``
+    (``questmaps.objects.export.object_map_for_folder`` with the config's ``object_map`` and
+    ``detections`` sections), as an objects table in ``embedder``'s space, and a note saying what
+    was read and skipped."""
+    from questmaps.objects.export import object_map_for_folder
+
+    res = object_map_for_folder(folder, config=config.object_map, detect=config.detections, embedder=embedder,
+                                progress=progress)
+    r = res.records
+    n = len(r)
+    frame = pd.DataFrame(
+        {
+            "object_id": np.arange(n, dtype=np.int32),
+            "room_id": np.full(n, -1, np.int32),
+            "level": np.asarray(r.levels, np.int16).reshape(n),
+            "caption": list(r.captions),
+            "detections": np.asarray(r.detections, np.int32).reshape(n),
+        }
+    )
+    emb = np.asarray(r.embeddings, np.float32).reshape(n, -1) if n else np.zeros((0, embedder.dim), np.float32)
+    table = ObjectsTable(frame, np.asarray(r.centroids, np.float32).reshape(n, 3), emb, res.embedder or embedder.name)
+    skipped = sum(res.frames.skipped.values())
+    note = (f"objects: {n} fused from {res.frames.read} posed RGB-D frames"
+            + (f" ({skipped} skipped: {', '.join(f'{k} {v}' for k, v in res.frames.skipped.items())})" if skipped else ""))
+    return table, note

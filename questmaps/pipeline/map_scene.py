@@ -7,9 +7,11 @@ a progress bar per stage, writes the bundle and returns a ``MapSummary`` with pe
 ``build_map`` is the in-memory core over ready rasters, a segmenter, a labeler and an objects
 table (what tests and notebooks call directly).
 
-Objects come from an objects table (``--objects``), or, for a synthetic scene folder, from its GT
-objects passed through the synthetic tagger (``questmaps.label.tagger``); a bare point cloud has
-none, so its rooms stay unlabeled.
+Objects come from an objects table (``--objects``); else, for a scene folder with posed RGB-D
+``frames/``, from the 3D object map fused from them (``questmaps.objects``: masks, features,
+ConceptGraphs-style fusion, as the config's ``detections`` and ``object_map`` sections say);
+else, for a synthetic scene folder, from its GT objects passed through the synthetic tagger
+(``questmaps.label.tagger``); a bare point cloud has none, so its rooms stay unlabeled.
 """
 
 from __future__ import annotations
@@ -24,10 +26,17 @@ import numpy as np
 
 from questmaps.config import Config, MapConfig, load_config
 from questmaps.errors import InputError
+from questmaps.io.frames import has_frames
 from questmaps.objects.assign import NO_ROOM, assign_objects
 from questmaps.objects.table import ObjectsTable
 from questmaps.pipeline.cloud import downsample_cloud
-from questmaps.pipeline.inputs import load_objects, load_scene, scene_objects, segment_rooms
+from questmaps.pipeline.inputs import (
+    frames_objects,
+    load_objects,
+    load_scene,
+    scene_objects,
+    segment_rooms,
+)
 from questmaps.pipeline.progress import Stages
 from questmaps.pipeline.summary import MapSummary
 from questmaps.raster.grid import Raster
@@ -240,7 +249,8 @@ def map_scene(
         with stages.stage("raster", max(len(scene.levels), 1)) as advance:
             rasters = rasterize_scene(scene, **asdict(config.raster))
             advance(len(rasters))
-        has_objects = objects is not None or bool(scene.objects)
+        from_frames = objects is None and input_path.is_dir() and has_frames(input_path)
+        has_objects = objects is not None or from_frames or bool(scene.objects)
         with stages.stage("models", 1):
             if segmenter is not None and not isinstance(segmenter, str):
                 seg_model = segmenter
@@ -252,12 +262,18 @@ def map_scene(
                 built = build_room_labeler(config, checkpoint=labeler_checkpoint)
                 labeler, embedder = built.labeler, built.embedder
                 labeler_name, label_notes = built.description, built.notes
+        objects_source, object_notes = "none", []
         with stages.stage("objects", 1):
             table = None
             if objects is not None:
                 table = load_objects(Path(objects), labeler=labeler, embedder=embedder)
+                objects_source = Path(objects).name
+            elif from_frames:
+                table, note = frames_objects(input_path, config=config, embedder=embedder, progress=progress)
+                objects_source, object_notes = "3D object map from the posed RGB-D frames", [note]
             elif scene.objects:
                 table = scene_objects(scene, embedder=embedder, seed=config.map.tagger_seed)
+                objects_source = "scene GT objects through the synthetic tagger"
         bundle = build_map(
             scene,
             rasters=rasters,
@@ -273,13 +289,7 @@ def map_scene(
                 "segmenter_model": seg_name,
                 "labeler": labeler_name if len(bundle.objects) else "none (no objects)",
                 "source": input_path.name,
-                "objects_source": (
-                    Path(objects).name
-                    if objects is not None
-                    else "scene GT objects through the synthetic tagger"
-                    if scene.objects
-                    else "none"
-                ),
+                "objects_source": objects_source,
                 "params": {
                     "raster": asdict(config.raster),
                     "voxel_m": config.map.voxel_m,
@@ -292,7 +302,7 @@ def map_scene(
                 ),
             }
         )
-        bundle.meta["notes"] = list(dict.fromkeys(label_notes + bundle.meta.get("notes", [])))
+        bundle.meta["notes"] = list(dict.fromkeys(label_notes + object_notes + bundle.meta.get("notes", [])))
         with stages.stage("write", 1):
             bundle.meta["timings_s"] = {k: round(v, 3) for k, v in stages.timings_s.items()}
             write_bundle(bundle, out, figures=_figures if pictures else None)

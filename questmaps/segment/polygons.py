@@ -42,6 +42,14 @@ def mask_to_polygon(mask: np.ndarray, grid: GridSpec, *, simplify_m: float | Non
     """
     if not mask.any():
         return Polygon()
+    # Work on the mask's bounding box plus one cell (same labels, same holes: everything outside
+    # the box is background connected to the border); outlines are shifted back by whole cells
+    # before going to world metres, so the coordinates are exactly those of the full raster.
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    r0, r1 = max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, mask.shape[0])
+    c0, c1 = max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, mask.shape[1])
+    mask = mask[r0:r1, c0:c1]
+    offset = (c0, r0)
     labels, n = ndimage.label(mask)
     if n > 1:
         sizes = ndimage.sum_labels(mask, labels, index=np.arange(1, n + 1))
@@ -49,11 +57,11 @@ def mask_to_polygon(mask: np.ndarray, grid: GridSpec, *, simplify_m: float | Non
     else:
         region = labels == 1
     filled = ndimage.binary_fill_holes(region)
-    poly = _trace_exterior(filled, grid)
+    poly = _trace_exterior(filled, grid, offset)
     holes = filled & ~region
     if holes.any():
         hole_labels, n_holes = ndimage.label(holes)
-        cut = [_trace_exterior(hole_labels == k, grid) for k in range(1, n_holes + 1)]
+        cut = [_trace_exterior(hole_labels == k, grid, offset) for k in range(1, n_holes + 1)]
         poly = poly.difference(shapely.union_all([c for c in cut if not c.is_empty]))
         if isinstance(poly, MultiPolygon):
             poly = max(poly.geoms, key=lambda g: g.area)
@@ -62,8 +70,9 @@ def mask_to_polygon(mask: np.ndarray, grid: GridSpec, *, simplify_m: float | Non
     return out if isinstance(out, Polygon) and not out.is_empty else poly
 
 
-def _trace_exterior(region: np.ndarray, grid: GridSpec) -> Polygon:
-    """Outline of one 4/8-connected region without holes, along cell borders."""
+def _trace_exterior(region: np.ndarray, grid: GridSpec, offset: tuple[int, int] = (0, 0)) -> Polygon:
+    """Outline of one 4/8-connected region without holes, along cell borders; ``region`` is the
+    window of ``grid`` whose cell (0, 0) is grid cell (col, row) = ``offset``."""
     # Upsample x2 so one-cell-wide parts still have an area after tracing; the contour then runs
     # through the centres of the x2 border pixels, a quarter cell inside the true border, so the
     # polygon is grown back by that quarter cell with mitred corners.
@@ -73,7 +82,7 @@ def _trace_exterior(region: np.ndarray, grid: GridSpec) -> Polygon:
     for c in contours:
         if len(c) < 3:
             continue
-        cr = (c.reshape(-1, 2).astype(np.float64) + 0.5) / 2.0
+        cr = (c.reshape(-1, 2).astype(np.float64) + 0.5) / 2.0 + offset
         p = make_valid(Polygon(grid.pixel_to_world(cr)))
         polys.extend(g for g in getattr(p, "geoms", [p]) if isinstance(g, Polygon))
     if not polys:

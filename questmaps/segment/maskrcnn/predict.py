@@ -249,6 +249,13 @@ def _merge_duplicates(d: Detections, thr: float, iou: float = 0.5) -> Detections
     if n == 0:
         return d
     binm = d.probs > thr
+    rows, cols = binm.any(axis=2), binm.any(axis=1)  # (N, H), (N, W)
+    area = binm.sum(axis=(1, 2))
+    has = area > 0
+    r0, r1 = np.argmax(rows, axis=1), rows.shape[1] - np.argmax(rows[:, ::-1], axis=1)
+    c0, c1 = np.argmax(cols, axis=1), cols.shape[1] - np.argmax(cols[:, ::-1], axis=1)
+    order = np.argsort(-d.scores, kind="stable")
+    keep: list[int] = []
     for i in order:
         dup = False
         if has[i] and keep:
@@ -276,13 +283,6 @@ def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, not
     seg = Segmentation(grid=grid, level=level, method=method, notes=list(notes or []))
     cell_area = grid.cell * grid.cell
     keep = det.scores >= score_threshold
-    rows, cols = binm.any(axis=2), binm.any(axis=1)  # (N, H), (N, W)
-    area = binm.sum(axis=(1, 2))
-    has = area > 0
-    r0, r1 = np.argmax(rows, axis=1), rows.shape[1] - np.argmax(rows[:, ::-1], axis=1)
-    c0, c1 = np.argmax(cols, axis=1), cols.shape[1] - np.argmax(cols[:, ::-1], axis=1)
-    order = np.argsort(-d.scores, kind="stable")
-    keep: list[int] = []
     by_class = {}
     for cls in (ROOM_CLASS, TRANSITION_CLASS):
         idx = np.where(keep & (det.labels == cls))[0]

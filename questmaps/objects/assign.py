@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from scipy.spatial import cKDTree
 
 from questmaps.errors import InputError
 from questmaps.scene import Level
@@ -117,6 +116,8 @@ def assign_objects(
         cells, owners = _room_cells(segs)
         if len(cells) == 0:
             continue
+        from scipy.spatial import cKDTree  # only for objects outside every room (~1 s to import)
+
         d, k = cKDTree(cells).query(centroids[rest, :2], k=1)
         ok = np.ones(len(rest), bool) if max_distance_m is None else d <= max_distance_m
         room_id[rest[ok]] = owners[k[ok]]

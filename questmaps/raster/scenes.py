@@ -161,6 +161,7 @@ def rasterize_dataset(
     default_height: float = _R.default_height,
     image_size: int | None = None,
     level_tilt: bool = _R.level_tilt,
+    max_cells: int = MAX_LEVEL_CELLS,
 ) -> pd.DataFrame:
     """Rasterise a scene folder, or every scene folder inside ``scenes_dir``.
 
@@ -190,7 +191,7 @@ def rasterize_dataset(
         rasters = rasterize_scene(
             scene, cell=cell, padding_m=padding_m, min_count=min_count,
             ceiling_slice=ceiling_slice, floor_slice=floor_slice, default_height=default_height,
-            image_size=image_size, level_tilt=level_tilt,
+            image_size=image_size, level_tilt=level_tilt, max_cells=max_cells,
         )
         source = "scene" if scene.levels else "estimated"
         with atomic_dir(out / sid) as tmp:

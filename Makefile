@@ -16,7 +16,7 @@ export DVC_SITE_CACHE_DIR := $(CURDIR)/.dvc_site_cache
 export DVC_NO_ANALYTICS := 1
 export MPLBACKEND := Agg
 
-.PHONY: demo test bench repro setup browser
+.PHONY: demo test bench bench-floor repro setup browser
 setup: $(STAMP)
 
 $(STAMP): pyproject.toml
@@ -42,6 +42,9 @@ browser:
 
 bench: $(STAMP)
 	$(PY) -m pytest benchmarks --benchmark-only --benchmark-enable -p no:cacheprovider
+
+bench-floor: $(STAMP)
+	nice $(PY) -m pytest benchmarks/test_floor_speed.py --benchmark-only --benchmark-enable -p no:cacheprovider -s
 
 repro: $(STAMP)
 	$(VENV)/bin/dvc repro

@@ -49,6 +49,7 @@ raster:
   default_height: 2.6   # used when a level has no ceiling
   image_size: 256       # segmenter input size, recorded in raster metadata (rasters keep the native cell)
   level_tilt: true      # level tilted scans (correct_tilt) when a scene has no given levels
+  max_cells: 4000000    # largest level raster mapped (cells; 100 x 100 m at 5 cm): larger floors are refused
 
 segmenter:
   profile: compact      # compact | paper (architectures below)

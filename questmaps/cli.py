@@ -302,14 +302,11 @@ def evaluate_labeler(
 
 
 def _quiet_model_loading() -> None:
-    # transformers prints a per-tensor progress bar when the sentence encoder loads; the map and
-    # query commands show their own progress instead.
+    # Nothing reaches for a model hub; the sentence encoder turns off transformers' loading bar
+    # itself when it loads (so a command that needs no encoder does not import transformers).
     import os
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    from transformers.utils import logging as hf_logging
-
-    hf_logging.disable_progress_bar()
 
 
 @app.command("map")

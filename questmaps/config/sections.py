@@ -84,6 +84,7 @@ class RasterConfig:
     default_height: float = 2.6
     image_size: int = 256
     level_tilt: bool = True
+    max_cells: int = 4_000_000
 
 
 # --------------------------------------------------------------------------- segmenter

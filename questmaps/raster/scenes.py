@@ -61,7 +61,7 @@ RASTER_INDEX_SCHEMA = pa.schema(
 #: The largest raster (cells per level) a map is made of: 4 M cells is 100 m x 100 m at 0.05 m
 #: (generated office floors reach 80 m x 60 m, 1.9 M cells). Beyond it the segmenter's per-instance
 #: masks alone would take gigabytes, so such floors are refused with a message instead.
-MAX_LEVEL_CELLS = 4_000_000
+MAX_LEVEL_CELLS = _R.max_cells
 
 
 def check_grid_size(grid, *, max_cells: int = MAX_LEVEL_CELLS, source=None) -> None:

@@ -6,15 +6,14 @@ stages:
       - flows/common.py
       - flows/synth.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/data
+      - questmaps/datasets
       - questmaps/embed/__init__.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py
-      - questmaps/io/__init__.py
-      - questmaps/io/atomic.py
-      - questmaps/io/scene_folder.py
+      - questmaps/io
       - questmaps/label/__init__.py
       - questmaps/label/checkpoint.py
       - questmaps/label/data.py
@@ -41,6 +40,7 @@ stages:
       - questmaps/synth/house.py
       - questmaps/synth/layout.py
       - questmaps/synth/mesh.py
+      - questmaps/synth/office.py
       - questmaps/synth/partition.py
       - questmaps/synth/priors.py
       - questmaps/synth/program.py
@@ -53,6 +53,7 @@ stages:
     params:
       - synth
       - synth_extra
+      - dataset
     outs:
       - data/scenes
 
@@ -62,15 +63,14 @@ stages:
       - flows/common.py
       - flows/synth.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/data
+      - questmaps/datasets
       - questmaps/embed/__init__.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py
-      - questmaps/io/__init__.py
-      - questmaps/io/atomic.py
-      - questmaps/io/scene_folder.py
+      - questmaps/io
       - questmaps/label/__init__.py
       - questmaps/label/checkpoint.py
       - questmaps/label/data.py
@@ -97,6 +97,7 @@ stages:
       - questmaps/synth/house.py
       - questmaps/synth/layout.py
       - questmaps/synth/mesh.py
+      - questmaps/synth/office.py
       - questmaps/synth/partition.py
       - questmaps/synth/priors.py
       - questmaps/synth/program.py
@@ -109,6 +110,7 @@ stages:
     params:
       - synth
       - synth_extra
+      - dataset
     outs:
       - data/scenes-extra
 
@@ -119,13 +121,13 @@ stages:
       - flows/common.py
       - flows/rasterize.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/levels.py
-      - questmaps/o3d.py
       - questmaps/raster
       - questmaps/scene.py
       - questmaps/viz/__init__.py
@@ -145,15 +147,15 @@ stages:
       - flows/common.py
       - flows/train_segmenter.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/levels.py
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
-      - questmaps/o3d.py
       - questmaps/raster
       - questmaps/scene.py
       - questmaps/segment/__init__.py
@@ -162,6 +164,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/maskrcnn/train.py
       - questmaps/segment/polygons.py
       - questmaps/segment/types.py
@@ -196,20 +199,21 @@ stages:
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/levels.py
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
-      - questmaps/o3d.py
       - questmaps/raster
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
       - questmaps/segment/gt.py
@@ -219,6 +223,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -243,20 +248,21 @@ stages:
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/levels.py
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
-      - questmaps/o3d.py
       - questmaps/raster
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
       - questmaps/segment/gt.py
@@ -266,6 +272,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -291,20 +298,21 @@ stages:
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/levels.py
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
-      - questmaps/o3d.py
       - questmaps/raster
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
       - questmaps/segment/gt.py
@@ -314,6 +322,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -339,20 +348,21 @@ stages:
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/levels.py
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
-      - questmaps/o3d.py
       - questmaps/raster
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
       - questmaps/segment/gt.py
@@ -362,6 +372,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -388,20 +399,21 @@ stages:
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/levels.py
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
-      - questmaps/o3d.py
       - questmaps/raster
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
       - questmaps/segment/gt.py
@@ -411,6 +423,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -437,7 +450,7 @@ stages:
       - flows/common.py
       - flows/train_labeler.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/data
       - questmaps/embed/__init__.py
       - questmaps/embed/phrases.py
@@ -446,6 +459,7 @@ stages:
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/label/__init__.py
       - questmaps/label/checkpoint.py
       - questmaps/label/data.py
@@ -483,7 +497,7 @@ stages:
       - flows/common.py
       - flows/evaluate_labeler.py
       - questmaps/__init__.py
-      - questmaps/config.py
+      - questmaps/config
       - questmaps/data
       - questmaps/embed/__init__.py
       - questmaps/embed/phrases.py
@@ -492,6 +506,7 @@ stages:
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/label/__init__.py
       - questmaps/label/checkpoint.py
       - questmaps/label/data.py
@@ -536,6 +551,7 @@ stages:
       - flows/ship_models.py
       - questmaps/__init__.py
       - questmaps/cards.py
+      - questmaps/config
       - questmaps/data
       - questmaps/embed/__init__.py
       - questmaps/embed/phrases.py
@@ -544,6 +560,7 @@ stages:
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
       - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
       - questmaps/label/__init__.py
       - questmaps/label/checkpoint.py
       - questmaps/label/data.py
@@ -558,7 +575,6 @@ stages:
       - questmaps/label/statistical.py
       - questmaps/label/tagger.py
       - questmaps/levels.py
-      - questmaps/o3d.py
       - questmaps/raster
       - questmaps/scene.py
       - questmaps/segment/__init__.py

@@ -37,6 +37,9 @@ class TextEmbedder(Protocol):
         ...
 
 
+_FEW_TEXTS = 8  # batches up to this size run on one torch thread
+
+
 class _CachedEncoder:
     """LRU cache of per-string encodings in front of a batch encoder (``_encode_batch``)."""
 
@@ -123,11 +126,21 @@ class MiniLMTextEmbedder(_CachedEncoder):
 
         tokens = self._tokenizer(texts, padding=True, truncation=True, max_length=self._max_len,
                                  return_tensors="pt")
-        with torch.inference_mode():
-            hidden = self._bert(**tokens).last_hidden_state
-            mask = tokens["attention_mask"].unsqueeze(-1).to(hidden.dtype)
-            mean = (hidden * mask).sum(1) / mask.sum(1).clamp(min=1e-9)
-            return torch.nn.functional.normalize(mean, dim=1).numpy()
+        # A few short texts (a query) run on one thread: splitting a 6-layer pass this small over
+        # several threads costs more than it saves, ~10x more on a loaded machine (35 vs 400 ms).
+        threads = torch.get_num_threads()
+        single = len(texts) <= _FEW_TEXTS and threads > 1
+        if single:
+            torch.set_num_threads(1)
+        try:
+            with torch.inference_mode():
+                hidden = self._bert(**tokens).last_hidden_state
+                mask = tokens["attention_mask"].unsqueeze(-1).to(hidden.dtype)
+                mean = (hidden * mask).sum(1) / mask.sum(1).clamp(min=1e-9)
+                return torch.nn.functional.normalize(mean, dim=1).numpy()
+        finally:
+            if single:
+                torch.set_num_threads(threads)
 
 
 def _normalizes(path: Path) -> bool:

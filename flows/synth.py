@@ -60,6 +60,7 @@ def synth_flow(out: Path, cfg: SynthConfig) -> int:
         heldout_styles=list(cfg.heldout_styles), heldout_share=cfg.heldout_share,
         min_rooms=cfg.min_rooms, max_rooms=cfg.max_rooms,
         two_storey_share=cfg.two_storey_share, difficulty=to_plain(cfg.difficulty),
+        office_floor_share=cfg.office_floor_share,
     )
     cache = WORK_CACHE / "synth"
     futures = [make_scene.submit(item, str(cache / item["key"]), cfg.threads) for item in plan]

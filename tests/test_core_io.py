@@ -3,7 +3,6 @@ import os
 
 import pytest
 
-from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_dir, atomic_path
 from questmaps.tracking import flatten, log_run
 

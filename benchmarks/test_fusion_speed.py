@@ -18,32 +18,13 @@ from __future__ import annotations
 import time
 
 import pytest
-import torch
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 from questmaps.objects.detect import detect_frame
 from questmaps.objects.features import build_feature_extractor, categories_of_objects
 from questmaps.objects.fusion import fuse
 from questmaps.objects.masks import build_mask_generator
-from questmaps.synth.render import render_house_frames
-
-FRAMES_PER_ROOM = 16
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def house():
-    from questmaps.synth.build import build_house
-
-    return build_house(seed=3, min_rooms=8, max_rooms=10)
-
-
-@pytest.fixture(scope="module")
-def frames(house):
-    return list(render_house_frames(house, frames_per_room=FRAMES_PER_ROOM, threads=1))
 
 
 @pytest.fixture(scope="module")

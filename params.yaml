@@ -173,7 +173,7 @@ frames:                 # questmaps.synth.render: posed RGB-D frames filmed in g
   pose_drift_deg: 0.2   # ... rotation about the camera (yaw; roll/pitch at a quarter)
   seed: 0
 
-# The 3D object map from posed RGB-D frames (questmaps.objects.map_config.ObjectMapConfig):
+# The 3D object map from posed RGB-D frames (questmaps.config.ObjectMapConfig):
 # ConceptGraphs' mapping defaults (lengths in m); its 2D mask filters are the detect section's.
 object_map:
   max_depth_m: null       # ignore depth beyond this (null: all depth)

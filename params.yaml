@@ -158,7 +158,7 @@ map:
   tagger_seed: 0        # synthetic scene folders: seed of the tagger that captions GT objects
   demo_seed: 7          # the house `questmaps demo` builds
 
-frames:                 # questmaps.synth.render: posed RGB-D frames filmed in generated houses
+frames:                 # questmaps.config.RenderConfig (questmaps.synth.render): posed RGB-D frames filmed in generated houses
   width: 320            # px
   height: 240
   fov_deg: 60.0         # horizontal field of view
@@ -216,7 +216,7 @@ serve:
   objects_per_room: 5
   cloud_max_points: 200000  # the 3D view's cloud is subsampled to this many points
 
-detections:             # questmaps.objects.detect_config: per-frame masks + features for the object map
+detections:             # questmaps.config.DetectConfig: per-frame masks + features for the object map
   masks: render         # render (generated frames, with faults) | provided (instance PNGs) | sam (checkpoint file)
   features: caption     # caption (tagger captions -> bundled sentence encoder) | clip (open_clip crops, weights file)
   min_mask_px: 25       # ConceptGraphs' mask filters: fewer pixels (or valid-depth pixels) dropped

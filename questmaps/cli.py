@@ -435,6 +435,8 @@ def import_(
 
     try:
         cfg = _config(params).dataset
+        if annotations is not None and not annotations.is_dir():
+            raise InputError("door annotations folder not found", annotations)
         ann = annotations if annotations is not None else (Path(cfg.annotations) if cfg.annotations else None)
         rows = import_dataset(
             kind, root, out, scenes=list(scenes) or None, split=split,

@@ -15,6 +15,10 @@ def test_objects_verbs_refuse_bad_input_with_one_line(tmp_path):
     assert res.exit_code == 2 and "box table not found" in res.output
     res = runner.invoke(app, ["objects-import", "magic", str(tmp_path), "--out", str(tmp_path / "o.parquet")])
     assert res.exit_code == 2 and "unknown object map kind" in res.output
+    res = runner.invoke(app, ["import", "matterport3d", str(tmp_path), "--out", str(tmp_path / "scenes"),
+                              "--annotations", str(tmp_path / "no-annotations")])
+    assert res.exit_code == 2 and "door annotations folder not found" in res.output
+    assert not (tmp_path / "scenes").exists()
     res = runner.invoke(app, ["frames", str(tmp_path)])
     assert res.exit_code == 2 and "not a scene folder" in res.output
     assert not (tmp_path / "o.parquet").exists()

@@ -337,6 +337,40 @@ def map_(
         _fail(exc)
 
 
+@app.command("map-many")
+def map_many(
+    scans_dir: Path = typer.Argument(..., help="A folder of scans: scene folders and/or point-cloud files"),
+    out: Path = typer.Option(..., "--out", help="Folder for the bundles (one per scan: OUT/<scan name>/)"),
+    scheduler: str | None = typer.Option(None, "--scheduler", envvar="QUESTMAPS_DASK_SCHEDULER",
+                                         help="Dask scheduler address (tcp://host:8786) whose workers map"),
+    workers: int = typer.Option(2, "--workers", min=1, help="Without --scheduler: local Dask workers (1: one after another)"),
+    segmenter: str | None = typer.Option(None, "--segmenter", help="hybrid | maskrcnn | geometric | gt (default: params map.segmenter)"),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Segmenter checkpoint (maskrcnn)"),
+    labeler: Path | None = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
+    params: Path | None = typer.Option(None, "--params", help="params.yaml (as for `questmaps map`)"),
+    pictures: bool = typer.Option(True, help="Write overview.png and rooms.ply into each bundle"),
+    units: str = typer.Option("auto", "--units", help="Units of point-cloud files: auto | m | mm"),
+) -> None:
+    """Map every scan of a folder in parallel (as `questmaps map` does each); skip finished ones."""
+    from rich.console import Console
+
+    from questmaps.pipeline.many import MapOptions, summary_table
+
+    try:
+        _quiet_model_loading()
+        config = _config(params)
+        from questmaps.pipeline.many_flow import map_many as run_many
+
+        opts = MapOptions(segmenter=segmenter, checkpoint=str(checkpoint) if checkpoint else None,
+                          labeler_checkpoint=str(labeler) if labeler else None, pictures=pictures, units=units)
+        result = run_many(scans_dir, out, config=config, options=opts, scheduler=scheduler, workers=workers)
+        Console().print(summary_table(result, out))
+    except QuestmapsError as exc:
+        _fail(exc)
+    if result.failed:
+        raise typer.Exit(1)
+
+
 @app.command()
 def query(
     bundle: Path = typer.Argument(..., help="A map bundle folder (from `questmaps map`)"),

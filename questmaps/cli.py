@@ -317,6 +317,8 @@ def map_(
     segmenter: str | None = typer.Option(None, "--segmenter", help="hybrid | maskrcnn | geometric | gt (default: params map.segmenter)"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Segmenter checkpoint (maskrcnn)"),
     labeler: Path | None = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
+    model: str | None = typer.Option(None, "--model", help="Segmenter from the MLflow registry: models:/NAME@ALIAS"),
+    labeler_model: str | None = typer.Option(None, "--labeler-model", help="Labeler from the registry: models:/NAME@ALIAS"),
     params: Path | None = typer.Option(None, "--params", help="params.yaml (map, raster and segmenter sections)"),
     pictures: bool = typer.Option(True, help="Write overview.png and rooms.ply into the bundle"),
     units: str = typer.Option("auto", "--units", help="Units of a point-cloud file: auto | m | mm"),
@@ -328,6 +330,11 @@ def map_(
 
     try:
         _quiet_model_loading()
+        if model or labeler_model:
+            from questmaps.registry import resolve_checkpoint
+
+            checkpoint = resolve_checkpoint(model) if model else checkpoint
+            labeler = resolve_checkpoint(labeler_model) if labeler_model else labeler
         summary = map_scene(
             input_path, out=out, config=_config(params), segmenter=segmenter, checkpoint=checkpoint,
             labeler_checkpoint=labeler, objects=objects, pictures=pictures, units=units,

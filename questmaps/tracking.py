@@ -1,4 +1,5 @@
-"""The one place that talks to MLflow: params (flattened), metrics, small artefacts, tags.
+"""The one place that talks to MLflow runs: params (flattened), metrics, small artefacts, tags
+(the model registry is ``questmaps.registry``).
 
 The tracking URI comes from ``MLFLOW_TRACKING_URI``; unset, it is a sqlite file ``mlflow.db`` in
 the current directory (MLflow 3 refuses a bare file store unless told otherwise). Nothing here is
@@ -131,59 +132,45 @@ def log_run(
             run.log_artifact(a)
 
 
-def register_checkpoint(
-    *,
-    name: str,
-    checkpoint: str | Path,
-    metric: str,
-    value: float,
-    higher_is_better: bool = True,
-    alias: str = "champion",
-    protocol: str | None = None,
-) -> tuple[int, bool]:
-    """Register ``checkpoint`` as a new version of model ``name`` inside the active run.
+def register_checkpoint(**kwargs: Any):
+    """``questmaps.registry.register_checkpoint`` (the registry's home; kept here for callers of
+    the run helpers). Returns a ``Registration``: (version, promoted, registered, why)."""
+    from questmaps.registry import register_checkpoint as register
 
-    The checkpoint file travels as an artefact of a pyfunc model (the library loads it with its
-    own loader; the pyfunc wrapper only carries it). The version gets the ``alias`` when its
-    ``metric`` beats the current alias holder's (or there is none). ``protocol`` names how
-    ``value`` was measured (the metrics JSON's ``protocol``; tagged on the version): when the alias
-    holder's was measured another way the two numbers are not comparable, so the new version, the
-    only one measured the current way, takes the alias and its ``promoted_because`` tag says why.
-    Returns (version, promoted).
-    """
+    return register(**kwargs)
+
+
+def checkpoint_tags(path: str | Path) -> dict[str, str]:
+    """What a run records about the checkpoint it trained or scored: its file name and sha256."""
+    from questmaps.registry import file_sha256
+
+    p = Path(path)
+    return {"checkpoint": p.name, "checkpoint_sha256": file_sha256(p)} if p.is_file() else {}
+
+
+def training_run_id(sha256: str, *, experiment: str) -> str | None:
+    """The id of the latest run in ``experiment`` tagged with ``checkpoint_sha256 = sha256`` and
+    ``stage`` train_* (the training run that wrote that checkpoint), or None."""
+    if os.environ.get("QUESTMAPS_MLFLOW", "1") == "0":
+        return None
     import mlflow
-    from mlflow.tracking import MlflowClient
 
-    class _CheckpointCarrier(mlflow.pyfunc.PythonModel):
-        def predict(self, context, model_input):  # pragma: no cover - not served
-            raise NotImplementedError("load the checkpoint with questmaps instead")
-
-    info = mlflow.pyfunc.log_model(
-        name=name,
-        python_model=_CheckpointCarrier(),
-        artifacts={"checkpoint": str(checkpoint)},
-        registered_model_name=name,
+    mlflow.set_tracking_uri(tracking_uri())
+    exp = mlflow.get_experiment_by_name(experiment)
+    if exp is None:
+        return None
+    runs = mlflow.search_runs(
+        experiment_ids=[exp.experiment_id], output_format="list", max_results=1, order_by=["start_time DESC"],
+        filter_string=f"tags.checkpoint_sha256 = '{sha256}' and tags.stage LIKE 'train%'",
     )
-    version = int(info.registered_model_version)
-    client = MlflowClient()
-    client.set_model_version_tag(name, str(version), metric, str(value))
-    if protocol is not None:
-        client.set_model_version_tag(name, str(version), "protocol", protocol)
-    try:
-        current = client.get_model_version_by_alias(name, alias)
-        best = float(current.tags.get(metric, "nan"))
-        held_protocol = current.tags.get("protocol")
-    except Exception:  # noqa: BLE001 - no alias holder yet (mlflow raises several types)
-        best, held_protocol = float("nan"), protocol
-    if held_protocol != protocol:
-        better = True
-        client.set_model_version_tag(
-            name, str(version), "promoted_because",
-            f"{metric} of version {current.version} was measured by protocol {held_protocol or '(none)'}, "
-            f"this one by {protocol or '(none)'}: not comparable",
-        )
-    else:
-        better = math.isnan(best) or (value > best if higher_is_better else value < best)
-    if better:
-        client.set_registered_model_alias(name, alias, str(version))
-    return version, better
+    return runs[0].info.run_id if runs else None
+
+
+def ablation_tags(group: str, **axes: Any) -> dict[str, str]:
+    """The one ``ablation`` tag scheme of training and evaluation runs: ``ablation`` names the
+    group compared (``channels``, ``labeler variant``, ``alignment``, ``augmentation``, ...) and
+    each axis is a tag of its own (``channels=multi``, ``variant=contrastive``, ``align=true``,
+    ``augment=true``), so ``mlflow ui`` filters ``tags.ablation = 'channels'`` and shows the
+    training and the evaluation runs of both arms side by side."""
+    return {"ablation": group} | {k: str(v).lower() if isinstance(v, bool) else str(v)
+                                  for k, v in axes.items() if v is not None}

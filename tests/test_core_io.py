@@ -78,6 +78,7 @@ def test_register_checkpoint_promotes_only_better_versions(registry_checkpoint):
     ck = registry_checkpoint
     results = []
     for value in (0.5, 0.4, 0.7):
+        ck.write_bytes(f"weights {value}".encode())  # an unchanged checkpoint is not registered again
         with start_run(experiment="reg", run_name=f"v{value}"):
             results.append(register_checkpoint(name="seg", checkpoint=ck, metric="ap", value=value))
     assert [r[1] for r in results] == [True, False, True]
@@ -96,6 +97,7 @@ def test_register_checkpoint_does_not_compare_across_protocols(registry_checkpoi
     # v1 measured the old way (no protocol) scores high; v2 measured by protocol "b" scores lower
     # but the numbers are not comparable, so v2 takes the alias; v3 (same protocol, lower) does not.
     for value, protocol in ((0.9, None), (0.6, "b"), (0.5, "b"), (0.7, "b")):
+        ck.write_bytes(f"weights {value}".encode())
         with start_run(experiment="reg", run_name=f"v{value}"):
             results.append(register_checkpoint(name="seg", checkpoint=ck, metric="ap", value=value, protocol=protocol))
     assert [r[1] for r in results] == [True, True, False, True]

@@ -27,6 +27,7 @@ stages:
       - questmaps/label/statistical.py
       - questmaps/label/tagger.py
       - questmaps/o3d.py
+      - questmaps/scaleout.py
       - questmaps/scene.py
       - questmaps/synth/__init__.py
       - questmaps/synth/build.py
@@ -84,6 +85,7 @@ stages:
       - questmaps/label/statistical.py
       - questmaps/label/tagger.py
       - questmaps/o3d.py
+      - questmaps/scaleout.py
       - questmaps/scene.py
       - questmaps/synth/__init__.py
       - questmaps/synth/build.py
@@ -115,9 +117,10 @@ stages:
       - data/scenes-extra
 
   rasterize:
-    cmd: python -m flows.rasterize --scenes data/scenes --out data/rasters
+    cmd: python -m flows.rasterize --scenes data/scenes --out data/rasters && python -m flows.rasterize --scenes data/scenes-extra --out data/rasters-extra
     deps:
       - data/scenes
+      - data/scenes-extra
       - flows/common.py
       - flows/rasterize.py
       - questmaps/__init__.py
@@ -129,6 +132,7 @@ stages:
       - questmaps/io/schema.py
       - questmaps/levels.py
       - questmaps/raster
+      - questmaps/scaleout.py
       - questmaps/scene.py
       - questmaps/viz/__init__.py
       - questmaps/viz/raster_preview.py
@@ -136,14 +140,17 @@ stages:
       - raster
     outs:
       - data/rasters
+      - data/rasters-extra
 
   train_segmenter:
     matrix:
       mode: [multi, single]
-    cmd: python -m flows.train_segmenter --scenes data/scenes --extra-scenes data/scenes-extra --mode ${item.mode} --threads 1 --out models/segmenter-compact-${item.mode}.pt
+    cmd: python -m flows.train_segmenter --scenes data/scenes --rasters data/rasters --extra-scenes data/scenes-extra --extra-rasters data/rasters-extra --mode ${item.mode} --threads 1 --out models/segmenter-compact-${item.mode}.pt
     deps:
       - data/scenes
       - data/scenes-extra
+      - data/rasters
+      - data/rasters-extra
       - flows/common.py
       - flows/train_segmenter.py
       - questmaps/__init__.py
@@ -157,6 +164,9 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/registry/__init__.py
+      - questmaps/registry/register.py
+      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/maskrcnn/__init__.py
@@ -192,9 +202,10 @@ stages:
   evaluate_segmenter:
     matrix:
       mode: [multi, single]
-    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter ${item.mode} --out metrics/segmenter-${item.mode}.json --plots plots/segmenter-${item.mode}
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter ${item.mode} --out metrics/segmenter-${item.mode}.json --plots plots/segmenter-${item.mode}
     deps:
       - data/scenes
+      - data/rasters
       - models/segmenter-compact-${item.mode}.pt
       - flows/common.py
       - flows/evaluate_segmenter.py
@@ -209,6 +220,9 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/registry/__init__.py
+      - questmaps/registry/register.py
+      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -242,9 +256,10 @@ stages:
       - plots/segmenter-${item.mode}
 
   evaluate_geometric:
-    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter geometric --out metrics/segmenter-geometric.json --plots plots/segmenter-geometric
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter geometric --out metrics/segmenter-geometric.json --plots plots/segmenter-geometric
     deps:
       - data/scenes
+      - data/rasters
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
@@ -258,6 +273,9 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/registry/__init__.py
+      - questmaps/registry/register.py
+      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -291,9 +309,10 @@ stages:
       - plots/segmenter-geometric
 
   evaluate_hybrid:
-    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter hybrid --out metrics/segmenter-hybrid.json --plots plots/segmenter-hybrid
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter hybrid --out metrics/segmenter-hybrid.json --plots plots/segmenter-hybrid
     deps:
       - data/scenes
+      - data/rasters
       - models/segmenter-compact-multi.pt
       - flows/common.py
       - flows/evaluate_segmenter.py
@@ -308,6 +327,9 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/registry/__init__.py
+      - questmaps/registry/register.py
+      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -341,9 +363,10 @@ stages:
       - plots/segmenter-hybrid
 
   evaluate_tta:
-    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter tta --out metrics/segmenter-tta.json --plots plots/segmenter-tta
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter tta --out metrics/segmenter-tta.json --plots plots/segmenter-tta
     deps:
       - data/scenes
+      - data/rasters
       - models/segmenter-compact-multi.pt
       - flows/common.py
       - flows/evaluate_segmenter.py
@@ -358,6 +381,9 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/registry/__init__.py
+      - questmaps/registry/register.py
+      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -392,9 +418,10 @@ stages:
 
   # The alignment ablation: the default segmenter with the levels left as scanned.
   evaluate_unaligned:
-    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --segmenter tta --no-align --out metrics/segmenter-tta-unaligned.json --plots plots/segmenter-tta-unaligned
+    cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter tta --no-align --out metrics/segmenter-tta-unaligned.json --plots plots/segmenter-tta-unaligned
     deps:
       - data/scenes
+      - data/rasters
       - models/segmenter-compact-multi.pt
       - flows/common.py
       - flows/evaluate_segmenter.py
@@ -409,6 +436,9 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/registry/__init__.py
+      - questmaps/registry/register.py
+      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -474,6 +504,9 @@ stages:
       - questmaps/label/statistical.py
       - questmaps/label/tagger.py
       - questmaps/label/train.py
+      - questmaps/registry/__init__.py
+      - questmaps/registry/register.py
+      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/synth/__init__.py
       - questmaps/synth/furnish.py
@@ -523,6 +556,9 @@ stages:
       - questmaps/label/tagger.py
       - questmaps/metrics/__init__.py
       - questmaps/metrics/labeling.py
+      - questmaps/registry/__init__.py
+      - questmaps/registry/register.py
+      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/synth/__init__.py
       - questmaps/synth/furnish.py
@@ -535,6 +571,185 @@ stages:
           cache: false
     plots:
       - plots/labeler
+
+  object_map:
+    cmd: python -m flows.object_map --scenes data/scenes --out data/objects --splits test
+    deps:
+      - data/scenes
+      - flows/common.py
+      - flows/object_map.py
+      - questmaps/__init__.py
+      - questmaps/config
+      - questmaps/data
+      - questmaps/embed
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/frames.py
+      - questmaps/io/frames_index.py
+      - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
+      - questmaps/label/__init__.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/model.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/levels.py
+      - questmaps/o3d.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/boxes.py
+      - questmaps/objects/detect.py
+      - questmaps/objects/detect_config.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/export.py
+      - questmaps/objects/features.py
+      - questmaps/objects/fusion.py
+      - questmaps/objects/lift.py
+      - questmaps/objects/masks.py
+      - questmaps/objects/records.py
+      - questmaps/objects/table.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/types.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/build.py
+      - questmaps/synth/colors.py
+      - questmaps/synth/doors.py
+      - questmaps/synth/footprint.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/geom.py
+      - questmaps/synth/house.py
+      - questmaps/synth/layout.py
+      - questmaps/synth/mesh.py
+      - questmaps/synth/office.py
+      - questmaps/synth/partition.py
+      - questmaps/synth/priors.py
+      - questmaps/synth/program.py
+      - questmaps/synth/render.py
+      - questmaps/synth/render_folders.py
+      - questmaps/synth/scan.py
+      - questmaps/synth/scan_effects.py
+      - questmaps/synth/stairs.py
+      - questmaps/synth/storey.py
+      - questmaps/synth/style.py
+      - questmaps/synth/walk.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
+    params:
+      - frames
+      - detections
+      - object_map
+    outs:
+      - data/objects
+
+  evaluate_end_to_end:
+    cmd: python -m flows.evaluate_end_to_end --scenes data/scenes --rasters data/rasters --objects data/objects --models models/trained --out metrics/end_to_end.json --plots plots/end_to_end
+    deps:
+      - data/scenes
+      - data/rasters
+      - data/objects
+      - models/segmenter-compact-multi.pt
+      - models/segmenter-compact-single.pt
+      - models/trained/labeler-contrastive.pt
+      - models/trained/labeler-logits.pt
+      - models/trained/labeler-averaged.pt
+      - models/trained/labeler-statistical.pt
+      - models/trained/labeler-embedding.pt
+      - models/trained/labeler-gnn.pt
+      - flows/common.py
+      - flows/evaluate_end_to_end.py
+      - flows/evaluate_labeler.py
+      - questmaps/__init__.py
+      - questmaps/config
+      - questmaps/data
+      - questmaps/embed
+      - questmaps/errors.py
+      - questmaps/io
+      - questmaps/label/__init__.py
+      - questmaps/label/build.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/evaluate.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/llm.py
+      - questmaps/label/model.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/levels.py
+      - questmaps/metrics
+      - questmaps/o3d.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/boxes.py
+      - questmaps/objects/detect.py
+      - questmaps/objects/detect_config.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/export.py
+      - questmaps/objects/features.py
+      - questmaps/objects/fusion.py
+      - questmaps/objects/lift.py
+      - questmaps/objects/masks.py
+      - questmaps/objects/records.py
+      - questmaps/objects/table.py
+      - questmaps/pipeline/__init__.py
+      - questmaps/pipeline/cloud.py
+      - questmaps/pipeline/evaluate.py
+      - questmaps/pipeline/inputs.py
+      - questmaps/pipeline/map_scene.py
+      - questmaps/pipeline/progress.py
+      - questmaps/pipeline/summary.py
+      - questmaps/raster
+      - questmaps/registry/__init__.py
+      - questmaps/registry/register.py
+      - questmaps/registry/uri.py
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/align.py
+      - questmaps/segment/build.py
+      - questmaps/segment/doorways.py
+      - questmaps/segment/evaluate.py
+      - questmaps/segment/geometric
+      - questmaps/segment/gt.py
+      - questmaps/segment/hybrid.py
+      - questmaps/segment/maskrcnn/__init__.py
+      - questmaps/segment/maskrcnn/checkpoint.py
+      - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/stitch.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/tta.py
+      - questmaps/segment/types.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/priors.py
+      - questmaps/topomap
+      - questmaps/tracking.py
+      - questmaps/viz
+    params:
+      - raster
+      - segmenter
+      - map
+      - labeler.variants
+    metrics:
+      - metrics/end_to_end.json:
+          cache: false
+    plots:
+      - plots/end_to_end
 
   ship_models:
     cmd: python -m flows.ship_models

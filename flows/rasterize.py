@@ -18,12 +18,12 @@ configure_environment()
 import pandas as pd
 from prefect import flow, task
 from prefect.cache_policies import INPUTS, TASK_SOURCE
-from prefect.task_runners import ThreadPoolTaskRunner
 
 from questmaps.config import load_config, to_plain
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
 from questmaps.raster.scenes import rasterize_dataset
+from questmaps.scaleout import scene_task_runner
 
 
 def scene_fingerprint(scene_dir: Path) -> str:
@@ -43,7 +43,7 @@ def rasterize_one(scene_dir: str, fingerprint: str, raster: dict, cache_dir: str
     return df.to_dict("records")
 
 
-@flow(name="rasterize", task_runner=ThreadPoolTaskRunner(max_workers=2))
+@flow(name="rasterize", task_runner=scene_task_runner(max_workers=2))
 def rasterize_flow(scenes: Path, out: Path, raster: dict) -> int:
     dirs = sorted(p for p in scenes.iterdir() if (p / "scene.json").is_file())
     if not dirs:

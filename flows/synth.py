@@ -28,11 +28,11 @@ configure_environment()
 
 from prefect import flow, task
 from prefect.cache_policies import INPUTS, TASK_SOURCE
-from prefect.task_runners import ThreadPoolTaskRunner
 
 from questmaps.config import Config, DatasetConfig, SplitsConfig, SynthConfig, load_config, to_plain
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
+from questmaps.scaleout import scene_task_runner
 from questmaps.synth.generate import dataset_plan, make_scene_folder, write_scenes_table
 
 
@@ -52,7 +52,7 @@ def make_scene(item: dict, cache_dir: str, threads: int) -> dict:
     return make_scene_folder(item, Path(cache_dir), threads=threads)
 
 
-@flow(name="synth", validate_parameters=False, task_runner=ThreadPoolTaskRunner(max_workers=2))
+@flow(name="synth", validate_parameters=False, task_runner=scene_task_runner(max_workers=2))
 def synth_flow(out: Path, cfg: SynthConfig) -> int:
     splits = {k: v for k, v in asdict(cfg.splits).items() if v > 0}
     plan, run_settings = dataset_plan(
@@ -90,7 +90,7 @@ def import_one(cfg: DatasetConfig, scene: str, out: str) -> dict:
                         perspective_depth=cfg.perspective_depth)
 
 
-@flow(name="import", validate_parameters=False, task_runner=ThreadPoolTaskRunner(max_workers=2))
+@flow(name="import", validate_parameters=False, task_runner=scene_task_runner(max_workers=2))
 def import_flow(out: Path, cfg: DatasetConfig) -> int:
     from questmaps.datasets.importer import plan_import, write_scenes_table
 

@@ -744,7 +744,9 @@ stages:
       - raster
       - segmenter
       - map
-      - labeler.variants
+      - labeler
+      - detections
+      - object_map
     metrics:
       - metrics/end_to_end.json:
           cache: false

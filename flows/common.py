@@ -62,3 +62,51 @@ def write_json(path: Path, doc: dict) -> None:
 
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+
+
+def content_hash(files: list[Path]) -> str:
+    """sha256 (16 hex) over the names and bytes of ``files``, read in blocks."""
+    h = hashlib.sha256()
+    for f in files:
+        h.update(Path(f).name.encode() + b"\0")
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 22), b""):
+                h.update(block)
+    return h.hexdigest()[:16]
+
+
+def code_fingerprint() -> str:
+    """A hash of the package's and the flows' code and packaged data: part of every per-scene
+    work key, so changed code can never be answered from a cache made by the old code."""
+    files = sorted(
+        p for d in (ROOT / "questmaps", ROOT / "flows") for p in d.rglob("*")
+        if p.is_file() and p.suffix in (".py", ".csv", ".json") and "__pycache__" not in p.parts
+    )
+    return content_hash(files)
+
+
+def completed_work(dst: Path, produce) -> dict:
+    """The row of a finished piece of work in the folder ``dst``, producing it when absent.
+
+    ``produce(tmp)`` writes into a fresh temporary folder beside ``dst`` and returns a
+    JSON-serialisable row; the folder is renamed to ``dst`` only when ``produce`` returned, so a
+    killed run leaves no half-written ``dst`` and the next run redoes just that piece.
+    """
+    done = dst / "row.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.parent / f".{dst.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        row = produce(tmp)
+        (tmp / "row.json").write_text(json.dumps(row, sort_keys=True, default=str))
+        if dst.exists():  # an earlier incomplete folder of the same key
+            shutil.rmtree(dst)
+        os.rename(tmp, dst)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return row

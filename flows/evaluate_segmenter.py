@@ -30,18 +30,19 @@ from questmaps.tracking import log_run
 
 
 @task
-def evaluate(scenes: Path, name: str, out: Path, plots: Path, config: Config, align: bool = True) -> dict:
+def evaluate(scenes: Path, name: str, out: Path, plots: Path, config: Config, align: bool = True,
+             rasters: Path | None = None) -> dict:
     seg, operating = build_evaluated_segmenter(config, name, align=align)
     return evaluate_segmenter(
         scenes_dir=scenes, out_metrics=out, segmenter=seg, out_dir=plots, split="test",
-        raster_params=to_plain(config.raster), name=name, operating_threshold=operating,
+        raster_params=to_plain(config.raster), name=name, operating_threshold=operating, rasters_dir=rasters,
     )
 
 
 @flow(name="evaluate_segmenter", validate_parameters=False)
 def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, config: Config,
-                            align: bool = True) -> dict:
-    metrics = evaluate(scenes, name, out, plots, config, align)
+                            align: bool = True, rasters: Path | None = None) -> dict:
+    metrics = evaluate(scenes, name, out, plots, config, align, rasters)
     segmenter, raster = to_plain(config.segmenter), to_plain(config.raster)
     kind = {"geometric": "geometric", "hybrid": "hybrid", "tta": "maskrcnn+tta"}.get(name, "maskrcnn")
     aligned = name != "geometric" and align and bool((segmenter.get("align") or {}).get("enabled"))
@@ -67,10 +68,12 @@ def main() -> None:
     p.add_argument("--plots", type=Path, required=True)
     p.add_argument("--no-align", action="store_true",
                    help="do not turn levels onto their walls' axes (overrides segmenter.align.enabled)")
+    p.add_argument("--rasters", type=Path, default=None,
+                   help="the rasterize stage's output for --scenes (default: rasterise here)")
     args = p.parse_args()
     m = evaluate_segmenter_flow(
         args.scenes, args.segmenter, args.out, args.plots,
-        load_config(args.params), not args.no_align,
+        load_config(args.params), not args.no_align, args.rasters,
     )
     print({k: m[k] for k in ("room_ap50", "transition_ap50") if k in m})
 

@@ -1,6 +1,7 @@
 """DVC stage ``train_segmenter@<mode>``: train the Mask R-CNN segmenter (multi or single channel).
 
-    python -m flows.train_segmenter --scenes data/scenes --extra-scenes data/scenes-extra --mode multi \
+    python -m flows.train_segmenter --scenes data/scenes --rasters data/rasters \
+        --extra-scenes data/scenes-extra --extra-rasters data/rasters-extra --mode multi \
         --out models/segmenter-compact-multi.pt [--threads N]
 
 Reads params.yaml ``segmenter`` and ``raster``. Trains on the ``train`` split of ``--scenes`` plus
@@ -9,7 +10,9 @@ threads (on two cores one thread per training gives nearly the speed of two, so 
 single-channel trainings can run side by side). Training is one task. Its resumable state lives
 beside the checkpoint (``<out>.state.pt``, not tracked), so an interrupted ``dvc repro`` resumes
 from the last epoch; a state left by other settings is set aside and training starts over. The
-level rasters are cached in the work cache (``work/cache/train_segmenter/<mode>/rasters``).
+level rasters are read from the rasterize stage's outputs (``--rasters`` for ``--scenes``,
+``--extra-rasters`` for each ``--extra-scenes``, in the same order); without them they are
+computed and cached in the work cache (``work/cache/train_segmenter/<mode>/rasters``).
 The MLflow run is tagged with the ablation (``mode``).
 """
 
@@ -24,6 +27,7 @@ configure_environment()
 from prefect import flow, task
 
 from questmaps.config import Config, RasterConfig, SegmenterConfig, load_config
+from questmaps.errors import InputError
 from questmaps.segment.maskrcnn.train import train_from_config
 
 
@@ -43,20 +47,29 @@ def training_settings(config: Config) -> SegmenterConfig:
 
 @task(retries=0)
 def train(scenes: Path, out: Path, mode: str, segmenter: SegmenterConfig, raster: RasterConfig, extra: list[Path],
-          threads: int | None) -> str:
+          threads: int | None, rasters: dict[Path, Path] | None = None) -> str:
     cache = WORK_CACHE / "train_segmenter" / mode
     path = train_from_config(
         scenes_dir=scenes, out=out, segmenter=segmenter, raster=raster, mode=mode,
         extra_scenes_dirs=extra, cache_dir=cache / "rasters", num_threads=threads, stale_state="restart",
-        command=f"dvc repro train_segmenter@{mode}",
+        command=f"dvc repro train_segmenter@{mode}", rasters=rasters,
     )
     return str(path)
 
 
+def raster_folders(scenes: Path, rasters: Path | None, extra: list[Path], extra_rasters: list[Path]) -> dict[Path, Path]:
+    """Dataset folder -> its rasterize output, for the datasets whose rasters are given."""
+    if extra_rasters and len(extra_rasters) != len(extra):
+        raise InputError(f"{len(extra_rasters)} --extra-rasters for {len(extra)} --extra-scenes", extra_rasters[0])
+    pairs = ([(scenes, rasters)] if rasters is not None else []) + list(zip(extra, extra_rasters))
+    return {s: r for s, r in pairs}
+
+
 @flow(name="train_segmenter", validate_parameters=False)
 def train_segmenter_flow(scenes: Path, out: Path, mode: str, segmenter: SegmenterConfig, raster: RasterConfig,
-                         extra: list[Path] | None = None, threads: int | None = None) -> str:
-    return train(scenes, out, mode, segmenter, raster, list(extra or []), threads)
+                         extra: list[Path] | None = None, threads: int | None = None,
+                         rasters: dict[Path, Path] | None = None) -> str:
+    return train(scenes, out, mode, segmenter, raster, list(extra or []), threads, rasters)
 
 
 def main() -> None:
@@ -67,10 +80,14 @@ def main() -> None:
     p.add_argument("--extra-scenes", type=Path, action="append", default=[],
                    help="another dataset whose train scenes are added (repeatable)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    p.add_argument("--rasters", type=Path, default=None, help="the rasterize stage's output for --scenes")
+    p.add_argument("--extra-rasters", type=Path, action="append", default=[],
+                   help="the rasterize stage's output for each --extra-scenes (same order)")
     args = p.parse_args()
     config = load_config(args.params)
+    rasters = raster_folders(args.scenes, args.rasters, args.extra_scenes, args.extra_rasters)
     print(train_segmenter_flow(args.scenes, args.out, args.mode, training_settings(config), config.raster,
-                               args.extra_scenes, args.threads))
+                               args.extra_scenes, args.threads, rasters))
 
 
 if __name__ == "__main__":

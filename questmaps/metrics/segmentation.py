@@ -83,7 +83,7 @@ def _check_pairs(gt: list[SceneMasks], pred: list[Segmentation]) -> None:
             )
 
 
-def _rle(mask: np.ndarray) -> dict:
+def mask_rle(mask: np.ndarray) -> dict:
     rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
     rle["counts"] = rle["counts"].decode("ascii")
     return rle
@@ -123,7 +123,7 @@ def coco_ap50(gt: list[SceneMasks], pred: list[Segmentation]) -> dict:
         for cat, cat_id in CATEGORIES.items():
             masks, _ = _instances(g, cat)
             for m in masks:
-                rle = _rle(m)
+                rle = mask_rle(m)
                 gt_anns.append(
                     {
                         "id": len(gt_anns) + 1,
@@ -141,25 +141,36 @@ def coco_ap50(gt: list[SceneMasks], pred: list[Segmentation]) -> dict:
                 if not m.any():
                     continue
                 dt_anns.append(
-                    {"image_id": img_id, "category_id": cat_id, "segmentation": _rle(m), "score": s}
+                    {"image_id": img_id, "category_id": cat_id, "segmentation": mask_rle(m), "score": s}
                 )
                 counts[f"{cat}_pred"] += 1
                 n_dets += 1
         max_dets = max(max_dets, n_dets)
 
     result: dict = {"n_images": len(images), **counts}
+    aps = coco_eval_ap50(images, gt_anns, dt_anns, categories=CATEGORIES, max_dets=max_dets)
     for cat in CATEGORIES:
-        result[f"{cat}_ap50"] = None if counts[f"{cat}_gt"] == 0 else 0.0
-    if not images or not dt_anns or not gt_anns:
-        return result
+        result[f"{cat}_ap50"] = aps[cat]
+    return result
 
+
+def coco_eval_ap50(images: list[dict], gt_anns: list[dict], dt_anns: list[dict], *,
+                   categories: dict[str, int], max_dets: int) -> dict[str, float | None]:
+    """COCO mask AP at IoU 0.5 per category (pycocotools' ``COCOeval``, no area ranges, every
+    detection of an image used): ``{name: AP}``, None for a category without any GT instance,
+    0.0 for one with GT but no detection. ``images`` / ``gt_anns`` / ``dt_anns`` are COCO dicts
+    (RLE masks)."""
+    have_gt = {a["category_id"] for a in gt_anns}
+    out: dict[str, float | None] = {n: (0.0 if i in have_gt else None) for n, i in categories.items()}
+    if not images or not dt_anns or not gt_anns:
+        return out
     # pycocotools prints progress to stdout; keep library output quiet.
     with contextlib.redirect_stdout(io.StringIO()):
         coco_gt = COCO()
         coco_gt.dataset = {
             "images": images,
             "annotations": gt_anns,
-            "categories": [{"id": i, "name": n} for n, i in CATEGORIES.items()],
+            "categories": [{"id": i, "name": n} for n, i in categories.items()],
         }
         coco_gt.createIndex()
         coco_dt = coco_gt.loadRes(dt_anns)
@@ -171,11 +182,11 @@ def coco_ap50(gt: list[SceneMasks], pred: list[Segmentation]) -> dict:
         ev.evaluate()
         ev.accumulate()
     precision = ev.eval["precision"]  # (T=1, R=101 recall thresholds, K, A=1, M=1)
+    names = {i: n for n, i in categories.items()}
     for k, cat_id in enumerate(ev.params.catIds):
-        cat = next(n for n, i in CATEGORIES.items() if i == cat_id)
         pr = precision[0, :, k, 0, 0]
-        result[f"{cat}_ap50"] = None if (pr < 0).any() else float(pr.mean())
-    return result
+        out[names[cat_id]] = None if (pr < 0).any() else float(pr.mean())
+    return out
 
 
 def mask_iou(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:

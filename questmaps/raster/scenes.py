@@ -32,7 +32,7 @@ from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_dir, atomic_path
 from questmaps.io.scene_folder import is_scene_folder, read_scene
 from questmaps.levels import level_scan, split_levels
-from questmaps.raster.grid import Raster, fit_grid, rasterize, save_raster
+from questmaps.raster.grid import Raster, fit_grid, load_raster, rasterize, save_raster
 from questmaps.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -220,3 +220,14 @@ def rasterize_dataset(
         tmp.write_text(json.dumps(params, indent=2, sort_keys=True))
     log.info("rasterised %d scenes (%d levels) into %s", len(dirs), len(rows), out)
     return table.to_pandas()
+
+
+def read_scene_rasters(rasters_dir: str | Path, scene_id: str) -> list[Raster]:
+    """The level rasters ``rasterize_dataset`` wrote for ``scene_id`` under ``rasters_dir``
+    (``<rasters_dir>/<scene_id>/level_*.npz``), lowest level first. None there is an
+    ``InputError`` naming the folder: the rasterize stage has not run for this scene."""
+    folder = Path(rasters_dir) / scene_id
+    found = sorted(folder.glob("level_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
+    if not found:
+        raise InputError("no level rasters for this scene (run the rasterize stage)", folder)
+    return [load_raster(p) for p in found]

@@ -90,7 +90,7 @@ def scene_tags(scene: Scene) -> list[str]:
     return tags
 
 
-def _scene_list(scenes_dir: Path, split: str | None) -> tuple[list[Path], dict[str, dict]]:
+def scene_list(scenes_dir: Path, split: str | None) -> tuple[list[Path], dict[str, dict]]:
     """Scene folders to evaluate and, per scene id, its row of ``scenes.parquet`` (if any)."""
     if not scenes_dir.is_dir():
         raise InputError("scenes folder not found", scenes_dir)
@@ -313,6 +313,7 @@ def evaluate_segmenter(
     iou: float = 0.5,
     name: str = "",
     operating_threshold: float | None = None,
+    rasters_dir: str | Path | None = None,
 ) -> dict:
     """Score a segmenter on the scenes of ``split`` under ``scenes_dir``; write the metrics JSON.
 
@@ -323,18 +324,20 @@ def evaluate_segmenter(
     split: the split to evaluate (None: every scene of the table).
     raster_params: keyword arguments of ``rasterize_scene`` (the ``raster`` section of params.yaml).
     max_scenes: evaluate only the first n scenes (quick checks).
+    rasters_dir: the rasterize stage's output for ``scenes_dir``: levels are read from there, not
+        rasterised again (``raster_params`` is then unused).
     operating_threshold: see the module docstring (None: every returned instance counts everywhere).
 
     A level the segmenter refuses with ``InputError`` (e.g. nothing observed) counts as an empty
     prediction and is listed under ``failures``. Returns the metrics dict that was written.
     """
-    from questmaps.raster.scenes import rasterize_scene
+    from questmaps.raster.scenes import rasterize_scene, read_scene_rasters
 
     if (segmenter is None) == (segment_fn is None):
         raise ValueError("give exactly one of segmenter= or segment_fn=")
     fn: SegmentFn = segment_fn if segment_fn is not None else segmenter.segment  # type: ignore[union-attr]
     scenes_dir = Path(scenes_dir)
-    folders, rows = _scene_list(scenes_dir, split)
+    folders, rows = scene_list(scenes_dir, split)
     if max_scenes is not None:
         folders = folders[:max_scenes]
     out_dir = Path(out_dir) if out_dir is not None else None
@@ -347,7 +350,9 @@ def evaluate_segmenter(
         tags = scene_tags(scene)
         held = bool(row.get("heldout_style", False))
         heldout = str(row.get("heldout_style_name") or "heldout") if held else None
-        for raster in rasterize_scene(scene, **(raster_params or {})):
+        rasters = (read_scene_rasters(rasters_dir, scene.scene_id) if rasters_dir is not None
+                   else rasterize_scene(scene, **(raster_params or {})))
+        for raster in rasters:
             rec = evaluate_level(fn, raster, scene, scene_index=si, tags=tags, heldout=heldout, name=name,
                                  operating_threshold=operating_threshold, iou=iou, failures=failures)
             records.append(rec)

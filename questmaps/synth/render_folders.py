@@ -45,11 +45,11 @@ def _render_meta(config: RenderConfig, seed: int) -> dict:
     return {"renderer": RENDERER, "house_seed": int(seed), "settings": dataclasses.asdict(config)}
 
 
-def _up_to_date(scene_dir: Path, meta: dict) -> bool:
-    if not has_frames(scene_dir):
+def _up_to_date(frames_dir: Path, meta: dict) -> bool:
+    if not has_frames(frames_dir):
         return False
     try:
-        old = read_frames_index(scene_dir).meta
+        old = read_frames_index(frames_dir).meta
     except InputError:
         return False
     return json.loads(json.dumps(old)) == json.loads(json.dumps(meta))
@@ -63,21 +63,25 @@ def render_scene_folder(
     threads: int = 0,
     progress: bool = True,
     force: bool = False,
+    frames_dir: str | Path | None = None,
 ) -> dict:
     """Render ``scene_dir/frames`` for a generated scene folder (kept if already up to date).
 
     build: ``house_for_scene`` arguments; default: those of the scene's dataset
-    (``scene_dir/../synth_params.json``). Returns a row: scene_id, n_frames, seconds, rendered.
+    (``scene_dir/../synth_params.json``). frames_dir: where the frames go instead (a folder
+    outside the scene folder, e.g. a pipeline stage's own output). Returns a row: scene_id,
+    n_frames, seconds, rendered.
     """
     config = RenderConfig() if config is None else config
     scene_dir = Path(scene_dir)
-    scene = read_scene(scene_dir)
+    frames_dir = scene_dir / "frames" if frames_dir is None else Path(frames_dir)
+    scene = read_scene(scene_dir, load_points=False)
     if "seed" not in scene.meta:
         raise InputError("frames can only be rendered for generated scenes (no seed in "
                          "scene.json meta)", scene_dir / "scene.json")
     meta = _render_meta(config, int(scene.meta["seed"]))
-    if not force and _up_to_date(scene_dir, meta):
-        n = len(read_frames_index(scene_dir).frames)
+    if not force and _up_to_date(frames_dir, meta):
+        n = len(read_frames_index(frames_dir).frames)
         return {"scene_id": scene.scene_id, "n_frames": n, "seconds": 0.0, "rendered": False}
     start = time.perf_counter()
     house = house_for_scene(scene, **(build_settings(scene_dir.parent) if build is None else build))
@@ -91,7 +95,7 @@ def render_scene_folder(
             count += 1
             yield frame
 
-    write_frames(scene_dir / "frames", counted(), depth_scale=depth_scale, meta=meta)
+    write_frames(frames_dir, counted(), depth_scale=depth_scale, meta=meta)
     return {"scene_id": scene.scene_id, "n_frames": count,
             "seconds": round(time.perf_counter() - start, 3), "rendered": True}
 

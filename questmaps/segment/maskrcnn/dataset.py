@@ -314,20 +314,31 @@ def load_samples(
     raster_kwargs: dict | None = None,
     cache_dir: Path | None = None,
     progress: bool = True,
+    rasters: dict[Path, Path] | None = None,
 ) -> list[LevelSample]:
     """Level samples of ``scene_dirs``; rasters are cached as NPZ+JSON in ``cache_dir`` when given.
 
     The cache key is the scene id and the raster parameters, so changed parameters re-rasterise.
+    rasters: dataset folder -> the folder its rasters were written to (the rasterize stage's
+    ``<out>/<scene_id>/level_*.npz``); scenes of those datasets are read from there, never
+    rasterised again (a scene without rasters there is an error naming the folder).
     """
     from rich.progress import track
 
     from questmaps.io.scene_folder import read_scene
 
     key = hashlib.sha1(json.dumps(raster_kwargs or {}, sort_keys=True).encode()).hexdigest()[:10]
+    given = {Path(k).resolve(): Path(v) for k, v in (rasters or {}).items()}
     out: list[LevelSample] = []
-    it = track(scene_dirs, description="rasterising scenes") if progress else scene_dirs
+    it = track(scene_dirs, description="reading rasters" if given else "rasterising scenes") if progress else scene_dirs
     for d in it:
         head = read_scene(d, load_points=False)
+        stage_dir = given.get(Path(d).resolve().parent)
+        if stage_dir is not None:
+            from questmaps.raster.scenes import read_scene_rasters
+
+            out.extend(samples_from_scene(head, read_scene_rasters(stage_dir, head.scene_id)))
+            continue
         cached = sorted((Path(cache_dir) / key / head.scene_id).glob("level_*.npz")) if cache_dir else []
         if cached:
             rasters = [load_raster(p) for p in cached]

@@ -154,6 +154,7 @@ def train_segmenter(
     cache_dir: Path | None = None,
     max_scenes: int | None = None,
     extra_scenes_dirs: list[Path] | tuple[Path, ...] = (),
+    rasters: dict[Path, Path] | None = None,
     stale_state: str = "error",
     command: str | None = None,
     device: str | None = None,
@@ -167,6 +168,8 @@ def train_segmenter(
     ``<out>.cache``). max_scenes: use only the first n training scenes (quick runs).
     extra_scenes_dirs: more datasets whose ``train`` scenes are added to the training set (e.g. the
     ``synth_extra`` houses); validation stays on ``scenes_dir``'s ``val`` split.
+    rasters: dataset folder -> its rasterize-stage output; those scenes' rasters are read from
+    there instead of being computed (``load_samples``).
     stale_state: what a training state of other settings or scenes does: "error" (say so) or
     "restart" (set it aside as ``<state>.stale`` and start over; what a pipeline stage wants).
     device: torch device ("cpu", "cuda", ...); None picks CUDA when available.
@@ -181,9 +184,9 @@ def train_segmenter(
     spec = resolve_arch(profile, arch)
     cache_dir = Path(cache_dir) if cache_dir is not None else out.with_name(out.name + ".cache")
     train_dirs, val_dirs = training_scenes(Path(scenes_dir), extra_scenes_dirs, max_scenes=max_scenes)
-    train = [s for s in load_samples(train_dirs, raster_kwargs=raster_kwargs, cache_dir=cache_dir)
+    train = [s for s in load_samples(train_dirs, raster_kwargs=raster_kwargs, cache_dir=cache_dir, rasters=rasters)
              if s.rooms or s.transitions]
-    val = load_samples(val_dirs, raster_kwargs=raster_kwargs, cache_dir=cache_dir) if val_dirs else []
+    val = load_samples(val_dirs, raster_kwargs=raster_kwargs, cache_dir=cache_dir, rasters=rasters) if val_dirs else []
     if not train:
         raise InputError("the training scenes hold no ground-truth rooms or transitions", scenes_dir)
 

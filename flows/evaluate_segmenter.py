@@ -24,9 +24,13 @@ configure_environment()
 from prefect import flow, task
 
 from questmaps.config import Config, load_config, to_plain
-from questmaps.segment.build import build_evaluated_segmenter
+from questmaps.segment.build import (
+    EVALUATED,
+    build_evaluated_segmenter,
+    default_segmenter_checkpoint,
+)
 from questmaps.segment.evaluate import evaluate_segmenter
-from questmaps.tracking import log_run
+from questmaps.tracking import log_run, scored_checkpoint_tags
 
 
 @task
@@ -53,11 +57,21 @@ def evaluate_segmenter_flow(scenes: Path, name: str, out: Path, plots: Path, con
                 "align": aligned, **({"tta": segmenter.get("tta")} if name in ("tta", "hybrid") else {})},
         metrics={k: v for k, v in metrics.items() if isinstance(v, (int, float))},
         artifacts=[out],
-        tags={"ablation": "alignment" if not align else
+        tags={"comparison": "alignment" if not align else
               {"maskrcnn": "channels", "hybrid": "fill-in", "maskrcnn+tta": "test-time augmentation"}.get(kind, "baseline"),
-              "segmenter": name},
+              "segmenter": name, **scored_tags(config, name, aligned)},
     )
     return metrics
+
+
+def scored_tags(config: Config, name: str, aligned: bool) -> dict[str, str]:
+    """The checkpoint this evaluation scored (name, sha256, the training run that wrote it) and
+    the ablation tags (the training run's channels and augmentation, plus the alignment)."""
+    mode = EVALUATED[name][1]
+    if mode is None:  # training-free
+        return {}
+    checkpoint = default_segmenter_checkpoint(config, mode=mode)
+    return scored_checkpoint_tags(checkpoint, experiment="segmenter", channels=mode, align=aligned)
 
 
 def main() -> None:

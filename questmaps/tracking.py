@@ -9,6 +9,7 @@ required for the library to work: with ``enabled=False`` every call is a no-op.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
 import os
 from collections.abc import Iterator, Mapping
@@ -132,25 +133,23 @@ def log_run(
             run.log_artifact(a)
 
 
-def register_checkpoint(**kwargs: Any):
-    """``questmaps.registry.register_checkpoint`` (the registry's home; kept here for callers of
-    the run helpers). Returns a ``Registration``: (version, promoted, registered, why)."""
-    from questmaps.registry import register_checkpoint as register
-
-    return register(**kwargs)
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def checkpoint_tags(path: str | Path) -> dict[str, str]:
     """What a run records about the checkpoint it trained or scored: its file name and sha256."""
-    from questmaps.registry import file_sha256
-
     p = Path(path)
     return {"checkpoint": p.name, "checkpoint_sha256": file_sha256(p)} if p.is_file() else {}
 
 
-def training_run_id(sha256: str, *, experiment: str) -> str | None:
-    """The id of the latest run in ``experiment`` tagged with ``checkpoint_sha256 = sha256`` and
-    ``stage`` train_* (the training run that wrote that checkpoint), or None."""
+def _training_run(sha256: str, *, experiment: str):
+    """The latest run in ``experiment`` tagged ``checkpoint_sha256 = sha256`` whose ``stage`` is
+    train_* (the training run that wrote that checkpoint), or None."""
     if os.environ.get("QUESTMAPS_MLFLOW", "1") == "0":
         return None
     import mlflow
@@ -163,14 +162,44 @@ def training_run_id(sha256: str, *, experiment: str) -> str | None:
         experiment_ids=[exp.experiment_id], output_format="list", max_results=1, order_by=["start_time DESC"],
         filter_string=f"tags.checkpoint_sha256 = '{sha256}' and tags.stage LIKE 'train%'",
     )
-    return runs[0].info.run_id if runs else None
+    return runs[0] if runs else None
 
 
-def ablation_tags(group: str, **axes: Any) -> dict[str, str]:
-    """The one ``ablation`` tag scheme of training and evaluation runs: ``ablation`` names the
-    group compared (``channels``, ``labeler variant``, ``alignment``, ``augmentation``, ...) and
-    each axis is a tag of its own (``channels=multi``, ``variant=contrastive``, ``align=true``,
-    ``augment=true``), so ``mlflow ui`` filters ``tags.ablation = 'channels'`` and shows the
-    training and the evaluation runs of both arms side by side."""
-    return {"ablation": group} | {k: str(v).lower() if isinstance(v, bool) else str(v)
-                                  for k, v in axes.items() if v is not None}
+def training_run_id(sha256: str, *, experiment: str) -> str | None:
+    """The id of the run in ``experiment`` that trained the checkpoint of this sha256, or None."""
+    run = _training_run(sha256, experiment=experiment)
+    return run.info.run_id if run is not None else None
+
+
+#: The ablation axes, in the order the ``ablation`` tag names them.
+ABLATION_AXES = ("channels", "variant", "augment", "align")
+
+
+def ablation_tags(**axes: Any) -> dict[str, str]:
+    """The one ablation tag scheme of training and evaluation runs.
+
+    ``ablation`` is the arm, e.g. ``channels=multi, augment=true, align=true`` (the axes given,
+    in ``ABLATION_AXES`` order: segmenter channels, labeler variant, training augmentation,
+    alignment of levels at inference), and each axis is a tag of its own (``ablation.channels``
+    ...), so ``mlflow ui`` filters ``tags."ablation.channels" = 'single'`` or groups by
+    ``ablation``. None values are left out; booleans are written ``true`` / ``false``.
+    """
+    given = {k: (str(v).lower() if isinstance(v, bool) else str(v)) for k, v in axes.items() if v is not None}
+    order = [k for k in ABLATION_AXES if k in given] + sorted(set(given) - set(ABLATION_AXES))
+    if not order:
+        return {}
+    return {"ablation": ", ".join(f"{k}={given[k]}" for k in order)} | {f"ablation.{k}": given[k] for k in order}
+
+
+def scored_checkpoint_tags(checkpoint: str | Path, *, experiment: str, **axes: Any) -> dict[str, str]:
+    """The tags of an evaluation run that scored ``checkpoint``: its name and sha256, the id of
+    the training run that wrote it (``training_run_id``, looked up in ``experiment`` by the
+    sha256), and the ablation tags: the training run's axes, plus or overridden by ``axes``."""
+    tags = checkpoint_tags(checkpoint)
+    inherited: dict[str, Any] = {}
+    if tags:
+        run = _training_run(tags["checkpoint_sha256"], experiment=experiment)
+        if run is not None:
+            tags["training_run_id"] = run.info.run_id
+            inherited = {k[len("ablation."):]: v for k, v in run.data.tags.items() if k.startswith("ablation.")}
+    return tags | ablation_tags(**(inherited | {k: v for k, v in axes.items() if v is not None}))

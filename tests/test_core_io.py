@@ -73,7 +73,8 @@ def registry_checkpoint(tmp_path, monkeypatch):
 
 
 def test_register_checkpoint_promotes_only_better_versions(registry_checkpoint):
-    from questmaps.tracking import register_checkpoint, start_run
+    from questmaps.registry import register_checkpoint
+    from questmaps.tracking import start_run
 
     ck = registry_checkpoint
     results = []
@@ -90,7 +91,8 @@ def test_register_checkpoint_promotes_only_better_versions(registry_checkpoint):
 def test_register_checkpoint_does_not_compare_across_protocols(registry_checkpoint):
     from mlflow.tracking import MlflowClient
 
-    from questmaps.tracking import register_checkpoint, start_run
+    from questmaps.registry import register_checkpoint
+    from questmaps.tracking import start_run
 
     ck = registry_checkpoint
     results = []

@@ -236,3 +236,8 @@ def test_runs_are_logged_to_mlflow(dataset, emb, tmp_path, monkeypatch):
     assert {"train-averaged", "evaluate-averaged", "evaluate-llm"} <= names
     ev = runs[runs["tags.mlflow.runName"] == "evaluate-averaged"].iloc[0]
     assert 0 <= ev["metrics.f1"] <= 1
+    tr = runs[runs["tags.mlflow.runName"] == "train-averaged"].iloc[0]
+    # the evaluation names the training run and the checkpoint it scored; one ablation tag for both
+    assert ev["tags.training_run_id"] == tr["run_id"]
+    assert ev["tags.checkpoint_sha256"] == tr["tags.checkpoint_sha256"] and len(tr["tags.checkpoint_sha256"]) == 64
+    assert ev["tags.ablation"] == tr["tags.ablation"] == "variant=averaged"

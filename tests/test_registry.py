@@ -224,3 +224,25 @@ def test_map_loads_the_segmenter_from_the_registry(store, tiny_segmenter):
     assert "has no alias 'gold'" in bad.output and "Traceback" not in bad.output
     bad = runner.invoke(app, ["map", str(scene), "--out", str(store / "b3"), "--labeler-model", "models:/nope@champion"])
     assert bad.exit_code != 0 and "no registered model 'nope'" in bad.output
+
+
+def test_evaluation_tags_name_the_training_run_and_share_its_ablation_axes(store):
+    from questmaps.tracking import ablation_tags, checkpoint_tags, scored_checkpoint_tags
+
+    ck = store / "segmenter-compact-single.pt"
+    ck.write_bytes(b"single-channel weights")
+    with start_run(experiment="segmenter", run_name="train-compact-single",
+                   tags={"stage": "train_segmenter", **ablation_tags(channels="single", augment=False)}) as run:
+        run.set_tags(checkpoint_tags(ck))
+        import mlflow
+
+        trained = mlflow.active_run().info.run_id
+    tags = scored_checkpoint_tags(ck, experiment="segmenter", channels="single", align=True)
+    assert tags["training_run_id"] == trained and tags["checkpoint_sha256"] == file_sha256(ck)
+    assert tags["ablation"] == "channels=single, augment=false, align=true"
+    assert (tags["ablation.channels"], tags["ablation.align"]) == ("single", "true")
+    other = store / "other.pt"
+    other.write_bytes(b"never trained here")
+    assert "training_run_id" not in scored_checkpoint_tags(other, experiment="segmenter", channels="multi")
+    assert scored_checkpoint_tags(store / "missing.pt", experiment="segmenter", channels="multi") == {
+        "ablation": "channels=multi", "ablation.channels": "multi"}

@@ -133,7 +133,7 @@ def evaluate_labeler(
     with atomic_path(out_metrics) as tmp:
         tmp.write_text(json.dumps(result, indent=2, sort_keys=True, default=_json_default))
     if track:
-        _log(result, out_dir)
+        _log(result, out_dir, {meta["variant"]: path for path, meta in metas})
     return result
 
 
@@ -158,8 +158,9 @@ def _write_summary(result: dict, path: Path) -> None:
         pd.DataFrame(rows).to_csv(tmp, index=False, float_format="%.4f")
 
 
-def _log(result: dict, out_dir: Path) -> None:
-    from questmaps.tracking import log_run
+def _log(result: dict, out_dir: Path, checkpoints: dict[str, Path]) -> None:
+    """One MLflow run per variant, tagged with the checkpoint it scored (sha256, training run)."""
+    from questmaps.tracking import ablation_tags, log_run, scored_checkpoint_tags
 
     for v in result["variants"]:
         s = result[v]
@@ -168,4 +169,6 @@ def _log(result: dict, out_dir: Path) -> None:
         metrics = {k: s[k] for k in KEYS if k in s} | {f"furnished_{k}": extra[k] for k in KEYS if k in extra}
         log_run(experiment="labeler", run_name=f"evaluate-{v}", params={"variant": v, "split": result["split"],
                 "embedder": result["embedder"], "n_rooms": result["n_rooms"]}, metrics=metrics,
-                artifacts=arts, tags={"stage": "evaluate_labeler", "status": s.get("status", "run")})
+                artifacts=arts, tags={"stage": "evaluate_labeler", "status": s.get("status", "run")}
+                | (scored_checkpoint_tags(checkpoints[v], experiment="labeler", variant=v) if v in checkpoints
+                   else ablation_tags(variant=v)))

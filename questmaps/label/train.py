@@ -151,7 +151,7 @@ def train_labeler(
 
 def _log_training(meta: dict, path: Path) -> None:
     """One MLflow run per trained variant: its settings and validation curve (no data)."""
-    from questmaps.tracking import log_run
+    from questmaps.tracking import ablation_tags, checkpoint_tags, log_run
 
     hist = meta.get("history", {})
     params = {k: meta.get(k) for k in ("variant", "profile", "embedder", "dim", "phrase_wording", "epochs", "lr",
@@ -160,7 +160,7 @@ def _log_training(meta: dict, path: Path) -> None:
     if hist.get("val_accuracy"):
         metrics |= {"val_accuracy_best": max(hist["val_accuracy"]), "train_seconds": hist.get("seconds", 0.0)}
     log_run(experiment="labeler", run_name=f"train-{meta['variant']}", params=params, metrics=metrics,
-            tags={"stage": "train_labeler", "checkpoint": Path(path).name})
+            tags={"stage": "train_labeler", **checkpoint_tags(path), **ablation_tags(variant=meta["variant"])})
 
 
 TRAIN_PARAM_KEYS = ("variant", "profile", "embedder", "clip_model", "extra_rooms", "epochs", "lr", "layers",

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import hashlib
 import math
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
+
+from questmaps.tracking import file_sha256
 
 CHAMPION, CHALLENGER = "champion", "challenger"
 SHA_TAG = "checkpoint_sha256"
@@ -23,14 +23,6 @@ class Registration(NamedTuple):
     promoted: bool
     registered: bool
     why: str
-
-
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def model_kind(name: str) -> str:
@@ -108,12 +100,10 @@ def register_checkpoint(
                             f"checkpoint unchanged since version {latest.version}: not registered")
     held = alias_holder(client, name, alias)
     kind = kind or model_kind(name)
-    with warnings.catch_warnings():  # predict takes a DataFrame whose columns depend on the kind
-        warnings.filterwarnings("ignore", message=".*type hints to the `predict` method.*")
-        info = mlflow.pyfunc.log_model(
-            name=name, python_model=str(MODEL_CODE), artifacts={"checkpoint": str(checkpoint)},
-            model_config={"kind": kind}, registered_model_name=name, pip_requirements=_requirements(),
-        )
+    info = mlflow.pyfunc.log_model(
+        name=name, python_model=str(MODEL_CODE), artifacts={"checkpoint": str(checkpoint)},
+        model_config={"kind": kind}, registered_model_name=name, pip_requirements=_requirements(),
+    )
     version = str(info.registered_model_version)
     tags = {metric: str(value), SHA_TAG: sha, "kind": kind, "protocol": protocol, "training_run_id": training_run_id}
     for key, tag in tags.items():

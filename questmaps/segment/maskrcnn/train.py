@@ -230,10 +230,10 @@ def train_segmenter(
         "params": params,
         "command": command or " ".join(["questmaps"] + sys.argv[1:]),
     }
-    from questmaps.tracking import start_run
+    from questmaps.tracking import ablation_tags, checkpoint_tags, start_run
 
     t0 = time.monotonic()
-    tags = {"ablation": mode, "profile": profile, "stage": "train_segmenter"}
+    tags = {**ablation_tags(channels=mode, augment=augment), "profile": profile, "stage": "train_segmenter"}
     with start_run(experiment="segmenter", run_name=f"train-{profile}-{mode}", tags=tags,
                    enabled=mlflow_run) as run:
         run.log_params({**params, "n_parameters": count_parameters(model), "n_train_levels": len(train)})
@@ -272,6 +272,7 @@ def train_segmenter(
                 "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
                 "history": history}
         save_checkpoint(model, meta, out)
+        run.set_tags(checkpoint_tags(out))  # evaluations find this run by the checkpoint's sha256
         run.log_metrics({f"best_val_{k}": v for k, v in meta["metrics"]["val"].items()})
         if val:
             with tempfile.TemporaryDirectory() as tmp:

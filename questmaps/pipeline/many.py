@@ -22,6 +22,7 @@ import json
 import os
 import shutil
 import socket
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -174,14 +175,15 @@ def map_scan(scan: Path, out_dir: Path, *, config: Config, options: MapOptions, 
     t0 = time.perf_counter()
     try:
         inputs_hash = hashlib.sha256(f"{key}:{content_hash(scan)}".encode()).hexdigest()
+        _remove_leftovers(out_dir, name)
         if is_finished(bundle, inputs_hash):
             return ScanResult(name, "skipped", time.perf_counter() - t0, worker=worker,
                               **_counts(json.loads((bundle / STAMP).read_text())))
-        _remove_leftovers(out_dir, name)
         (bundle / STAMP).unlink(missing_ok=True)
-        summary = map_scene(scan, out=bundle, config=config, segmenter=options.segmenter,
-                            checkpoint=options.checkpoint, labeler_checkpoint=options.labeler_checkpoint,
-                            pictures=options.pictures, progress=False, units=options.units)
+        summary = _first_alone(lambda: map_scene(
+            scan, out=bundle, config=config, segmenter=options.segmenter, checkpoint=options.checkpoint,
+            labeler_checkpoint=options.labeler_checkpoint, pictures=options.pictures, progress=False,
+            units=options.units))
         counts = {"rooms": summary.rooms, "doorways": summary.transitions, "objects": summary.objects}
         files = {p.relative_to(bundle).as_posix(): p.stat().st_size
                  for p in sorted(bundle.rglob("*")) if p.is_file() and p.name != STAMP}
@@ -194,6 +196,24 @@ def map_scan(scan: Path, out_dir: Path, *, config: Config, options: MapOptions, 
     except Exception as exc:  # noqa: BLE001 - one scan's bug must not stop the others; reported in its row
         return ScanResult(name, "failed", time.perf_counter() - t0, worker=worker,
                           error=f"{exc.__class__.__name__}: {exc}")
+
+
+_first_lock = threading.Lock()
+_warm = threading.Event()
+
+
+def _first_alone(run):
+    """``run()``; until one has succeeded in this process, one at a time. Worker threads sharing
+    a process would otherwise race through the first, lazy imports of the models' libraries
+    (transformers raises ImportError when two threads import it at once)."""
+    if _warm.is_set():
+        return run()
+    with _first_lock:
+        if _warm.is_set():
+            return run()
+        result = run()
+        _warm.set()
+        return result
 
 
 def _counts(stamp: dict) -> dict:

@@ -70,9 +70,9 @@ def map_many(scans_dir: Path, out: Path, *, config: Config, options: MapOptions 
     scans = list_scans(Path(scans_dir))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    key = run_key(config, options)
     runner = task_runner(scheduler=scheduler, workers=min(workers, len(scans)) if not scheduler else workers,
                          processes=processes)
+    key = run_key(config, options)
     _quiet_dask()
     t0 = time.perf_counter()
     rows = map_many_flow.with_options(task_runner=runner)(

@@ -14,7 +14,6 @@ the segmenter's test-time augmentation / alignment off; the default follows the 
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import asdict
 from pathlib import Path
 
@@ -48,45 +47,62 @@ def segment_scene(segmenter, path: Path, *, raster: dict, units: str = "auto") -
     return rows
 
 
-with warnings.catch_warnings():  # predict takes a DataFrame whose columns depend on the kind (docstring)
-    warnings.filterwarnings("ignore", message=".*type hints to the `predict` method.*")
+def signature(kind: str):
+    """The input and output columns of ``predict`` for ``kind`` (segmenter | labeler)."""
+    from mlflow.models import ModelSignature
+    from mlflow.types.schema import Array, ColSpec, DataType, Schema
 
-    class CheckpointModel(mlflow.pyfunc.PythonModel):
-        """A questmaps segmenter or room labeler behind MLflow's pyfunc interface (module docstring)."""
+    if kind == "labeler":
+        return ModelSignature(
+            inputs=Schema([ColSpec(Array(DataType.string), "objects"), ColSpec(DataType.double, "area_m2", required=False)]),
+            outputs=Schema([ColSpec(DataType.string, "label"), ColSpec(DataType.double, "score")]),
+        )
+    return ModelSignature(
+        inputs=Schema([ColSpec(DataType.string, "path"), ColSpec(DataType.string, "units", required=False)]),
+        outputs=Schema([ColSpec(DataType.string, "path"), ColSpec(DataType.long, "level"),
+                        ColSpec(DataType.string, "kind"), ColSpec(DataType.long, "id"),
+                        ColSpec(DataType.double, "score"), ColSpec(DataType.string, "polygon_wkt"),
+                        ColSpec(DataType.long, "room_a", required=False),
+                        ColSpec(DataType.long, "room_b", required=False)]),
+    )
 
-        def load_context(self, context) -> None:
-            from questmaps.config import load_config
 
-            settings = context.model_config or {}
-            self.kind = settings.get("kind", "segmenter")
-            checkpoint = Path(context.artifacts["checkpoint"])
-            config = load_config()
-            if self.kind == "labeler":
-                from questmaps.label.build import build_room_labeler
+class CheckpointModel(mlflow.pyfunc.PythonModel):
+    """A questmaps segmenter or room labeler behind MLflow's pyfunc interface (module docstring)."""
 
-                built = build_room_labeler(config, checkpoint=checkpoint)
-                self.labeler, self.embedder = built.labeler, built.embedder
-            else:
-                from questmaps.segment.build import build_segmenter
+    def load_context(self, context) -> None:
+        from questmaps.config import load_config
 
-                self.segmenter = build_segmenter(config, name="maskrcnn", checkpoint=checkpoint,
-                                                 tta=settings.get("tta"), align=settings.get("align"))
-                self.raster = asdict(config.raster)
+        settings = context.model_config or {}
+        self.kind = settings.get("kind", "segmenter")
+        checkpoint = Path(context.artifacts["checkpoint"])
+        config = load_config()
+        if self.kind == "labeler":
+            from questmaps.label.build import build_room_labeler
 
-        def predict(self, context, model_input, params=None) -> pd.DataFrame:
-            frame = _frame(model_input)
-            if self.kind == "labeler":
-                import numpy as np
+            built = build_room_labeler(config, checkpoint=checkpoint)
+            self.labeler, self.embedder = built.labeler, built.embedder
+        else:
+            from questmaps.segment.build import build_segmenter
 
-                dim = self.labeler.dim
-                groups = [np.asarray(self.embedder.encode(list(c)), np.float32).reshape(len(c), dim) if len(c)
-                          else np.zeros((0, dim), np.float32) for c in frame["objects"]]
-                areas = list(frame["area_m2"]) if "area_m2" in frame else [None] * len(groups)
-                result = self.labeler.label_rooms(groups, areas_m2=areas)
-                return pd.DataFrame({"label": [str(x) for x in result.labels],
-                                     "score": [float(s) for s in result.scores]})
-            units = frame["units"] if "units" in frame else ["auto"] * len(frame)
-            rows = [row for p, u in zip(frame["path"], units, strict=True)
-                    for row in segment_scene(self.segmenter, Path(p), raster=self.raster, units=u)]
-            columns = ["path", "level", "kind", "id", "score", "polygon_wkt", "room_a", "room_b"]
-            return pd.DataFrame(rows, columns=columns)
+            self.segmenter = build_segmenter(config, name="maskrcnn", checkpoint=checkpoint,
+                                             tta=settings.get("tta"), align=settings.get("align"))
+            self.raster = asdict(config.raster)
+
+    def predict(self, context, model_input: pd.DataFrame, params=None) -> pd.DataFrame:
+        frame = _frame(model_input)
+        if self.kind == "labeler":
+            import numpy as np
+
+            dim = self.labeler.dim
+            groups = [np.asarray(self.embedder.encode(list(c)), np.float32).reshape(len(c), dim) if len(c)
+                      else np.zeros((0, dim), np.float32) for c in frame["objects"]]
+            areas = list(frame["area_m2"]) if "area_m2" in frame else [None] * len(groups)
+            result = self.labeler.label_rooms(groups, areas_m2=areas)
+            return pd.DataFrame({"label": [str(x) for x in result.labels],
+                                 "score": [float(s) for s in result.scores]})
+        units = frame["units"] if "units" in frame else ["auto"] * len(frame)
+        rows = [row for p, u in zip(frame["path"], units, strict=True)
+                for row in segment_scene(self.segmenter, Path(p), raster=self.raster, units=u)]
+        columns = ["path", "level", "kind", "id", "score", "polygon_wkt", "room_a", "room_b"]
+        return pd.DataFrame(rows, columns=columns)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
@@ -92,6 +93,8 @@ def register_checkpoint(
     import mlflow
     from mlflow.tracking import MlflowClient
 
+    from questmaps.registry.pyfunc import signature
+
     client = MlflowClient()
     sha = file_sha256(checkpoint)
     latest = latest_version(client, name)
@@ -100,10 +103,13 @@ def register_checkpoint(
                             f"checkpoint unchanged since version {latest.version}: not registered")
     held = alias_holder(client, name, alias)
     kind = kind or model_kind(name)
-    info = mlflow.pyfunc.log_model(
-        name=name, python_model=str(MODEL_CODE), artifacts={"checkpoint": str(checkpoint)},
-        model_config={"kind": kind}, registered_model_name=name, pip_requirements=_requirements(),
-    )
+    with warnings.catch_warnings():  # an input example is a scene on disk: the signature says it
+        warnings.filterwarnings("ignore", message=".*input example was not provided", category=UserWarning)
+        info = mlflow.pyfunc.log_model(
+            name=name, python_model=str(MODEL_CODE), artifacts={"checkpoint": str(checkpoint)},
+            model_config={"kind": kind}, registered_model_name=name, pip_requirements=_requirements(),
+            signature=signature(kind),
+        )
     version = str(info.registered_model_version)
     tags = {metric: str(value), SHA_TAG: sha, "kind": kind, "protocol": protocol, "training_run_id": training_run_id}
     for key, tag in tags.items():

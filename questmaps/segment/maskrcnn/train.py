@@ -43,6 +43,17 @@ from questmaps.segment.maskrcnn.dataset import (
     list_scenes,
     load_samples,
 )
+from questmaps.segment.maskrcnn.distributed import (
+    DistContext,
+    any_rank,
+    barrier,
+    device_for,
+    epoch_loader,
+    init_from_env,
+    mean_over_ranks,
+    samples_per_rank,
+    wrap_model,
+)
 from questmaps.segment.maskrcnn.model import CLASSES, build_maskrcnn, count_parameters, resolve_arch
 from questmaps.segment.maskrcnn.predict import MaskRCNNSegmenter
 
@@ -173,6 +184,8 @@ def train_segmenter(
     stale_state: what a training state of other settings or scenes does: "error" (say so) or
     "restart" (set it aside as ``<state>.stale`` and start over; what a pipeline stage wants).
     device: torch device ("cpu", "cuda", ...); None picks CUDA when available.
+    Under ``torchrun`` (``WORLD_SIZE`` > 1) the processes train one DDP model, each on its share
+    of every epoch; only rank 0 writes files and logs (``questmaps.segment.maskrcnn.distributed``).
     """
     out = Path(out)
     if mode not in MODES:
@@ -184,9 +197,14 @@ def train_segmenter(
     spec = resolve_arch(profile, arch)
     cache_dir = Path(cache_dir) if cache_dir is not None else out.with_name(out.name + ".cache")
     train_dirs, val_dirs = training_scenes(Path(scenes_dir), extra_scenes_dirs, max_scenes=max_scenes)
+    ctx = init_from_env(device)
+    if not ctx.is_main:
+        barrier(ctx)  # rank 0 fills the raster cache first; the others then read it
     train = [s for s in load_samples(train_dirs, raster_kwargs=raster_kwargs, cache_dir=cache_dir, rasters=rasters)
              if s.rooms or s.transitions]
     val = load_samples(val_dirs, raster_kwargs=raster_kwargs, cache_dir=cache_dir, rasters=rasters) if val_dirs else []
+    if ctx.is_main:
+        barrier(ctx)
     if not train:
         raise InputError("the training scenes hold no ground-truth rooms or transitions", scenes_dir)
 
@@ -200,17 +218,23 @@ def train_segmenter(
     torch.manual_seed(seed)
     model = build_maskrcnn(profile=profile, in_channels=MODES[mode], image_size=image_size, arch=spec,
                            weights=weights, backbone_weights=backbone_weights)
-    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    dev = device_for(ctx, device)
     model.to(dev)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
     data = SegmentationDataset(train, mode=mode, image_size=image_size, max_cell_m=max_cell_m,
                                augment=Augment() if augment else None, seed=seed)
-    steps_per_epoch = math.ceil(len(data) / batch_size)
+    steps_per_epoch = math.ceil(samples_per_rank(len(data), ctx) / batch_size)
     total_steps = epochs * steps_per_epoch
     history: list[dict] = []
     start_epoch, best, best_score = 0, None, -1.0
     st = state_path(out)
-    state = load_state(st, cfg_hash, stale_state=stale_state) if resume else None
+    state = None
+    if resume:  # rank 0 first: it may set a stale state aside, which the others then do not find
+        if not ctx.is_main:
+            barrier(ctx)
+        state = load_state(st, cfg_hash, stale_state=stale_state)
+        if ctx.is_main:
+            barrier(ctx)
     if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
@@ -218,6 +242,7 @@ def train_segmenter(
         history = json.loads(state["history"])
         best_score = float(state["best_score"])
         best = state.get("best_model")
+    trained = wrap_model(model, ctx, dev)  # ``model`` stays the bare module (checkpoints, validation)
 
     meta_base = {
         "profile": profile, "mode": mode, "in_channels": MODES[mode], "image_size": image_size,
@@ -228,6 +253,7 @@ def train_segmenter(
                        "extra_datasets": [{"dataset": Path(e).name, **_dataset_seeds(Path(e))}
                                           for e in extra_scenes_dirs]},
         "params": params,
+        "world_size": ctx.world_size,
         "command": command or " ".join(["questmaps"] + sys.argv[1:]),
     }
     from questmaps.tracking import ablation_tags, checkpoint_tags, start_run
@@ -235,21 +261,22 @@ def train_segmenter(
     t0 = time.monotonic()
     tags = {**ablation_tags(channels=mode, augment=augment), "profile": profile, "stage": "train_segmenter"}
     with start_run(experiment="segmenter", run_name=f"train-{profile}-{mode}", tags=tags,
-                   enabled=mlflow_run) as run:
-        run.log_params({**params, "n_parameters": count_parameters(model), "n_train_levels": len(train)})
+                   enabled=mlflow_run and ctx.is_main) as run:
+        run.log_params({**params, "n_parameters": count_parameters(model), "n_train_levels": len(train),
+                        "world_size": ctx.world_size})
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("loss {task.fields[loss]:.3f}"), TimeRemainingColumn())
-        with Progress(*columns, transient=False) as progress:
+        with Progress(*columns, transient=False, disable=not ctx.is_main) as progress:
             task = progress.add_task("training", total=total_steps, completed=start_epoch * steps_per_epoch,
                                      loss=float("nan"))
             for epoch in range(start_epoch, epochs):
                 def on_step(loss: float, epoch: int = epoch) -> None:
                     progress.update(task, advance=1, loss=loss, description=f"epoch {epoch + 1}/{epochs}")
 
-                record = train_epoch(model, opt, data, epoch=epoch, seed=seed, batch_size=batch_size, lr=lr,
+                record = train_epoch(trained, opt, data, epoch=epoch, seed=seed, batch_size=batch_size, lr=lr,
                                      total_steps=total_steps, warmup_steps=warmup_steps, device=dev, out=out,
-                                     on_step=on_step)
-                if val and ((epoch + 1) % val_every == 0 or epoch + 1 == epochs):
+                                     on_step=on_step, ctx=ctx)
+                if val and ctx.is_main and ((epoch + 1) % val_every == 0 or epoch + 1 == epochs):
                     seg = MaskRCNNSegmenter(copy.deepcopy(model), meta=meta_base, score_threshold=score_threshold)
                     m = evaluate_samples(seg, val)
                     record.update({f"val_{k}": v for k, v in m.items() if isinstance(v, (int, float))})
@@ -259,8 +286,9 @@ def train_segmenter(
                 model.train()
                 history.append(record)
                 run.log_metrics({k: v for k, v in record.items() if k != "epoch"}, step=epoch + 1)
-                _save_state(st, model, opt, epoch + 1, history, best_score, best, cfg_hash)
-                if time_limit_s is not None and time.monotonic() - t0 > time_limit_s:
+                if ctx.is_main:
+                    _save_state(st, model, opt, epoch + 1, history, best_score, best, cfg_hash)
+                if time_limit_s is not None and any_rank(time.monotonic() - t0 > time_limit_s, ctx):
                     break
         final_epoch = history[-1]["epoch"] if history else start_epoch
         if best is not None:
@@ -271,6 +299,9 @@ def train_segmenter(
                             "train_loss_last": history[-1]["loss"] if history else None},
                 "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
                 "history": history}
+        if not ctx.is_main:  # rank 0 writes the checkpoint; the others return once it is there
+            barrier(ctx)
+            return out
         save_checkpoint(model, meta, out)
         run.set_tags(checkpoint_tags(out))  # evaluations find this run by the checkpoint's sha256
         run.log_metrics({f"best_val_{k}": v for k, v in meta["metrics"]["val"].items()})
@@ -280,6 +311,7 @@ def train_segmenter(
                 for s in val[:2]:
                     run.log_artifact(_preview(seg, s, Path(tmp) / f"preview-{s.scene_id}-L{s.raster.level}.png"),
                                      artifact_path="previews")
+    barrier(ctx)
     return out
 
 
@@ -333,14 +365,15 @@ def load_state(st: Path, cfg_hash: str, *, stale_state: str) -> dict | None:
 
 
 def train_epoch(model, opt, data, *, epoch: int, seed: int, batch_size: int, lr: float, total_steps: int,
-                warmup_steps: int, device, out: Path, on_step: Callable[[float], None]) -> dict:
-    """One pass over ``data`` (seeded shuffle); the epoch's mean losses, its number and last lr."""
+                warmup_steps: int, device, out: Path, on_step: Callable[[float], None],
+                ctx: DistContext | None = None) -> dict:
+    """One pass over ``data`` (seeded shuffle; under DDP this rank's share of it); the epoch's mean
+    losses (averaged over the ranks), its number and last lr."""
+    ctx = ctx or DistContext()
     model.train()
     data.epoch = epoch
-    steps_per_epoch = math.ceil(len(data) / batch_size)
-    g = torch.Generator().manual_seed(seed * 100_003 + epoch)
-    loader = torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, generator=g,
-                                         collate_fn=collate, num_workers=0)
+    steps_per_epoch = math.ceil(samples_per_rank(len(data), ctx) / batch_size)
+    loader = epoch_loader(data, ctx=ctx, batch_size=batch_size, seed=seed, epoch=epoch, collate_fn=collate)
     sums: dict[str, float] = {}
     for i, (images, targets) in enumerate(loader):
         step = epoch * steps_per_epoch + i
@@ -360,7 +393,7 @@ def train_epoch(model, opt, data, *, epoch: int, seed: int, batch_size: int, lr:
             sums[k] = sums.get(k, 0.0) + float(v.detach())
         sums["loss"] = sums.get("loss", 0.0) + float(loss.detach())
         on_step(float(loss.detach()))
-    record = {k: v / steps_per_epoch for k, v in sums.items()}
+    record = mean_over_ranks({k: v / steps_per_epoch for k, v in sums.items()}, ctx)
     record["epoch"] = epoch + 1
     record["lr"] = opt.param_groups[0]["lr"]
     return record

@@ -176,19 +176,30 @@ def _unit_feature(det: Detection2D, dim: int | None, where: str) -> np.ndarray |
     return feat / norm
 
 
-def _spatial_similarity(det_pts: list[np.ndarray], objs: list[_Obj], radius: float) -> np.ndarray:
-    """float64 (M, N): share of detection m's points within ``radius`` of object n's points."""
+def _spatial_similarity(det_pts: list[np.ndarray], objs: list[_Obj], radius: float,
+                        wanted: np.ndarray | None = None) -> np.ndarray:
+    """float64 (M, N): share of detection m's points within ``radius`` of object n's points.
+
+    Only pairs whose bounds, padded by ``radius``, overlap (and that ``wanted`` (M, N) bool, if
+    given, asks for) are searched; the others score 0. Of a searched pair only the detection's
+    points inside the object's padded bounds are looked up in its tree (the rest cannot be near).
+    """
     sim = np.zeros((len(det_pts), len(objs)))
     if not det_pts or not objs:
         return sim
     d_lo = np.stack([p.min(axis=0) for p in det_pts])
     d_hi = np.stack([p.max(axis=0) for p in det_pts])
-    o_lo = np.stack([o.lo for o in objs])
-    o_hi = np.stack([o.hi for o in objs])
-    near = np.all((d_lo[:, None] <= o_hi[None] + radius) & (d_hi[:, None] >= o_lo[None] - radius), axis=2)
+    o_lo = np.stack([o.lo for o in objs]) - radius
+    o_hi = np.stack([o.hi for o in objs]) + radius
+    near = np.all((d_lo[:, None] <= o_hi[None]) & (d_hi[:, None] >= o_lo[None]), axis=2)
+    if wanted is not None:
+        near &= wanted
     for m, n in zip(*np.nonzero(near)):
-        dist, _ = objs[n].tree.query(det_pts[m], k=1, distance_upper_bound=radius)
-        sim[m, n] = np.count_nonzero(dist < radius) / len(det_pts[m])
+        pts = det_pts[m]
+        inside = pts[np.all((pts >= o_lo[n]) & (pts <= o_hi[n]), axis=1)]
+        if len(inside):
+            dist, _ = objs[n].tree.query(inside, k=1, distance_upper_bound=radius)
+            sim[m, n] = np.count_nonzero(dist < radius) / len(pts)
     return sim
 
 
@@ -363,8 +374,11 @@ def _associate(objs: list[_Obj], new: list[_Obj], *, radius: float, phys_bias: f
         objs.extend(new)
         _count(stats, "new_objects", len(new))
         return
-    spatial = _spatial_similarity([d.points for d in new], objs, radius)
     visual = np.stack([d.feature for d in new]) @ np.stack([o.feature for o in objs]).T
+    # a pair that cannot pass the threshold even with full overlap never decides anything (the
+    # best pair either passes, and outscores it, or the detection starts an object): not searched
+    reachable = (1 + phys_bias) + (1 - phys_bias) * visual > sim_threshold
+    spatial = _spatial_similarity([d.points for d in new], objs, radius, wanted=reachable)
     score = (1 + phys_bias) * spatial + (1 - phys_bias) * visual
     best = score.argmax(axis=1)
     ok = score[np.arange(len(new)), best] > sim_threshold

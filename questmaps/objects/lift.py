@@ -9,8 +9,9 @@ the background that bleeds through mask edges and mixed-depth pixels).
 from __future__ import annotations
 
 import numpy as np
-
-from questmaps.o3d import o3d
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 _MIN_LARGEST_CLUSTER = 5  # a largest cluster smaller than this keeps every point (ConceptGraphs)
 
@@ -35,35 +36,85 @@ def backproject(
     return (cam @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
 
 
-def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    """float32 (m, 3): the mean of the points in each occupied voxel of side ``voxel_m``.
-
-    Voxel hashing: integer voxel coordinates packed into one int64 key, grouped with ``np.unique``.
-    """
-    if len(points) == 0 or voxel_m <= 0:
-        return np.asarray(points, np.float32).reshape(-1, 3)
+def _voxel_groups(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(inverse int64 (n,): the voxel of each point, counts int64 (m,): points per voxel) for the
+    occupied voxels of side ``voxel_m``; voxel hashing (integer coordinates packed into one int64
+    key, grouped with ``np.unique``)."""
     cells = np.floor(points / voxel_m).astype(np.int64)
     cells -= cells.min(axis=0)
     dims = cells.max(axis=0) + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    out = np.empty((len(counts), 3), np.float32)
-    for axis in range(3):  # three weighted bincounts: a per-voxel mean without a loop over points
-        out[:, axis] = np.bincount(inverse, weights=points[:, axis], minlength=len(counts)) / counts
-    return out
+    return inverse.reshape(-1), counts
+
+
+def _group_means(points: np.ndarray, inverse: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """float64 (m, 3): the mean of the points of each group (three weighted bincounts)."""
+    m = len(counts)
+    return np.stack([np.bincount(inverse, weights=points[:, k], minlength=m) for k in range(3)], 1) \
+        / counts[:, None]
+
+
+def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """float32 (m, 3): the mean of the points in each occupied voxel of side ``voxel_m``."""
+    if len(points) == 0 or voxel_m <= 0:
+        return np.asarray(points, np.float32).reshape(-1, 3)
+    inverse, counts = _voxel_groups(points, voxel_m)
+    return _group_means(points, inverse, counts).astype(np.float32)
+
+
+def dbscan_labels(points: np.ndarray, *, eps: float, min_points: int) -> np.ndarray:
+    """int64 (n,) DBSCAN cluster labels of float (n, 3) points, -1 for noise.
+
+    DBSCAN as open3d's ``cluster_dbscan`` defines it (a point is core when ``min_points`` points,
+    itself included, lie within ``eps``; core points within ``eps`` share a cluster; other points
+    within ``eps`` of a core point join it), run on the points pooled in voxels of ``eps / 2``:
+    each occupied voxel is one point at its mean, weighted by how many points it holds, so its
+    neighbourhood count is the sum of the weights within ``eps``. Every point takes its voxel's
+    label. Pooling moves a point by at most a quarter of ``eps`` (a voxel's half diagonal is 0.43
+    ``eps``), which changes little of what the largest cluster keeps, and it cuts the neighbour
+    pairs about tenfold on surfaces downsampled finer than ``eps``. Vectorised: one scipy cKDTree
+    pair query and sparse connected components, no Python loop over points.
+    """
+    n = len(points)
+    labels = np.full(n, -1, np.int64)
+    if n == 0:
+        return labels
+    pts = np.asarray(points, np.float64)
+    inverse, weight = _voxel_groups(pts, eps / 2)
+    m = len(weight)
+    centre = _group_means(pts, inverse, weight)
+    pairs = cKDTree(centre).query_pairs(eps, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    count = weight + np.bincount(i, weights=weight[j], minlength=m) + np.bincount(j, weights=weight[i], minlength=m)
+    core = count >= max(min_points, 1)
+    if not core.any():
+        return labels
+    vlab = np.full(m, -1, np.int64)
+    both = core[i] & core[j]
+    idx = np.flatnonzero(core)
+    pos = np.full(m, -1, np.int64)
+    pos[idx] = np.arange(len(idx))
+    graph = coo_matrix((np.ones(int(both.sum()), np.int8), (pos[i[both]], pos[j[both]])),
+                       shape=(len(idx), len(idx)))
+    vlab[idx] = connected_components(graph, directed=False)[1]
+    # border voxels: the cluster of a core neighbour (the later pair wins, deterministically)
+    a = core[i] & ~core[j]
+    vlab[j[a]] = vlab[i[a]]
+    b = core[j] & ~core[i]
+    vlab[i[b]] = vlab[j[b]]
+    return vlab[inverse]
 
 
 def largest_cluster(points: np.ndarray, *, eps: float, min_points: int) -> np.ndarray:
-    """The points of the largest DBSCAN cluster (open3d ``cluster_dbscan``).
+    """The points of the largest DBSCAN cluster (``dbscan_labels``).
 
     As ConceptGraphs: when every point is noise, or the largest cluster has under 5 points, the
     points come back unchanged.
     """
     if len(points) < max(min_points, 1):
         return points
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
-    labels = np.asarray(pcd.cluster_dbscan(eps=eps, min_points=min_points, print_progress=False))
+    labels = dbscan_labels(points, eps=eps, min_points=min_points)
     kept = labels[labels >= 0]
     if kept.size == 0:
         return points

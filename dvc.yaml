@@ -26,9 +26,17 @@ stages:
       - questmaps/label/sentence_mlp.py
       - questmaps/label/statistical.py
       - questmaps/label/tagger.py
+      - questmaps/levels.py
       - questmaps/o3d.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/table.py
+      - questmaps/raster
       - questmaps/scaleout.py
       - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/types.py
       - questmaps/synth/__init__.py
       - questmaps/synth/build.py
       - questmaps/synth/colors.py
@@ -51,6 +59,8 @@ stages:
       - questmaps/synth/stations.py
       - questmaps/synth/storey.py
       - questmaps/synth/style.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
     params:
       - synth
       - synth_extra
@@ -84,9 +94,17 @@ stages:
       - questmaps/label/sentence_mlp.py
       - questmaps/label/statistical.py
       - questmaps/label/tagger.py
+      - questmaps/levels.py
       - questmaps/o3d.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/table.py
+      - questmaps/raster
       - questmaps/scaleout.py
       - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/types.py
       - questmaps/synth/__init__.py
       - questmaps/synth/build.py
       - questmaps/synth/colors.py
@@ -109,6 +127,8 @@ stages:
       - questmaps/synth/stations.py
       - questmaps/synth/storey.py
       - questmaps/synth/style.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
     params:
       - synth
       - synth_extra
@@ -164,14 +184,12 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
-      - questmaps/registry/__init__.py
-      - questmaps/registry/register.py
-      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/maskrcnn/__init__.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/distributed.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/stitch.py
@@ -220,9 +238,6 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
-      - questmaps/registry/__init__.py
-      - questmaps/registry/register.py
-      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -273,9 +288,6 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
-      - questmaps/registry/__init__.py
-      - questmaps/registry/register.py
-      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -327,9 +339,6 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
-      - questmaps/registry/__init__.py
-      - questmaps/registry/register.py
-      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -381,9 +390,6 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
-      - questmaps/registry/__init__.py
-      - questmaps/registry/register.py
-      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -436,9 +442,6 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
-      - questmaps/registry/__init__.py
-      - questmaps/registry/register.py
-      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -504,23 +507,31 @@ stages:
       - questmaps/label/statistical.py
       - questmaps/label/tagger.py
       - questmaps/label/train.py
-      - questmaps/registry/__init__.py
-      - questmaps/registry/register.py
-      - questmaps/registry/uri.py
+      - questmaps/levels.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/table.py
+      - questmaps/raster
       - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/types.py
       - questmaps/synth/__init__.py
       - questmaps/synth/furnish.py
       - questmaps/synth/priors.py
       - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
     params:
       - labeler
     outs:
       - models/trained/labeler-${item.variant}.pt
 
   evaluate_labeler:
-    cmd: python -m flows.evaluate_labeler --scenes data/scenes --models models/trained --out metrics/labeler.json --plots plots/labeler
+    cmd: python -m flows.evaluate_labeler --scenes data/scenes --objects data/objects --models models/trained --out metrics/labeler.json --plots plots/labeler
     deps:
       - data/scenes
+      - data/objects
       - models/trained/labeler-contrastive.pt
       - models/trained/labeler-logits.pt
       - models/trained/labeler-averaged.pt
@@ -554,16 +565,23 @@ stages:
       - questmaps/label/sentence_mlp.py
       - questmaps/label/statistical.py
       - questmaps/label/tagger.py
+      - questmaps/levels.py
       - questmaps/metrics/__init__.py
       - questmaps/metrics/labeling.py
-      - questmaps/registry/__init__.py
-      - questmaps/registry/register.py
-      - questmaps/registry/uri.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/table.py
+      - questmaps/raster
       - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/types.py
       - questmaps/synth/__init__.py
       - questmaps/synth/furnish.py
       - questmaps/synth/priors.py
       - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
     params:
       - labeler
     metrics:
@@ -573,7 +591,7 @@ stages:
       - plots/labeler
 
   object_map:
-    cmd: python -m flows.object_map --scenes data/scenes --out data/objects --splits test
+    cmd: python -m flows.object_map --scenes data/scenes --out data/objects --splits train val test
     deps:
       - data/scenes
       - flows/common.py
@@ -713,9 +731,6 @@ stages:
       - questmaps/pipeline/progress.py
       - questmaps/pipeline/summary.py
       - questmaps/raster
-      - questmaps/registry/__init__.py
-      - questmaps/registry/register.py
-      - questmaps/registry/uri.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -752,6 +767,123 @@ stages:
           cache: false
     plots:
       - plots/end_to_end
+
+  train_labeler_fused:
+    matrix:
+      variant: [contrastive, logits, averaged, statistical, embedding, gnn]
+    cmd: python -m flows.train_labeler --scenes data/scenes --objects data/objects --variant ${item.variant} --out models/trained-fused/labeler-${item.variant}.pt
+    deps:
+      - data/scenes
+      - data/objects
+      - flows/common.py
+      - flows/train_labeler.py
+      - questmaps/__init__.py
+      - questmaps/config
+      - questmaps/data
+      - questmaps/embed/__init__.py
+      - questmaps/embed/phrases.py
+      - questmaps/embed/text.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
+      - questmaps/label/__init__.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/encoder_fit.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/model.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/label/train.py
+      - questmaps/levels.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/table.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/types.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/priors.py
+      - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
+    params:
+      - labeler
+    outs:
+      - models/trained-fused/labeler-${item.variant}.pt
+
+  evaluate_labeler_fused:
+    cmd: python -m flows.evaluate_labeler --scenes data/scenes --objects data/objects --models models/trained-fused --out metrics/labeler-fused.json --plots plots/labeler-fused
+    deps:
+      - data/scenes
+      - data/objects
+      - models/trained-fused/labeler-contrastive.pt
+      - models/trained-fused/labeler-logits.pt
+      - models/trained-fused/labeler-averaged.pt
+      - models/trained-fused/labeler-statistical.pt
+      - models/trained-fused/labeler-embedding.pt
+      - models/trained-fused/labeler-gnn.pt
+      - flows/common.py
+      - flows/evaluate_labeler.py
+      - questmaps/__init__.py
+      - questmaps/config
+      - questmaps/data
+      - questmaps/embed/__init__.py
+      - questmaps/embed/phrases.py
+      - questmaps/embed/text.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
+      - questmaps/label/__init__.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/evaluate.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/llm.py
+      - questmaps/label/model.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/levels.py
+      - questmaps/metrics/__init__.py
+      - questmaps/metrics/labeling.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/table.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/types.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/priors.py
+      - questmaps/tracking.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
+    params:
+      - labeler
+    metrics:
+      - metrics/labeler-fused.json:
+          cache: false
+    plots:
+      - plots/labeler-fused
 
   ship_models:
     cmd: python -m flows.ship_models
@@ -792,6 +924,10 @@ stages:
       - questmaps/label/statistical.py
       - questmaps/label/tagger.py
       - questmaps/levels.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/table.py
       - questmaps/raster
       - questmaps/scene.py
       - questmaps/segment/__init__.py
@@ -813,4 +949,63 @@ stages:
       - models/segmenter-compact-multi.md:
           cache: false
       - models/segmenter-compact-single.md:
+          cache: false
+
+  report:
+    cmd: python -m flows.report --metrics metrics --out reports/benchmark.md
+    deps:
+      - metrics/segmenter-multi.json
+      - metrics/segmenter-single.json
+      - metrics/segmenter-tta.json
+      - metrics/segmenter-tta-unaligned.json
+      - metrics/segmenter-hybrid.json
+      - metrics/segmenter-geometric.json
+      - metrics/labeler.json
+      - metrics/labeler-fused.json
+      - metrics/end_to_end.json
+      - flows/common.py
+      - flows/report.py
+      - questmaps/__init__.py
+      - questmaps/config
+      - questmaps/data
+      - questmaps/embed/__init__.py
+      - questmaps/embed/phrases.py
+      - questmaps/embed/text.py
+      - questmaps/errors.py
+      - questmaps/io/__init__.py
+      - questmaps/io/atomic.py
+      - questmaps/io/scene_folder.py
+      - questmaps/io/schema.py
+      - questmaps/label/__init__.py
+      - questmaps/label/checkpoint.py
+      - questmaps/label/data.py
+      - questmaps/label/fit.py
+      - questmaps/label/gnn.py
+      - questmaps/label/labeler.py
+      - questmaps/label/model.py
+      - questmaps/label/registry.py
+      - questmaps/label/room_types.py
+      - questmaps/label/sentence_mlp.py
+      - questmaps/label/statistical.py
+      - questmaps/label/tagger.py
+      - questmaps/levels.py
+      - questmaps/metrics/__init__.py
+      - questmaps/metrics/end_to_end.py
+      - questmaps/metrics/segmentation.py
+      - questmaps/objects/__init__.py
+      - questmaps/objects/assign.py
+      - questmaps/objects/detections.py
+      - questmaps/objects/table.py
+      - questmaps/raster
+      - questmaps/scene.py
+      - questmaps/segment/__init__.py
+      - questmaps/segment/polygons.py
+      - questmaps/segment/types.py
+      - questmaps/synth/__init__.py
+      - questmaps/synth/furnish.py
+      - questmaps/synth/priors.py
+      - questmaps/viz/__init__.py
+      - questmaps/viz/raster_preview.py
+    outs:
+      - reports/benchmark.md:
           cache: false

@@ -121,6 +121,7 @@ segmenter:
     add_score: 0.6
     confirm_score: 0.7
     confirm_iou: 0.3          # ... when its mask and the gap's overlap this much (IoU)
+    one_per_pair: true        # add a gap only between rooms no doorway joins yet, the widest one
     band_m: 0.4               # a gap lies within this of both rooms
     min_width_m: 0.5          # gap seen along the wall (jambs and leaves narrow a 0.6 m door)
     max_width_m: 2.5

@@ -50,7 +50,7 @@ def evaluate(scenes: Path, rasters: Path | None, objects: Path | None, models: P
 @flow(name="evaluate_end_to_end", validate_parameters=False)
 def evaluate_end_to_end_flow(scenes: Path, rasters: Path | None, objects: Path | None, models: Path, out: Path,
                              plots: Path, config: Config, segmenters: list[str] | None = None) -> dict:
-    from questmaps.pipeline.evaluate import results_table
+    from questmaps.metrics.end_to_end import results_table
 
     doc = evaluate(scenes, rasters, objects, models, list(segmenters or SEGMENTERS), config)
     write_json(out, doc)
@@ -82,7 +82,7 @@ def main() -> None:
     args = p.parse_args()
     doc = evaluate_end_to_end_flow(args.scenes, args.rasters, args.objects, args.models, args.out, args.plots,
                                    load_config(args.params), args.segmenters)
-    from questmaps.pipeline.evaluate import results_table
+    from questmaps.metrics.end_to_end import results_table
 
     print(results_table(doc))
 

@@ -35,19 +35,19 @@ def checkpoints_for(models: Path, variants: list[str]) -> list[Path]:
 
 @task
 def evaluate(scenes: Path, models: Path, out: Path, plots: Path, labeler: LabelerConfig,
-             llm_path: Path | None) -> dict:
+             llm_path: Path | None, objects: Path | None = None) -> dict:
     return evaluate_labeler(
         checkpoints=checkpoints_for(models, list(labeler.variants)),
         scenes_dir=scenes, out_metrics=out, out_dir=plots, split="test", seed=labeler.seed,
         furnished_test_rooms=labeler.furnished_test_rooms, llm_path=llm_path,
-        tagger=to_plain(labeler.tagger),
+        tagger=to_plain(labeler.tagger), objects_dir=objects,
     )
 
 
 @flow(name="evaluate_labeler", validate_parameters=False)
 def evaluate_labeler_flow(scenes: Path, models: Path, out: Path, plots: Path, labeler: LabelerConfig,
-                          llm_path: Path | None = None) -> dict:
-    return evaluate(scenes, models, out, plots, labeler, llm_path)
+                          llm_path: Path | None = None, objects: Path | None = None) -> dict:
+    return evaluate(scenes, models, out, plots, labeler, llm_path, objects)
 
 
 def main() -> None:
@@ -57,9 +57,11 @@ def main() -> None:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--plots", type=Path, required=True)
     p.add_argument("--llm-path", type=Path, default=None, help="local causal LM folder (zero-shot baseline)")
+    p.add_argument("--objects", type=Path, default=None,
+                   help="the object_map stage's output: also score every variant with the fused objects")
     args = p.parse_args()
     res = evaluate_labeler_flow(args.scenes, args.models, args.out, args.plots,
-                                load_config(args.params).labeler, args.llm_path)
+                                load_config(args.params).labeler, args.llm_path, args.objects)
     for v in res["variants"]:
         s = res[v]
         print(v, s.get("status") or {k: round(s[k], 4) for k in ("precision", "recall", "f1", "map")})

@@ -23,13 +23,15 @@ from questmaps.label.train import train_from_config
 
 
 @task(retries=0)
-def train(scenes: Path, out: Path, variant: str, labeler: LabelerConfig) -> str:
-    return str(train_from_config(labeler, scenes_dir=scenes, out=out, overrides={"variant": variant}))
+def train(scenes: Path, out: Path, variant: str, labeler: LabelerConfig, objects: Path | None = None) -> str:
+    return str(train_from_config(labeler, scenes_dir=scenes, out=out, overrides={"variant": variant},
+                                 objects_dir=objects))
 
 
 @flow(name="train_labeler", validate_parameters=False)
-def train_labeler_flow(scenes: Path, out: Path, variant: str, labeler: LabelerConfig) -> str:
-    return train(scenes, out, variant, labeler)
+def train_labeler_flow(scenes: Path, out: Path, variant: str, labeler: LabelerConfig,
+                       objects: Path | None = None) -> str:
+    return train(scenes, out, variant, labeler, objects)
 
 
 def main() -> None:
@@ -37,8 +39,10 @@ def main() -> None:
     p.add_argument("--scenes", type=Path, required=True)
     p.add_argument("--variant", choices=list(TRAINED_VARIANTS), required=True)
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--objects", type=Path, default=None,
+                   help="the object_map stage's output: train on the fused objects instead of the GT ones")
     args = p.parse_args()
-    print(train_labeler_flow(args.scenes, args.out, args.variant, load_config(args.params).labeler))
+    print(train_labeler_flow(args.scenes, args.out, args.variant, load_config(args.params).labeler, args.objects))
 
 
 if __name__ == "__main__":

@@ -144,6 +144,7 @@ class DoorwaysConfig:
     add_score: float = 0.6
     confirm_score: float = 0.7
     confirm_iou: float = 0.3
+    one_per_pair: bool = True
     band_m: float = 0.4
     min_width_m: float = 0.5
     max_width_m: float = 2.5

@@ -9,6 +9,8 @@ and centroids. Sources:
 * furnished rooms (``furnished_rooms``): a fast generator of extra *training* rooms, random room
   polygons furnished by ``questmaps.synth.furnish.furnish_room`` and tagged the same way, with no
   walls, doors or scans (so it costs ~10 ms a room instead of a whole house);
+* fused 3D object maps (``rooms_from_object_maps``): the objects the object_map stage found in
+  a scene's posed RGB-D frames, put into the GT rooms (the labeler trained on what a real scan gives);
 * Matterport3D ``.house`` files (``questmaps.datasets.matterport3d.rooms_from_house``).
 """
 
@@ -158,6 +160,60 @@ def rooms_from_scene_folders(
             raise InputError(f"scene {name!r} of the scenes table has no scene folder", folder)
         out.extend(rooms_from_scene(read_scene(folder, load_points=False), embedder=embedder,
                                     seed=seed, tagger=tagger))
+    return out
+
+
+def rooms_from_object_map(scene: Scene, objects_path: str | Path, *, embedder: TextEmbedder) -> list[RoomObjects]:
+    """Every GT room of ``scene`` with the objects of a fused 3D object map (an objects table,
+    ``questmaps objects`` / the object_map stage) in it: an object goes to the GT room of its level
+    whose polygon holds its centroid, else to the nearest one (ground-truth association, as
+    ``rooms_from_scene``, but with the objects and captions the map found, not the GT ones)."""
+    from shapely import STRtree
+
+    from questmaps.objects.table import read_objects_table
+
+    table = read_objects_table(objects_path, expected_dim=embedder.dim, expected_embedder=embedder.name)
+    rooms = sorted(scene.rooms, key=lambda r: r.room_id)
+    captions = table.frame["caption"].astype(str).to_numpy()
+    obj_level = table.frame["level"].to_numpy() if "level" in table.frame else np.zeros(len(table), int)
+    owner = np.full(len(table), -1)
+    for lv in sorted({r.level for r in rooms}):
+        idx = [i for i, r in enumerate(rooms) if r.level == lv]
+        on = np.flatnonzero(obj_level == lv) if len({r.level for r in rooms}) > 1 else np.arange(len(table))
+        if not len(on) or not idx:
+            continue
+        tree = STRtree([rooms[i].polygon for i in idx])
+        pts = [Point(*table.centroids[j, :2]) for j in on]
+        nearest = tree.nearest(pts)
+        inside = tree.query(pts, predicate="within")  # (2, m): point index, polygon index
+        best = np.asarray(nearest)
+        best[inside[0]] = inside[1]
+        owner[on] = np.asarray(idx)[best]
+    out = []
+    for k, room in enumerate(rooms):
+        sel = owner == k
+        out.append(RoomObjects(key=f"{scene.scene_id}/{room.room_id}", label=room.label,
+                               captions=tuple(captions[sel]), embeddings=table.embeddings[sel],
+                               centroids=table.centroids[sel].astype(np.float32), area_m2=float(room.polygon.area)))
+    return out
+
+
+def rooms_from_object_maps(
+    scenes_dir: str | Path, objects_dir: str | Path, *, split: str, embedder: TextEmbedder,
+) -> list[RoomObjects]:
+    """``rooms_from_object_map`` for the scenes of one split whose object map is in
+    ``objects_dir/<scene_id>/objects.parquet``; a scene of the split without one is an error."""
+    if split not in SPLITS:
+        raise InputError(f"unknown split {split!r} (choose from {', '.join(SPLITS)})")
+    scenes_dir, objects_dir = Path(scenes_dir), Path(objects_dir)
+    names = sorted(n for n, s in scene_splits(scenes_dir).items() if s == split)
+    out: list[RoomObjects] = []
+    for name in track(names, description=f"object maps of {split} scenes", transient=True):
+        path = objects_dir / name / "objects.parquet"
+        if not path.is_file():
+            raise InputError(f"no object map for {split} scene {name} (run the object_map stage on the "
+                             f"{split} split)", path)
+        out.extend(rooms_from_object_map(read_scene(scenes_dir / name, load_points=False), path, embedder=embedder))
     return out
 
 

@@ -80,10 +80,15 @@ def evaluate_labeler(
     tagger: dict | None = None,
     text_embedder: TextEmbedder | None = None,
     track: bool = True,
+    objects_dir: str | Path | None = None,
 ) -> dict:
     """Score every checkpoint (all of one embedder) on the test rooms; write ``out_metrics``
     (JSON) and per-variant ``<variant>_per_class.csv`` / ``_confusion.png`` / ``_confusion.csv``
-    plus ``summary.csv`` under ``out_dir``. Returns the metrics dict."""
+    plus ``summary.csv`` under ``out_dir``. Returns the metrics dict.
+
+    objects_dir: the test scenes' fused 3D object maps (the object_map stage's output): every
+    variant is scored a second time on the same rooms holding the objects found in the frames
+    (``fused_objects``), and ``fused_gap`` gives F1 with GT objects minus F1 with fused ones."""
     if not checkpoints:
         raise InputError("no labeler checkpoints to evaluate")
     metas = [(Path(p), read_checkpoint(p)[0]) for p in checkpoints]
@@ -124,6 +129,17 @@ def evaluate_labeler(
         if labeled(test):
             scores["llm"] = score_classifier(llm, test, out_dir=out_dir, prefix="llm_") | {
                 "model": llm.name, "title": VARIANT_TITLES["llm"]}
+    if objects_dir is not None and scenes_dir is not None:
+        from questmaps.label.data import rooms_from_object_maps
+
+        fused_rooms = rooms_from_object_maps(scenes_dir, objects_dir, split=split, embedder=emb)
+        fused = {"n_rooms": len(labeled(fused_rooms))}
+        for path, meta in metas:
+            fused[meta["variant"]] = score_classifier(load_classifier(path, embedder=emb), fused_rooms,
+                                                      out_dir=out_dir, prefix=f"fused_{meta['variant']}_")
+        result["fused_objects"] = fused
+        result["fused_gap"] = {v: round(scores[v]["f1"] - fused[v]["f1"], 4)
+                               for v in fused if v in scores and "f1" in scores[v]}
     result |= scores
     result["variants"] = sorted(scores)
     result["ordering"] = ordering_checks(scores)

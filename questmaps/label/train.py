@@ -53,11 +53,19 @@ def choose_phrase_wording(rooms: list[RoomObjects], *, embedder: TextEmbedder, t
 
 def build_training_rooms(
     *, scenes_dir: Path | None, embedder: TextEmbedder, extra_rooms: int, seed: int, label_power: float = 0.5,
-    tagger: dict | None = None,
+    tagger: dict | None = None, objects_dir: Path | None = None,
 ) -> tuple[list[RoomObjects], list[RoomObjects], dict]:
-    """(train rooms, validation rooms, a JSON description of them)."""
+    """(train rooms, validation rooms, a JSON description of them). objects_dir: the scenes'
+    fused 3D object maps (the object_map stage's output): the scene rooms hold the objects found
+    in their frames instead of their GT objects through the tagger."""
     train, val = [], []
-    if scenes_dir is not None:
+    if scenes_dir is not None and objects_dir is not None:
+        from questmaps.label.data import rooms_from_object_maps
+
+        train = rooms_from_object_maps(scenes_dir, objects_dir, split="train", embedder=embedder)
+        val = rooms_from_object_maps(scenes_dir, objects_dir, split="val", embedder=embedder)
+        check_training_labels(train, where=f"{scenes_dir} (train split, objects from {objects_dir})")
+    elif scenes_dir is not None:
         train = rooms_from_scene_folders(scenes_dir, split="train", embedder=embedder, seed=seed, tagger=tagger)
         val = rooms_from_scene_folders(scenes_dir, split="val", embedder=embedder, seed=seed, tagger=tagger)
         check_training_labels(train, where=f"{scenes_dir} (train split)")
@@ -68,7 +76,8 @@ def build_training_rooms(
     if not labeled(train):
         raise InputError("no training rooms: give a scenes folder with a train split, or extra furnished rooms")
     scenes = None if scenes_dir is None else (Path(scenes_dir).name if Path(scenes_dir).is_absolute() else str(scenes_dir))
-    info = {"scenes_dir": scenes, "scene_rooms_train": n_scene_train, "scene_rooms_val": n_scene_val,
+    info = {"scenes_dir": scenes, "scene_objects": "fused object maps" if objects_dir is not None else "gt + tagger",
+            "scene_rooms_train": n_scene_train, "scene_rooms_val": n_scene_val,
             "furnished_rooms_train": extra_rooms, "furnished_rooms_val": extra_rooms // 10,
             "furnished_label_power": label_power, "tagger": tagger or "defaults", "data_seed": seed}
     return train, val, info
@@ -95,12 +104,14 @@ def train_labeler(
     text_embedder: TextEmbedder | None = None,
     training_rooms: tuple[list[RoomObjects], list[RoomObjects], dict] | None = None,
     track: bool = True,
+    objects_dir: Path | None = None,
 ) -> Path:
     """Train ``variant`` (one of ``TRAINED_VARIANTS``) and write its checkpoint to ``out``
     (atomically). ``epochs``/``lr`` default to the profile's for the room encoder and to each
     baseline's own for the baselines. ``text_embedder`` overrides ``embedder`` (tests, reuse);
     ``training_rooms`` (what ``build_training_rooms`` returns, built with the same embedder) skips
-    rebuilding the data when one process trains the whole matrix. Returns ``out``."""
+    rebuilding the data when one process trains the whole matrix. ``objects_dir``: train on the
+    scenes' fused object maps (``build_training_rooms``). Returns ``out``."""
     if variant not in TRAINED_VARIANTS:
         raise InputError(f"unknown labeler variant {variant!r} (choose from {', '.join(TRAINED_VARIANTS)})")
     torch.manual_seed(seed)
@@ -108,7 +119,7 @@ def train_labeler(
     scenes = None if scenes_dir is None else Path(scenes_dir)
     if training_rooms is None:
         training_rooms = build_training_rooms(scenes_dir=scenes, embedder=emb, extra_rooms=extra_rooms, seed=seed,
-                                              tagger=tagger)
+                                              tagger=tagger, objects_dir=objects_dir)
     train, val, data_info = training_rooms
     if phrase_wording == "auto":
         wording, wording_scores = choose_phrase_wording(val if labeled(val) else train, embedder=emb, tau=temperature)
@@ -169,7 +180,7 @@ TRAIN_PARAM_KEYS = ("variant", "profile", "embedder", "clip_model", "extra_rooms
 
 def train_from_config(
     config: LabelerConfig, *, scenes_dir: str | Path | None, out: str | Path, clip_weights: Path | None = None,
-    overrides: dict | None = None,
+    overrides: dict | None = None, objects_dir: str | Path | None = None,
 ) -> Path:
     """``train_labeler`` from the config's ``labeler`` section (+ ``overrides``, e.g. the command
     line's; None values are ignored, unknown keys refused)."""
@@ -181,4 +192,5 @@ def train_from_config(
     kwargs["tagger"] = asdict(config.tagger)
     kwargs.update(overrides)
     kwargs = {k: v for k, v in kwargs.items() if v is not None}
-    return train_labeler(scenes_dir=scenes_dir, out=out, clip_weights=clip_weights, **kwargs)
+    return train_labeler(scenes_dir=scenes_dir, out=out, clip_weights=clip_weights,
+                         objects_dir=Path(objects_dir) if objects_dir is not None else None, **kwargs)

@@ -88,3 +88,16 @@ def labelled_map50(levels: list[LabelledLevel], *, labels: tuple[str, ...] = ROO
         "n_pred": len(dt_anns),
         "n_classes": len(per_class),
     }
+
+
+def results_table(doc: dict) -> str:
+    """The results as a Markdown table: one row per segmenter, one column per labeler x objects."""
+    cols = sorted({(r["labeler"], r["objects"]) for r in doc["results"]})
+    rows = sorted({r["segmenter"] for r in doc["results"]}, key=lambda s: (s == "gt", s))
+    val = {(r["segmenter"], r["labeler"], r["objects"]): r["map50"] for r in doc["results"]}
+    head = "| segmenter | " + " | ".join(f"{lab} ({obj} objects)" for lab, obj in cols) + " |"
+    lines = [head, "|" + "---|" * (len(cols) + 1)]
+    for s in rows:
+        cells = [val.get((s, lab, obj)) for lab, obj in cols]
+        lines.append(f"| {s} | " + " | ".join("-" if v is None else f"{100 * v:.1f}" for v in cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -176,16 +176,3 @@ def evaluate_end_to_end(
         "results": results,
         "segment_seconds": {k: round(v, 2) for k, v in seconds.items()},
     }
-
-
-def results_table(doc: dict) -> str:
-    """The results as a Markdown table: one row per segmenter, one column per labeler x objects."""
-    cols = sorted({(r["labeler"], r["objects"]) for r in doc["results"]})
-    rows = sorted({r["segmenter"] for r in doc["results"]}, key=lambda s: (s == GT_SEGMENTER, s))
-    val = {(r["segmenter"], r["labeler"], r["objects"]): r["map50"] for r in doc["results"]}
-    head = "| segmenter | " + " | ".join(f"{lab} ({obj} objects)" for lab, obj in cols) + " |"
-    lines = [head, "|" + "---|" * (len(cols) + 1)]
-    for s in rows:
-        cells = [val.get((s, lab, obj)) for lab, obj in cols]
-        lines.append(f"| {s} | " + " | ".join("-" if v is None else f"{100 * v:.1f}" for v in cells) + " |")
-    return "\n".join(lines) + "\n"

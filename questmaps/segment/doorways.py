@@ -176,10 +176,14 @@ def _runs(zone, line, wall, observed, da, db, *, lo_bins, hi_bins, flank, min_fl
 def add_geometric_doorways(
     seg: Segmentation, raster: Raster, *, room_score: float = 0.5, add_score: float = 0.6,
     confirm_score: float = 0.7, add: bool = True, confirm: bool = True, confirm_iou: float = 0.3,
-    **gap_kwargs,
+    one_per_pair: bool = True, **gap_kwargs,
 ) -> Segmentation:
     """``seg`` with its doorways confirmed or added from the wall gaps between its rooms (a new
     Segmentation; ``seg`` is unchanged). ``gap_kwargs`` go to :func:`find_gaps`.
+
+    one_per_pair: a gap is added only between two rooms that no doorway (scoring at least
+    ``room_score``) joins yet, and at most one (the widest) per pair: the geometry fills in the
+    missing link between two rooms, it does not put a second door into a wall that has one.
 
     confirm_iou: a predicted doorway is confirmed only when its mask and the gap's overlap this
     much (IoU); a stray low-score detection that merely touches a gap is left as it is."""
@@ -188,7 +192,8 @@ def add_geometric_doorways(
     transitions = list(seg.transitions)
     confirmed = added = 0
     used: set[int] = set()
-    for g in gaps:
+    linked = _linked_pairs(transitions, rooms, min_score=room_score) if one_per_pair else set()
+    for g in sorted(gaps, key=lambda g: -g.width_m):
         hits = [k for k, t in enumerate(transitions) if (t.mask & g.mask).any()]
         if hits:
             k = max(hits, key=lambda k: transitions[k].score)
@@ -204,8 +209,9 @@ def add_geometric_doorways(
                 used.add(k)
                 confirmed += 1
             continue
-        if not add:
+        if not add or frozenset((g.room_a, g.room_b)) in linked:
             continue
+        linked.add(frozenset((g.room_a, g.room_b)))
         transitions.append(TransitionInstance(
             transition_id=len(transitions), level=seg.level, mask=g.mask,
             polygon=mask_to_polygon(g.mask, seg.grid), score=add_score, room_a=g.room_a, room_b=g.room_b))
@@ -219,6 +225,19 @@ def add_geometric_doorways(
     if added and rooms:
         _relink_unlinked(out, rooms)
     return out
+
+
+def _linked_pairs(transitions, rooms, *, min_score: float) -> set[frozenset]:
+    """The room pairs the doorways scoring at least ``min_score`` already join."""
+    masks, ids = [r.mask for r in rooms], [r.room_id for r in rooms]
+    pairs = set()
+    for t in transitions:
+        if t.score < min_score:
+            continue
+        a, b = (t.room_a, t.room_b) if t.room_b is not None else link_transition(t.mask, masks, ids)
+        if a is not None and b is not None:
+            pairs.add(frozenset((a, b)))
+    return pairs
 
 
 def _relink_unlinked(seg: Segmentation, rooms) -> None:

@@ -83,6 +83,31 @@ def test_triangle_instances(house):
     assert (ids[furn] == house.objects[0].object_id + 1).all() and (ids[~furn] == 0).all()
 
 
+def test_triangle_instances_of_a_box_sunk_into_another(house):
+    """A cushion sunk into a table top: the table's faces stay the table's, though the centroid
+    of each top-face triangle lies inside the cushion's box."""
+    from questmaps.scene import ObjectGT
+    from questmaps.synth.mesh import MeshBuilder
+
+    centre = np.array([TABLE_CENTER[0], TABLE_CENTER[1], 2 * TABLE_HALF[2]])
+    half = np.array([0.35, 0.3, 0.08])
+    mesh = MeshBuilder()
+    mesh.add_box_rot(centre, np.eye(3), half, "furniture", 0)
+    v, t, cls, room = mesh.arrays()
+    n_old = len(house.triangles)
+    cushion = ObjectGT(1, 0, 0, "cushion", centre, np.eye(3), half)
+    both = dataclasses.replace(
+        house, vertices=np.concatenate([house.vertices, v.astype(np.float32)]),
+        triangles=np.concatenate([house.triangles, t.astype(np.int32) + len(house.vertices)]),
+        triangle_class=np.concatenate([house.triangle_class, cls]),
+        triangle_room=np.concatenate([house.triangle_room, room]),
+        objects=[*house.objects, cushion])
+    ids = triangle_instances(both)
+    table = np.flatnonzero(house.triangle_class == 5)
+    assert (ids[table] == 1).all()
+    assert (ids[n_old:] == 2).all()
+
+
 def test_sensor_faults(house, clean_frames):
     noisy = list(render_house_frames(house, **(CLEAN | dict(depth_noise_sigma=0.01,
                                                             missing_depth_share=0.1))))

@@ -29,7 +29,7 @@ from questmaps.errors import InputError
 from questmaps.io.frames import Frame, intrinsics_matrix, write_frames
 from questmaps.o3d import o3d
 from questmaps.scene import Scene
-from questmaps.synth.colors import RoomLookup, _object_of_triangles, shade_points, surface_palette
+from questmaps.synth.colors import RoomLookup, shade_points, surface_palette
 from questmaps.synth.house import SURFACE_CLASSES, House
 from questmaps.synth.scan import _check_house
 from questmaps.synth.scan_effects import small_rotation
@@ -56,12 +56,28 @@ def camera_matrix(width: int, height: int, fov_deg: float) -> np.ndarray:
 
 
 def triangle_instances(house: House) -> np.ndarray:
-    """uint16 (T,) instance id of each triangle: object_id + 1 of the object box holding it
-    (furniture and stairs), 0 for everything else."""
+    """uint16 (T,) instance id of each triangle: object_id + 1 of the object box it is a face of
+    (furniture and stairs), 0 for everything else.
+
+    A triangle belongs to the box that holds all three of its corners (2 cm slack), the tightest
+    one where several do. Its centroid alone would not do: where a small box sits partly inside a
+    larger one (a cushion sunk into a sofa), the centroid of a large face of the larger box often
+    lies inside the small box, and that whole face would be labelled with the small object.
+    """
     cls = np.asarray(house.triangle_class)
     out = np.zeros(len(cls), np.uint16)
     cand = np.flatnonzero((cls == SURFACE_CLASSES["furniture"]) | (cls == SURFACE_CLASSES["stairs"]))
-    owner = _object_of_triangles(house, cand)
+    if len(cand) == 0 or not house.objects:
+        return out
+    corners = np.asarray(house.vertices, np.float64)[np.asarray(house.triangles)[cand]]  # (k, 3, 3)
+    owner = np.full(len(cand), -1, np.int64)
+    best = np.full(len(cand), np.inf)
+    for k, ob in enumerate(house.objects):
+        local = (corners - np.asarray(ob.center, np.float64)) @ np.asarray(ob.rotation, np.float64)
+        excess = np.max(np.abs(local) - np.asarray(ob.half_extents, np.float64), axis=(1, 2))
+        size = float(np.prod(ob.half_extents))
+        hit = (excess <= 0.02) & (size < best)
+        owner[hit], best[hit] = k, size
     ids = np.array([o.object_id for o in house.objects], np.int64)
     hit = owner >= 0
     out[cand[hit]] = (ids[owner[hit]] + 1).astype(np.uint16)

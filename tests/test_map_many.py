@@ -7,6 +7,7 @@ import json
 import shutil
 import socket
 
+import pyarrow.parquet as pq
 import pytest
 from synth_fixtures import two_room_scene
 from typer.testing import CliRunner
@@ -69,6 +70,13 @@ def test_map_many_on_a_local_cluster_then_resume(harness, scans, tmp_path):
         (f"scan{i}", "mapped", 2, 1) for i in range(3)], [r.error for r in first.rows]
     for i in range(3):
         assert (out / f"scan{i}" / "bundle.json").is_file() and (out / f"scan{i}" / STAMP).is_file()
+    # the same bundle as `questmaps map` writes
+    from questmaps.pipeline import map_scene
+
+    map_scene(scans / "scan1", out=tmp_path / "one", config=config, segmenter="gt", pictures=False, progress=False)
+    for table in ("rooms", "transitions", "objects"):
+        assert pq.read_table(tmp_path / "one" / f"{table}.parquet").equals(
+            pq.read_table(out / "scan1" / f"{table}.parquet")), table
 
     # Second run (the command, scans one after another): every finished bundle is skipped.
     res = runner.invoke(app, ["map-many", str(scans), "--out", str(out), "--workers", "1", "--segmenter", "gt",

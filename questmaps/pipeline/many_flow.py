@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 # Quiet and patient unless the user's environment says otherwise: the local Prefect server can
@@ -75,11 +76,45 @@ def map_many(scans_dir: Path, out: Path, *, config: Config, options: MapOptions 
     key = run_key(config, options)
     _quiet_dask()
     t0 = time.perf_counter()
-    rows = map_many_flow.with_options(task_runner=runner)(
-        [str(s.resolve()) for s in scans], str(out.resolve()), config, options, key, progress)
+    with _one_api_for_local_workers(runner):
+        rows = map_many_flow.with_options(task_runner=runner)(
+            [str(s.resolve()) for s in scans], str(out.resolve()), config, options, key, progress)
     counts = {k: sum(r.status == k for r in rows) for k in ("mapped", "skipped", "failed")}
     return ManyResult(rows=rows, engine=describe_runner(runner), seconds=time.perf_counter() - t0,
                       counts={k: v for k, v in counts.items() if v})
+
+
+@contextmanager
+def _one_api_for_local_workers(runner):
+    """LocalCluster worker processes report their task runs to this process's Prefect API.
+
+    A process without ``PREFECT_API_URL`` starts a local Prefect server of its own; each worker
+    process would start one (tens of seconds on two cores, all on one database). So the API this
+    process uses, its own local server if need be, goes to the workers in their environment.
+    Workers of a remote scheduler get nothing: a 127.0.0.1 address means their own machine
+    (give them ``PREFECT_API_URL`` of a server they can reach; README, "Mapping many scans")."""
+    kwargs = getattr(runner, "cluster_kwargs", None)
+    if getattr(runner, "address", None) or kwargs is None or not kwargs.get("processes", True):
+        yield
+        return
+    from prefect.settings import PREFECT_API_URL
+
+    url = PREFECT_API_URL.value()
+    if not url:
+        from prefect.server.api.server import SubprocessASGIServer
+
+        server = SubprocessASGIServer()  # the one this process's own flow run then uses
+        server.start()
+        url = server.api_url
+    before = os.environ.get("PREFECT_API_URL")
+    os.environ["PREFECT_API_URL"] = url
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("PREFECT_API_URL", None)
+        else:
+            os.environ["PREFECT_API_URL"] = before
 
 
 def _progress_bar(show: bool):

@@ -354,6 +354,8 @@ def map_many(
     segmenter: str | None = typer.Option(None, "--segmenter", help="hybrid | maskrcnn | geometric | gt (default: params map.segmenter)"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Segmenter checkpoint (maskrcnn)"),
     labeler: Path | None = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
+    model: str | None = typer.Option(None, "--model", help="Segmenter from the MLflow registry: models:/NAME@ALIAS"),
+    labeler_model: str | None = typer.Option(None, "--labeler-model", help="Labeler from the registry: models:/NAME@ALIAS"),
     params: Path | None = typer.Option(None, "--params", help="params.yaml (as for `questmaps map`)"),
     pictures: bool = typer.Option(True, help="Write overview.png and rooms.ply into each bundle"),
     units: str = typer.Option("auto", "--units", help="Units of point-cloud files: auto | m | mm"),
@@ -366,6 +368,11 @@ def map_many(
     try:
         _quiet_model_loading()
         config = _config(params)
+        if model or labeler_model:  # resolved once here: every worker maps with the same files
+            from questmaps.registry import resolve_checkpoint
+
+            checkpoint = resolve_checkpoint(model) if model else checkpoint
+            labeler = resolve_checkpoint(labeler_model) if labeler_model else labeler
         from questmaps.pipeline.many_flow import map_many as run_many
 
         opts = MapOptions(segmenter=segmenter, checkpoint=str(checkpoint) if checkpoint else None,

@@ -155,6 +155,17 @@ def test_no_store_is_refused_without_creating_one(tmp_path, monkeypatch):
     assert not (tmp_path / "absent.db").exists()
 
 
+def test_an_unreachable_tracking_server_is_named(monkeypatch):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"http://127.0.0.1:{port}")  # nothing listens there
+    with pytest.raises(CheckpointError, match=f"tracking server at http://127.0.0.1:{port} unreachable"):
+        resolve_checkpoint("models:/seg@champion")
+
+
 def test_registered_segmenter_predicts_as_the_library_does(store, tiny_segmenter):
     import mlflow.pyfunc
 

@@ -40,6 +40,13 @@ def _client():
     uri = tracking_uri()
     if uri.startswith("sqlite:///") and not Path(uri[len("sqlite:///"):]).is_file():
         raise CheckpointError(f"no MLflow store at {uri[len('sqlite:///'):]} (set MLFLOW_TRACKING_URI)")
+    if uri.startswith(("http://", "https://")):  # MLflow's own client retries for minutes
+        import httpx
+
+        try:
+            httpx.get(uri.rstrip("/") + "/health", timeout=10).raise_for_status()
+        except httpx.HTTPError as exc:
+            raise CheckpointError(f"MLflow tracking server at {uri} unreachable ({type(exc).__name__})") from None
     return MlflowClient(tracking_uri=uri), uri
 
 

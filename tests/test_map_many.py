@@ -82,7 +82,7 @@ def test_map_many_on_a_local_cluster_then_resume(harness, scans, tmp_path):
     res = runner.invoke(app, ["map-many", str(scans), "--out", str(out), "--workers", "1", "--segmenter", "gt",
                               "--no-pictures"])
     assert res.exit_code == 0, res.output
-    assert res.output.count("│ skipped") == 3 and "3 skipped" in res.output
+    assert res.output.count("│ skipped") == 3 and "3 skipped" in res.output and "nothing to map" in res.output
 
     # A bundle without its stamp (the run was killed after the bundle), a damaged one, the
     # temporary folder of a killed write, a changed scan, a broken scan.

@@ -161,6 +161,27 @@ def _remove_leftovers(out_dir: Path, name: str) -> None:
         shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
 
 
+def inputs_hash(scan: Path, key: str) -> str:
+    """What a scan's bundle depends on: ``key`` (``run_key``) and the scan's content."""
+    return hashlib.sha256(f"{key}:{content_hash(Path(scan))}".encode()).hexdigest()
+
+
+def finished_row(scan: Path, out_dir: Path, key: str) -> ScanResult | None:
+    """The ``skipped`` row of a scan whose finished bundle is in ``out_dir`` (what a killed write
+    left beside it is removed); else None (also when the scan cannot be read: mapping it then
+    says why)."""
+    t0 = time.perf_counter()
+    name = scan_name(Path(scan))
+    try:
+        if not is_finished(Path(out_dir) / name, inputs_hash(scan, key)):
+            return None
+        _remove_leftovers(Path(out_dir), name)
+        stamp = json.loads((Path(out_dir) / name / STAMP).read_text())
+    except (OSError, ValueError):
+        return None
+    return ScanResult(name, "skipped", time.perf_counter() - t0, worker=socket.gethostname(), **_counts(stamp))
+
+
 def map_scan(scan: Path, out_dir: Path, *, config: Config, options: MapOptions, key: str) -> ScanResult:
     """Map one scan into ``out_dir/<scan name>/`` unless its finished bundle is there already.
 
@@ -174,9 +195,9 @@ def map_scan(scan: Path, out_dir: Path, *, config: Config, options: MapOptions, 
     worker = f"{socket.gethostname()}:{os.getpid()}"
     t0 = time.perf_counter()
     try:
-        inputs_hash = hashlib.sha256(f"{key}:{content_hash(scan)}".encode()).hexdigest()
+        digest = inputs_hash(scan, key)
         _remove_leftovers(out_dir, name)
-        if is_finished(bundle, inputs_hash):
+        if is_finished(bundle, digest):
             return ScanResult(name, "skipped", time.perf_counter() - t0, worker=worker,
                               **_counts(json.loads((bundle / STAMP).read_text())))
         (bundle / STAMP).unlink(missing_ok=True)
@@ -188,7 +209,7 @@ def map_scan(scan: Path, out_dir: Path, *, config: Config, options: MapOptions, 
         files = {p.relative_to(bundle).as_posix(): p.stat().st_size
                  for p in sorted(bundle.rglob("*")) if p.is_file() and p.name != STAMP}
         with atomic_path(bundle / STAMP) as tmp:
-            tmp.write_text(json.dumps({"scan": scan.name, "inputs_hash": inputs_hash, "counts": counts,
+            tmp.write_text(json.dumps({"scan": scan.name, "inputs_hash": digest, "counts": counts,
                                        "files": files}, indent=1, sort_keys=True) + "\n")
         return ScanResult(name, "mapped", time.perf_counter() - t0, worker=worker, **counts)
     except QuestmapsError as exc:

@@ -26,12 +26,13 @@ from questmaps.pipeline.many import (
     ManyResult,
     MapOptions,
     ScanResult,
+    finished_row,
     list_scans,
     map_scan,
     run_key,
     scan_name,
 )
-from questmaps.scaleout import describe_runner, task_runner
+from questmaps.scaleout import check_scheduler, describe_runner, task_runner
 
 
 # Resuming is the bundle's stamp (map_many.json), so Prefect keeps no result cache of its own.
@@ -42,13 +43,15 @@ def map_scan_task(scan: str, out_dir: str, config: Config, options: MapOptions, 
 
 @flow(name="map-many", validate_parameters=False, persist_result=False)
 def map_many_flow(scans: list[str], out_dir: str, config: Config, options: MapOptions, key: str,
-                  progress: bool = True) -> list[ScanResult]:
+                  progress: bool = True, finished: int = 0) -> list[ScanResult]:
+    """Map ``scans`` (those not ``finished`` already, shown on the bar as done); their rows."""
     submitted = [map_scan_task.submit(s, out_dir, config, options, key) for s in scans]
     futures = {fut.task_run_id: scan_name(Path(s)) for fut, s in zip(submitted, scans)}
     rows: list[ScanResult] = []
     bar = _progress_bar(progress)
     with bar:
-        job = bar.add_task("mapping", total=len(scans), last="")
+        job = bar.add_task("mapping", total=len(scans) + finished, completed=finished,
+                           last=f"{finished} finished before" if finished else "")
         for fut in as_completed(submitted):
             row = fut.result(raise_on_failure=False)
             if not isinstance(row, ScanResult):  # the task itself crashed (a worker died, ...)
@@ -71,16 +74,28 @@ def map_many(scans_dir: Path, out: Path, *, config: Config, options: MapOptions 
     scans = list_scans(Path(scans_dir))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    runner = task_runner(scheduler=scheduler, workers=min(workers, len(scans)) if not scheduler else workers,
-                         processes=processes)
-    key = run_key(config, options)
-    _quiet_dask()
+    if scheduler:
+        check_scheduler(scheduler)
     t0 = time.perf_counter()
-    with _one_api_for_local_workers(runner):
-        rows = map_many_flow.with_options(task_runner=runner)(
-            [str(s.resolve()) for s in scans], str(out.resolve()), config, options, key, progress)
+    key = run_key(config, options)
+    # Finished bundles are found here, so a rerun starts no cluster for them (and none at all
+    # when everything is done); map_scan checks again on the worker.
+    done = {s: finished_row(s, out, key) for s in scans}
+    todo = [s for s in scans if done[s] is None]
+    rows, engine = [], "nothing to map"
+    if todo:
+        runner = task_runner(scheduler=scheduler, workers=workers if scheduler else min(workers, len(todo)),
+                             processes=processes)
+        engine = describe_runner(runner)
+        _quiet_dask()
+        with _one_api_for_local_workers(runner):
+            rows = map_many_flow.with_options(task_runner=runner)(
+                [str(s.resolve()) for s in todo], str(out.resolve()), config, options, key, progress,
+                len(scans) - len(todo))
+    by_name = {r.scan: r for r in rows} | {r.scan: r for r in done.values() if r is not None}
+    rows = [by_name[scan_name(s)] for s in scans]
     counts = {k: sum(r.status == k for r in rows) for k in ("mapped", "skipped", "failed")}
-    return ManyResult(rows=rows, engine=describe_runner(runner), seconds=time.perf_counter() - t0,
+    return ManyResult(rows=rows, engine=engine, seconds=time.perf_counter() - t0,
                       counts={k: v for k, v in counts.items() if v})
 
 

@@ -3,6 +3,7 @@ stages:
   synth:
     cmd: python -m flows.synth --out data/scenes
     deps:
+      - flows/closure.py
       - flows/common.py
       - flows/synth.py
       - questmaps/__init__.py
@@ -71,6 +72,7 @@ stages:
   synth_extra:
     cmd: python -m flows.synth --extra --out data/scenes-extra
     deps:
+      - flows/closure.py
       - flows/common.py
       - flows/synth.py
       - questmaps/__init__.py
@@ -141,10 +143,12 @@ stages:
     deps:
       - data/scenes
       - data/scenes-extra
+      - flows/closure.py
       - flows/common.py
       - flows/rasterize.py
       - questmaps/__init__.py
       - questmaps/config
+      - questmaps/data
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
@@ -171,10 +175,12 @@ stages:
       - data/scenes-extra
       - data/rasters
       - data/rasters-extra
+      - flows/closure.py
       - flows/common.py
       - flows/train_segmenter.py
       - questmaps/__init__.py
       - questmaps/config
+      - questmaps/data
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
@@ -225,10 +231,12 @@ stages:
       - data/scenes
       - data/rasters
       - models/segmenter-compact-${item.mode}.pt
+      - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
       - questmaps/config
+      - questmaps/data
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
@@ -275,10 +283,12 @@ stages:
     deps:
       - data/scenes
       - data/rasters
+      - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
       - questmaps/config
+      - questmaps/data
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
@@ -326,10 +336,12 @@ stages:
       - data/scenes
       - data/rasters
       - models/segmenter-compact-multi.pt
+      - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
       - questmaps/config
+      - questmaps/data
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
@@ -377,10 +389,12 @@ stages:
       - data/scenes
       - data/rasters
       - models/segmenter-compact-multi.pt
+      - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
       - questmaps/config
+      - questmaps/data
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
@@ -429,10 +443,12 @@ stages:
       - data/scenes
       - data/rasters
       - models/segmenter-compact-multi.pt
+      - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
       - questmaps/__init__.py
       - questmaps/config
+      - questmaps/data
       - questmaps/errors.py
       - questmaps/io/__init__.py
       - questmaps/io/atomic.py
@@ -480,6 +496,7 @@ stages:
     cmd: python -m flows.train_labeler --scenes data/scenes --variant ${item.variant} --out models/trained/labeler-${item.variant}.pt
     deps:
       - data/scenes
+      - flows/closure.py
       - flows/common.py
       - flows/train_labeler.py
       - questmaps/__init__.py
@@ -538,6 +555,7 @@ stages:
       - models/trained/labeler-statistical.pt
       - models/trained/labeler-embedding.pt
       - models/trained/labeler-gnn.pt
+      - flows/closure.py
       - flows/common.py
       - flows/evaluate_labeler.py
       - questmaps/__init__.py
@@ -594,6 +612,7 @@ stages:
     cmd: python -m flows.object_map --scenes data/scenes --out data/objects --splits train val test
     deps:
       - data/scenes
+      - flows/closure.py
       - flows/common.py
       - flows/object_map.py
       - questmaps/__init__.py
@@ -683,6 +702,7 @@ stages:
       - models/trained/labeler-statistical.pt
       - models/trained/labeler-embedding.pt
       - models/trained/labeler-gnn.pt
+      - flows/closure.py
       - flows/common.py
       - flows/evaluate_end_to_end.py
       - flows/evaluate_labeler.py
@@ -775,6 +795,7 @@ stages:
     deps:
       - data/scenes
       - data/objects
+      - flows/closure.py
       - flows/common.py
       - flows/train_labeler.py
       - questmaps/__init__.py
@@ -833,6 +854,7 @@ stages:
       - models/trained-fused/labeler-statistical.pt
       - models/trained-fused/labeler-embedding.pt
       - models/trained-fused/labeler-gnn.pt
+      - flows/closure.py
       - flows/common.py
       - flows/evaluate_labeler.py
       - questmaps/__init__.py
@@ -896,6 +918,7 @@ stages:
       - metrics/segmenter-single.json
       - metrics/segmenter-tta.json
       - metrics/segmenter-tta-unaligned.json
+      - flows/closure.py
       - flows/common.py
       - flows/ship_models.py
       - questmaps/__init__.py
@@ -963,6 +986,7 @@ stages:
       - metrics/labeler.json
       - metrics/labeler-fused.json
       - metrics/end_to_end.json
+      - flows/closure.py
       - flows/common.py
       - flows/report.py
       - questmaps/__init__.py

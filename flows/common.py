@@ -1,10 +1,13 @@
 """Shared wiring for the stage flows: params loading, Prefect settings, the per-scene work cache.
 
 Every DVC stage runs one flow (``python -m flows.<stage>``). Inside a stage, Prefect runs a task
-per scene. Task results are cached on their inputs and the task's source, and the work a task
-produces is written under ``work/cache/<stage>/<key>/`` — outside the DVC outputs, which DVC
-removes before it reruns a stage — and then linked into the stage's output folder. A rerun after
-an interruption, or after a change that touches only some scenes, recomputes only what changed.
+per scene. The work a task produces is written under ``work/cache/<stage>/<key>/`` — outside the
+DVC outputs, which DVC removes before it reruns a stage — and then linked into the stage's output
+folder. The key hashes the content of the scene's files, the settings and the stage's code
+(``code_fingerprint``); ``completed_work`` writes a piece under a temporary name and renames it
+when done. That folder is the one cache inside a stage (Prefect task results are not cached):
+a rerun after an interruption, or after a change that touches only some scenes, recomputes only
+what changed, and a deleted cache only causes recomputation.
 """
 
 from __future__ import annotations
@@ -68,21 +71,23 @@ def content_hash(files: list[Path]) -> str:
     """sha256 (16 hex) over the names and bytes of ``files``, read in blocks."""
     h = hashlib.sha256()
     for f in files:
-        h.update(Path(f).name.encode() + b"\0")
+        f = Path(f)
+        h.update((f.relative_to(ROOT).as_posix() if f.is_relative_to(ROOT) else f.name).encode() + b"\0")
         with open(f, "rb") as fh:
             for block in iter(lambda: fh.read(1 << 22), b""):
                 h.update(block)
     return h.hexdigest()[:16]
 
 
-def code_fingerprint() -> str:
-    """A hash of the package's and the flows' code and packaged data: part of every per-scene
-    work key, so changed code can never be answered from a cache made by the old code."""
-    files = sorted(
-        p for d in (ROOT / "questmaps", ROOT / "flows") for p in d.rglob("*")
-        if p.is_file() and p.suffix in (".py", ".csv", ".json") and "__pycache__" not in p.parts
-    )
-    return content_hash(files)
+def code_fingerprint(module: str) -> str:
+    """A hash of the code ``python -m module`` runs (its import closure, ``flows.closure``) and
+    the packaged data it reads: part of every per-scene work key, so work done by older code is
+    never taken for the new code's."""
+    from flows.closure import data_files, import_closure
+
+    closure = import_closure(module)
+    files = set(closure) | {f for d in data_files(closure) for f in d.rglob("*") if f.is_file()}
+    return content_hash(sorted(f for f in files if "__pycache__" not in f.parts))
 
 
 def completed_work(dst: Path, produce) -> dict:

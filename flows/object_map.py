@@ -112,7 +112,7 @@ def scene_key(scene_dir: Path, config: Config, code: str) -> str:
 def object_map_flow(scenes: Path, out: Path, config: Config, splits: tuple[str, ...] | None = ("test",),
                     keep_frames: bool = False) -> int:
     dirs = scenes_of(scenes, splits)
-    code = code_fingerprint()
+    code = code_fingerprint("flows.object_map")
     keys = [scene_key(d, config, code) for d in dirs]
     futures = [object_map_task.submit(str(d), k, config, keep_frames) for d, k in zip(dirs, keys)]
     rows = [f.result() for f in futures]

@@ -3,7 +3,8 @@
     python -m flows.rasterize --scenes data/scenes --out data/rasters [--params params.yaml]
 
 Reads params.yaml ``raster``. A scene's rasters are computed into the work cache, keyed by the
-scene's contents and the raster parameters, then linked into ``--out``.
+scene's contents, the raster parameters and the code (``flows.common.completed_work``), then
+linked into ``--out``.
 """
 
 from __future__ import annotations
@@ -11,13 +12,21 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from flows.common import WORK_CACHE, configure_environment, link_tree, stage_args, work_key
+from flows.common import (
+    WORK_CACHE,
+    code_fingerprint,
+    completed_work,
+    configure_environment,
+    link_tree,
+    stage_args,
+    work_key,
+)
 
 configure_environment()
 
 import pandas as pd
 from prefect import flow, task
-from prefect.cache_policies import INPUTS, TASK_SOURCE
+from prefect.cache_policies import NO_CACHE
 
 from questmaps.config import load_config, to_plain
 from questmaps.errors import InputError
@@ -36,11 +45,15 @@ def scene_fingerprint(scene_dir: Path) -> str:
     return h.hexdigest()[:16]
 
 
-@task(cache_policy=INPUTS + TASK_SOURCE, persist_result=True, retries=1)
-def rasterize_one(scene_dir: str, fingerprint: str, raster: dict, cache_dir: str) -> list[dict]:
-    """Rasterise one scene folder into ``cache_dir``; the index rows of its levels."""
-    df = rasterize_dataset(scene_dir, out=cache_dir, preview=True, **raster)
-    return df.to_dict("records")
+@task(cache_policy=NO_CACHE, retries=1)
+def rasterize_one(scene_dir: str, raster: dict, work: str) -> list[dict]:
+    """One scene folder's rasters in the work folder ``work`` (reused when complete); the index
+    rows of its levels."""
+    def produce(tmp: Path) -> dict:
+        df = rasterize_dataset(scene_dir, out=tmp / "result", preview=True, **raster)
+        return {"rows": df.to_dict("records")}
+
+    return completed_work(Path(work), produce)["rows"]
 
 
 @flow(name="rasterize", task_runner=scene_task_runner(max_workers=2))
@@ -48,20 +61,16 @@ def rasterize_flow(scenes: Path, out: Path, raster: dict) -> int:
     dirs = sorted(p for p in scenes.iterdir() if (p / "scene.json").is_file())
     if not dirs:
         raise InputError("no scene folders inside", scenes)
+    code = code_fingerprint("flows.rasterize")
     jobs = []
     for d in dirs:
-        fp = scene_fingerprint(d)
-        cache = WORK_CACHE / "rasterize" / work_key(fp, raster)
-        jobs.append((d, cache, rasterize_one.submit(str(d), fp, raster, str(cache))))
+        work = WORK_CACHE / "rasterize" / work_key(scene_fingerprint(d), raster, code)
+        jobs.append((d, work, rasterize_one.submit(str(d), raster, str(work))))
     rows: list[dict] = []
     out.mkdir(parents=True, exist_ok=True)
-    for d, cache, fut in jobs:
-        result = fut.result()
-        if not (cache / d.name).is_dir():  # the work cache was deleted but the task result kept
-            result = rasterize_one.with_options(refresh_cache=True)(str(d), scene_fingerprint(d), raster,
-                                                                    str(cache))
-        rows.extend(result)
-        link_tree(cache / d.name, out / d.name)
+    for d, work, fut in jobs:
+        rows.extend(fut.result())
+        link_tree(work / "result" / d.name, out / d.name)
     with atomic_path(out / "rasters.parquet") as tmp:
         pd.DataFrame(rows).to_parquet(tmp, index=False)
     return len(dirs)

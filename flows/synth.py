@@ -4,8 +4,9 @@
     python -m flows.synth --extra --out data/scenes-extra
 
 Reads params.yaml ``synth`` (all keys). Each house is generated into the work cache
-(``work/cache/synth/<settings key>/``), keyed by everything that determines it, then linked into
-``--out``; a rerun reuses every house whose settings did not change.
+(``work/cache/synth/<code hash>/<settings key>/``), keyed by everything that determines it (the
+generator's code included), then linked into ``--out``; a rerun reuses every house whose settings
+and code did not change.
 
 ``--extra`` makes more training houses for the segmenter with the same generator settings: the
 ``synth_extra`` section gives their number and first seed (after the benchmark's seeds, so no house
@@ -22,12 +23,12 @@ from __future__ import annotations
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from flows.common import WORK_CACHE, configure_environment, link_tree, stage_args
+from flows.common import WORK_CACHE, code_fingerprint, configure_environment, link_tree, stage_args
 
 configure_environment()
 
 from prefect import flow, task
-from prefect.cache_policies import INPUTS, TASK_SOURCE
+from prefect.cache_policies import NO_CACHE
 
 from questmaps.config import Config, DatasetConfig, SplitsConfig, SynthConfig, load_config, to_plain
 from questmaps.errors import InputError
@@ -46,9 +47,10 @@ def extra_config(config: Config) -> SynthConfig:
                    splits=SplitsConfig(train=1.0, val=0.0, test=0.0))
 
 
-@task(cache_policy=INPUTS + TASK_SOURCE, persist_result=True, retries=1)
+@task(cache_policy=NO_CACHE, retries=1)
 def make_scene(item: dict, cache_dir: str, threads: int) -> dict:
-    """Generate one house into ``cache_dir`` (a folder outside the DVC outputs); its table row."""
+    """Generate one house into ``cache_dir`` (a folder outside the DVC outputs; a house already
+    there with the same settings is kept); its table row."""
     return make_scene_folder(item, Path(cache_dir), threads=threads)
 
 
@@ -62,15 +64,12 @@ def synth_flow(out: Path, cfg: SynthConfig) -> int:
         two_storey_share=cfg.two_storey_share, difficulty=to_plain(cfg.difficulty),
         office_floor_share=cfg.office_floor_share,
     )
-    cache = WORK_CACHE / "synth"
+    cache = WORK_CACHE / "synth" / code_fingerprint("flows.synth")  # new generator code: new houses
     futures = [make_scene.submit(item, str(cache / item["key"]), cfg.threads) for item in plan]
     rows = [f.result() for f in futures]
     out.mkdir(parents=True, exist_ok=True)
-    for i, item in enumerate(plan):
-        src = cache / item["key"] / item["scene_id"]
-        if not (src / "scene.json").is_file():  # cache entry without its folder: make it again
-            rows[i] = make_scene.with_options(refresh_cache=True)(item, str(cache / item["key"]), cfg.threads)
-        link_tree(src, out / item["scene_id"])
+    for item in plan:
+        link_tree(cache / item["key"] / item["scene_id"], out / item["scene_id"])
     write_scenes_table(rows, out)
     import json
 

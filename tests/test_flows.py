@@ -112,14 +112,16 @@ def test_synth_and_rasterize_flows_cache_each_scene(harness, work_cache, tmp_pat
     import flows.synth as fs
     from flows.rasterize import rasterize_flow
 
-    calls = []
-    real = fs.make_scene_folder
+    import questmaps.synth.generate as gen
 
-    def counting(item, cache_dir, threads):
-        calls.append(item["scene_id"])
-        return real(item, cache_dir, threads=threads)
+    calls = []  # houses actually generated (a house already in the work cache is not)
+    real = gen.generate_scene
 
-    monkeypatch.setattr(fs, "make_scene_folder", counting)
+    def counting(seed, **kwargs):
+        calls.append(seed)
+        return real(seed, **kwargs)
+
+    monkeypatch.setattr(gen, "generate_scene", counting)
     from dataclasses import replace
 
     from questmaps.config import DifficultyConfig, SplitsConfig, SynthConfig
@@ -149,7 +151,7 @@ def test_synth_and_rasterize_flows_cache_each_scene(harness, work_cache, tmp_pat
     for sid in table["scene_id"]:
         assert (tmp_path / "r" / sid / "preview.png").is_file()
 
-    # deleting the work cache only causes recomputation (the task results say "done")
+    # deleting the work cache only causes recomputation
     import shutil
 
     shutil.rmtree(work_cache / "rasterize")

@@ -172,3 +172,35 @@ def test_object_map_stage_killed_midway_resumes(tiny_dataset, tmp_path):
     for sid in index["scene_id"]:
         assert (tmp_path / "objects" / sid / "objects.parquet").is_file()
     assert not list(cache.glob("object_map/.*partial*"))  # no half-written work left behind
+
+
+def test_completed_work_is_all_or_nothing(tmp_path):
+    from flows.common import completed_work
+
+    dst, calls = tmp_path / "work" / "k", []
+
+    def failing(tmp):
+        (tmp / "half.txt").write_text("x")
+        raise RuntimeError("killed")
+
+    with pytest.raises(RuntimeError):
+        completed_work(dst, failing)
+    assert not dst.exists() and not list(dst.parent.glob(".*partial*"))  # nothing half-written left
+
+    def produce(tmp):
+        calls.append(1)
+        (tmp / "out.txt").write_text("done")
+        return {"n": 1}
+
+    assert completed_work(dst, produce) == {"n": 1} and completed_work(dst, produce) == {"n": 1}
+    assert calls == [1] and (dst / "out.txt").read_text() == "done"
+
+
+def test_code_fingerprint_follows_the_stage_closure():
+    from flows.closure import import_closure
+    from flows.common import code_fingerprint
+
+    closure = {p.relative_to(ROOT).as_posix() for p in import_closure("flows.rasterize")}
+    assert "questmaps/raster/grid.py" in closure and "questmaps/label/train.py" not in closure
+    assert code_fingerprint("flows.rasterize") == code_fingerprint("flows.rasterize")
+    assert code_fingerprint("flows.rasterize") != code_fingerprint("flows.object_map")

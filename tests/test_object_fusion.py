@@ -24,7 +24,7 @@ from questmaps.io.frames import Frame, intrinsics_matrix
 from questmaps.objects.boxes import OrientedBox, box_from_corners, box_iou_matrix, fit_gravity_box
 from questmaps.objects.detections import Detection2D
 from questmaps.objects.fusion import _Obj, _post_merge, fuse
-from questmaps.objects.lift import backproject, largest_cluster, voxel_downsample
+from questmaps.objects.lift import backproject, dbscan_labels, largest_cluster, voxel_downsample
 
 
 @pytest.fixture(scope="module")
@@ -73,6 +73,23 @@ def test_largest_cluster_drops_a_far_blob():
     assert len(kept) == 400 and kept.max() < 1.0
     noise = rng.uniform(0, 100, (30, 3)).astype(np.float32)  # all noise: unchanged
     assert len(largest_cluster(noise, eps=0.1, min_points=10)) == 30
+
+
+def test_dbscan_finds_surfaces_apart_and_leaves_stray_points_as_noise():
+    # two 2.5 cm grids (a table top and a wall patch 0.5 m away) and points far from anything
+    g = np.stack(np.meshgrid(np.arange(20), np.arange(12)), -1).reshape(-1, 2) * 0.025
+    top = np.c_[g, np.full(len(g), 0.75)]
+    wall = np.c_[np.full(len(g), 1.0), g[:, 0], g[:, 1] + 0.5]
+    stray = np.array([[5.0, 5.0, 5.0], [-5.0, 0.0, 1.0]])
+    labels = dbscan_labels(np.concatenate([top, wall, stray]), eps=0.1, min_points=10)
+    a, b, c = labels[:len(top)], labels[len(top):len(top) + len(wall)], labels[-2:]
+    assert len(set(a)) == 1 and len(set(b)) == 1 and a[0] >= 0 and b[0] >= 0 and a[0] != b[0]
+    assert (c == -1).all()
+    assert dbscan_labels(np.zeros((0, 3)), eps=0.1, min_points=10).shape == (0,)
+    # a chain of points closer than eps is one cluster, a gap wider than eps splits it
+    line = np.c_[np.r_[np.arange(30) * 0.04, 3.0 + np.arange(30) * 0.04], np.zeros((60, 2))]
+    labels = dbscan_labels(line, eps=0.1, min_points=3)
+    assert len(set(labels[:30])) == 1 and len(set(labels[30:])) == 1 and labels[0] != labels[-1]
 
 
 # --- boxes -----------------------------------------------------------------------------------

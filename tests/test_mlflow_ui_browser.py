@@ -81,8 +81,10 @@ def mlflow_ui(tmp_path_factory):
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "DO_NOT_TRACK": "true"}
     log = (tmp / "ui.log").open("w")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mlflow", "ui", "--backend-store-uri", db, "--host", "127.0.0.1", "--port", str(port),
-         "--uvicorn-opts", "--workers 1"],  # a busy machine: the worker supervisor kills slow-starting workers
+        # `mlflow ui` is `mlflow server` with 4 workers, whose supervisor kills workers that start
+        # slowly on a busy machine; one worker serves the same UI
+        [sys.executable, "-m", "mlflow", "server", "--backend-store-uri", db, "--host", "127.0.0.1",
+         "--port", str(port), "--workers", "1"],
         cwd=tmp, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     url = f"http://127.0.0.1:{port}"
     try:
@@ -111,33 +113,33 @@ def mlflow_ui(tmp_path_factory):
         log.close()
 
 
-def _compare(page, url: str, experiment: str, run_ids: list[str]) -> None:
+def _compare(page, url: str, experiment: str, run_ids: list[str], metric: str) -> str:
+    """Open MLflow's compare page for ``run_ids``; returns its text once ``metric`` shows."""
     query = urllib.parse.urlencode({"runs": json.dumps(run_ids), "experiments": json.dumps([experiment])})
+    page.goto("about:blank")  # a new document: the single-page app routes a bare hash change lazily
     page.goto(f"{url}/#/compare-runs?{query}")
+    page.get_by_text(metric, exact=True).first.wait_for(timeout=90_000)
+    page.wait_for_timeout(1500)
+    return page.inner_text("body")
 
 
 def test_mlflow_ui_compares_the_ablations_side_by_side(mlflow_ui):
     url, runs = mlflow_ui
     SHOTS.mkdir(parents=True, exist_ok=True)
     seg = runs["segmentation"]
-    with chromium_page(width=1500, height=1000) as (page, problems):
-        _compare(page, url, seg["_id"], [seg["evaluate-multi"], seg["evaluate-single"]])
-        page.get_by_text("room_ap50").first.wait_for(timeout=60_000)
-        page.wait_for_timeout(1500)
-        body = page.inner_text("body")
+    # tall: the compare page scrolls inside its own panel, so a full-page screenshot shows one screen
+    with chromium_page(width=1600, height=2600) as (page, problems):
+        body = _compare(page, url, seg["_id"], [seg["evaluate-multi"], seg["evaluate-single"]], "room_ap50")
         assert "evaluate-multi" in body and "evaluate-single" in body
         assert "0.91" in body and "0.83" in body
         assert "channels=multi, augment=true, align=true" in body and "channels=single, augment=true, align=true" in body
         assert runs["segmenter"]["train-compact-multi"] in body  # the training run each evaluation scored
-        page.screenshot(path=str(SHOTS / "segmenter-channels.png"), full_page=True)
+        page.screenshot(path=str(SHOTS / "segmenter-channels.png"))
 
         lab = runs["labeler"]
-        _compare(page, url, lab["_id"], [lab["evaluate-averaged"], lab["evaluate-contrastive"]])
-        page.get_by_text("f1").first.wait_for(timeout=60_000)
-        page.wait_for_timeout(1500)
-        body = page.inner_text("body")
+        body = _compare(page, url, lab["_id"], [lab["evaluate-averaged"], lab["evaluate-contrastive"]], "f1")
         assert "evaluate-averaged" in body and "evaluate-contrastive" in body
         assert "0.41" in body and "0.62" in body
         assert "variant=averaged" in body and "variant=contrastive" in body
-        page.screenshot(path=str(SHOTS / "labeler-variants.png"), full_page=True)
+        page.screenshot(path=str(SHOTS / "labeler-variants.png"))
     assert not [p for p in problems if "request outside" in p], problems

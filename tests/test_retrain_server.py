@@ -78,23 +78,30 @@ def prefect_server(tmp_path_factory):
         [sys.executable, "-m", "prefect", "server", "start", "--host", "127.0.0.1", "--port", str(port), "--no-ui"],
         env=env, cwd=home, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
     )
+    # the MLflow store's tables are made meanwhile (seconds the flow run would otherwise spend)
+    store = home / "mlflow.db"
+    code = "import sys, mlflow; mlflow.set_tracking_uri('sqlite:///' + sys.argv[1]); mlflow.search_experiments()"
+    tables = subprocess.Popen([sys.executable, "-c", code, str(store)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
     try:
         if not _wait(lambda: proc.poll() is None and _get(f"{api}/health"), STARTUP_S):
             tail = (home / "server.log").read_text()[-300:].strip().replace("\n", " | ")
             pytest.skip(f"prefect server start did not answer /health on port {port} within {STARTUP_S} s: {tail}")
-        yield api
+        tables.wait(timeout=120)
+        yield api, store
     finally:
+        if tables.poll() is None:
+            tables.kill()
         _stop(proc)
         log.close()
 
 
 def test_served_retraining_deployment_is_scheduled_and_completes_a_run(prefect_server, tmp_path):
-    api = prefect_server
+    api, store = prefect_server
     ck = tmp_path / "segmenter.pt"
     ck.write_bytes(b"tiny checkpoint")
     metrics = tmp_path / "segmenter.json"
     metrics.write_text(json.dumps({"room_ap50": 0.4, "protocol": "test"}))
-    store = tmp_path / "mlflow.db"
     env = _env(tmp_path / "client", PREFECT_API_URL=api, MLFLOW_TRACKING_URI=f"sqlite:///{store}",
                QUESTMAPS_MLFLOW="1")
     log = (tmp_path / "serve.log").open("w")

@@ -351,6 +351,8 @@ def map_many(
     scheduler: str | None = typer.Option(None, "--scheduler", envvar="QUESTMAPS_DASK_SCHEDULER",
                                          help="Dask scheduler address (tcp://host:8786) whose workers map"),
     workers: int = typer.Option(2, "--workers", min=1, help="Without --scheduler: local Dask workers (1: one after another)"),
+    processes: bool = typer.Option(False, "--processes/--threads",
+                                   help="Local workers as processes, or as threads of this process (quicker to start)"),
     segmenter: str | None = typer.Option(None, "--segmenter", help="hybrid | maskrcnn | geometric | gt (default: params map.segmenter)"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Segmenter checkpoint (maskrcnn)"),
     labeler: Path | None = typer.Option(None, "--labeler", help="Room labeler checkpoint"),
@@ -377,7 +379,8 @@ def map_many(
 
         opts = MapOptions(segmenter=segmenter, checkpoint=str(checkpoint) if checkpoint else None,
                           labeler_checkpoint=str(labeler) if labeler else None, pictures=pictures, units=units)
-        result = run_many(scans_dir, out, config=config, options=opts, scheduler=scheduler, workers=workers)
+        result = run_many(scans_dir, out, config=config, options=opts, scheduler=scheduler, workers=workers,
+                          processes=processes)
         Console().print(summary_table(result, out))
     except QuestmapsError as exc:
         _fail(exc)

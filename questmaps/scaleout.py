@@ -3,7 +3,8 @@
 One scheduler address decides it everywhere: ``questmaps map-many --scheduler tcp://host:8786``
 and the DVC stages' per-scene flows (``flows/synth.py``, ``flows/rasterize.py``) read
 ``$QUESTMAPS_DASK_SCHEDULER``. Without an address, ``map-many --workers N`` (N > 1) starts a
-temporary ``distributed.LocalCluster`` of N single-threaded worker processes for the run, and
+temporary ``distributed.LocalCluster`` of N single-threaded workers for the run (threads of this
+process; ``--processes`` for worker processes), and
 N = 1 runs the scans one after another in this process (no cluster to start: the baseline).
 
 A cluster of many machines: ``dask scheduler`` on one, ``dask worker tcp://<it>:8786`` on each
@@ -41,13 +42,15 @@ def check_scheduler(address: str, *, timeout_s: float = 5.0) -> str:
     return address
 
 
-def task_runner(*, scheduler: str | None = None, workers: int = 1, processes: bool = True):
+def task_runner(*, scheduler: str | None = None, workers: int = 1, processes: bool = False):
     """The Prefect task runner for a batch of per-scene tasks.
 
     scheduler: a running Dask scheduler (``tcp://host:port``): tasks go to its workers.
-    workers: without a scheduler, > 1 starts a LocalCluster of that many workers (one thread
-        each; ``processes`` False keeps them as threads of this process: quicker to start, but
-        Python-heavy steps then share one interpreter lock); 1 runs tasks one at a time here.
+    workers: without a scheduler, > 1 starts a LocalCluster of that many one-thread workers:
+        threads of this process (default; nothing to start, and the heavy steps run in numpy /
+        torch code that releases the interpreter lock), or with ``processes`` worker processes
+        (each imports and loads the models again: on two busy cores that start-up cost more
+        than the parallelism gave); 1 runs tasks one at a time here.
     """
     if scheduler:
         from prefect_dask import DaskTaskRunner

@@ -63,7 +63,7 @@ def map_many_flow(scans: list[str], out_dir: str, config: Config, options: MapOp
 
 
 def map_many(scans_dir: Path, out: Path, *, config: Config, options: MapOptions | None = None,
-             scheduler: str | None = None, workers: int = 1, processes: bool = True,
+             scheduler: str | None = None, workers: int = 1, processes: bool = False,
              progress: bool = True) -> ManyResult:
     """Map every scan of ``scans_dir`` into ``out/<scan name>/``; their rows, in scan order.
 

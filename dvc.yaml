@@ -654,6 +654,7 @@ stages:
       - questmaps/objects/records.py
       - questmaps/objects/table.py
       - questmaps/raster
+      - questmaps/scaleout.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/types.py

@@ -90,6 +90,16 @@ def code_fingerprint(module: str) -> str:
     return content_hash(sorted(f for f in files if "__pycache__" not in f.parts))
 
 
+def _pid_alive(pid: str) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except (ValueError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def completed_work(dst: Path, produce) -> dict:
     """The row of a finished piece of work in the folder ``dst``, producing it when absent.
 
@@ -101,6 +111,9 @@ def completed_work(dst: Path, produce) -> dict:
     if done.is_file():
         return json.loads(done.read_text())
     dst.parent.mkdir(parents=True, exist_ok=True)
+    for old in dst.parent.glob(f".{dst.name}.partial-*"):  # left by a killed run
+        if not _pid_alive(old.name.rsplit("-", 1)[1]):
+            shutil.rmtree(old, ignore_errors=True)
     tmp = dst.parent / f".{dst.name}.partial-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)

@@ -7,7 +7,8 @@ One Prefect task per scene: frames are rendered by ray casting along a walk thro
 come from ``detections`` and the ConceptGraphs-style fusion from ``object_map``. Each scene gets
 ``<out>/<scene_id>/objects.parquet`` (and ``object_points.npz``), the objects table
 ``questmaps map --objects`` reads; ``<out>/object_maps.parquet`` indexes them (objects, frames,
-seconds per scene).
+seconds per scene). The tasks run on the Dask scheduler at ``QUESTMAPS_DASK_SCHEDULER`` when set
+(``questmaps.scaleout``), else on two local threads.
 
 The one cache is the content-addressed work folder ``work/cache/object_map/<key>/``: the key
 hashes the scene's files, the settings and the code, a scene is written there under a temporary
@@ -38,11 +39,11 @@ configure_environment()
 import pandas as pd
 from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
-from prefect.task_runners import ThreadPoolTaskRunner
 
 from questmaps.config import Config, load_config, to_plain
 from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
+from questmaps.scaleout import scene_task_runner
 
 STAGE = "object_map"
 
@@ -72,7 +73,9 @@ def map_one_scene(scene_dir: Path, work: Path, config: Config, *, keep_frames: b
     view = work / "scene"  # the scene's description beside frames of its own
     view.mkdir(parents=True)
     (work / "result").mkdir()
-    shutil.copy2(scene_dir / "scene.json", view / "scene.json")
+    for f in scene_dir.iterdir():  # its description (rooms, objects, levels), not its cloud or frames
+        if f.is_file() and f.name != "points.npz":
+            shutil.copy2(f, view / f.name)
     if has_frames(scene_dir):
         frames = scene_dir / "frames"
         rendered = False
@@ -100,15 +103,16 @@ def object_map_task(scene_dir: str, key: str, config: Config, keep_frames: bool)
 
 
 def scene_key(scene_dir: Path, config: Config, code: str) -> str:
-    """What a scene's object map depends on: its scene.json (and frames index, when it has its
-    own frames), the house-building settings of its dataset, the frames/detections/object_map
+    """What a scene's object map depends on: its description files (scene.json, rooms, objects;
+    the frames index when it has frames of its own), the house-building settings of its dataset, the frames/detections/object_map
     settings and the code."""
-    files = [scene_dir / "scene.json", scene_dir.parent / "synth_params.json", scene_dir / "frames" / "frames.json"]
+    files = sorted(f for f in scene_dir.iterdir() if f.is_file() and f.name != "points.npz")
+    files += [scene_dir.parent / "synth_params.json", scene_dir / "frames" / "frames.json"]
     return work_key(content_hash([f for f in files if f.is_file()]), to_plain(config.frames),
                     to_plain(config.detections), to_plain(config.object_map), code)
 
 
-@flow(name="object_map", validate_parameters=False, task_runner=ThreadPoolTaskRunner(max_workers=2))
+@flow(name="object_map", validate_parameters=False, task_runner=scene_task_runner(max_workers=2))
 def object_map_flow(scenes: Path, out: Path, config: Config, splits: tuple[str, ...] | None = ("test",),
                     keep_frames: bool = False) -> int:
     dirs = scenes_of(scenes, splits)

@@ -136,7 +136,8 @@ def test_rooms_from_an_object_map_use_the_gt_rooms(tmp_path):
 
 def _tiny_params(tmp_path: Path) -> Path:
     doc = yaml.safe_load((ROOT / "params.yaml").read_text())
-    doc["frames"].update({"width": 32, "height": 24, "frames_per_room": 2})
+    doc["frames"].update({"width": 80, "height": 60, "frames_per_room": 3})
+    doc["object_map"].update({"min_detections": 1})  # three frames a room: keep what one of them saw
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path
@@ -169,8 +170,11 @@ def test_object_map_stage_killed_midway_resumes(tiny_dataset, tmp_path):
     assert len(after) == 2 and all(after[p] == t for p, t in done.items())  # finished work kept
     index = pd.read_parquet(tmp_path / "objects" / "object_maps.parquet")
     assert len(index) == 2
+    captions = set()
     for sid in index["scene_id"]:
-        assert (tmp_path / "objects" / sid / "objects.parquet").is_file()
+        captions |= set(pd.read_parquet(tmp_path / "objects" / sid / "objects.parquet")["caption"])
+    assert index["objects"].sum() > 0
+    assert captions - {"object"}, "generated frames are captioned from the scene's object categories"
     assert not list(cache.glob("object_map/.*partial*"))  # no half-written work left behind
 
 

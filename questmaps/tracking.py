@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 
+SHA_TAG = "checkpoint_sha256"  # the tag naming the sha256 of the checkpoint a run or model version holds
+
 def tracking_uri() -> str:
     return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd() / 'mlflow.db'}"
 
@@ -144,7 +146,7 @@ def file_sha256(path: str | Path) -> str:
 def checkpoint_tags(path: str | Path) -> dict[str, str]:
     """What a run records about the checkpoint it trained or scored: its file name and sha256."""
     p = Path(path)
-    return {"checkpoint": p.name, "checkpoint_sha256": file_sha256(p)} if p.is_file() else {}
+    return {"checkpoint": p.name, SHA_TAG: file_sha256(p)} if p.is_file() else {}
 
 
 def _training_run(sha256: str, *, experiment: str):

@@ -8,10 +8,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
-from questmaps.tracking import file_sha256
+from questmaps.tracking import SHA_TAG, file_sha256
 
 CHAMPION, CHALLENGER = "champion", "challenger"
-SHA_TAG = "checkpoint_sha256"
 MODEL_CODE = Path(__file__).with_name("model_code.py")
 
 

@@ -84,7 +84,7 @@ def _checkpoint_in(model_dir: Path) -> Path | None:
 
 def resolve_checkpoint(uri: str) -> Path:
     """The local checkpoint file of the registered model version ``uri`` (see the module docstring)."""
-    from questmaps.registry.register import SHA_TAG, file_sha256
+    from questmaps.tracking import SHA_TAG, file_sha256
 
     m = _URI.match(uri)
     if m is None:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -16,6 +15,7 @@ import urllib.parse
 from pathlib import Path
 
 import pytest
+from processes import stop_group
 from serve_browser import browser_missing, chromium_page, free_port
 
 from questmaps.tracking import (
@@ -103,13 +103,7 @@ def mlflow_ui(tmp_path_factory):
             time.sleep(0.5)
         yield url, runs
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+        stop_group(proc)
         log.close()
 
 

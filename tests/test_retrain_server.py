@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -19,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import stop_group
 
 httpx = pytest.importorskip("httpx")
 
@@ -49,16 +49,6 @@ def _get(url: str):
     except httpx.HTTPError:
         return None
     return r if r.status_code == 200 else None
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
 
 
 def _env(tmp: Path, **extra: str) -> dict[str, str]:
@@ -92,7 +82,7 @@ def prefect_server(tmp_path_factory):
     finally:
         if tables.poll() is None:
             tables.kill()
-        _stop(proc)
+        stop_group(proc)
         log.close()
 
 
@@ -139,7 +129,7 @@ def test_served_retraining_deployment_is_scheduled_and_completes_a_run(prefect_s
         assert state is not None and state["type"] == "COMPLETED", (
             f"{state}\n{(tmp_path / 'serve.log').read_text()[-3000:]}")
     finally:
-        _stop(serve)
+        stop_group(serve)
         log.close()
 
     from mlflow.tracking import MlflowClient

@@ -200,6 +200,7 @@ stages:
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/maskrcnn/train.py
+      - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/types.py
       - questmaps/tracking.py
@@ -261,6 +262,7 @@ stages:
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/stitch.py
+      - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -313,6 +315,7 @@ stages:
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/stitch.py
+      - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -366,6 +369,7 @@ stages:
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/stitch.py
+      - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -419,6 +423,7 @@ stages:
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/stitch.py
+      - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -473,6 +478,7 @@ stages:
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/stitch.py
+      - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -767,6 +773,7 @@ stages:
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/stitch.py
+      - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
       - questmaps/segment/types.py
@@ -959,6 +966,7 @@ stages:
       - questmaps/segment/maskrcnn/card.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/types.py
       - questmaps/synth/__init__.py
       - questmaps/synth/furnish.py

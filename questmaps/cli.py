@@ -542,6 +542,12 @@ def annotations_derive(
 
 
 def main() -> None:  # pragma: no cover - entry point
+    # torch's OpenMP threads spin while they wait for work; on two cores shared with other work
+    # the spinning thread holds the core the working one needs (the network took twice the CPU
+    # and wall time). Waiting threads sleep instead (set before torch loads; the user's wins).
+    import os
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     try:
         app()
     except QuestmapsError as exc:

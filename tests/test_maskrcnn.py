@@ -57,7 +57,7 @@ class FixedDetections(MaskRCNNSegmenter):
         self.world_boxes, self.labels, self.scores, self.grid = world_boxes, labels, scores, grid
         self.calls = 0
 
-    def _run(self, images):
+    def _run(self, images, **_):
         self.calls += len(images)
         # The single window holds the raster at scale s from the top-left corner.
         h, w = self.grid.shape
@@ -212,7 +212,9 @@ def test_checkpoint_round_trip(tmp_path):
     with torch.no_grad():
         a = m.backbone(x[None])["0"]
         b = seg.model.backbone(x[None])["0"]
-    assert torch.equal(a, b)
+    state = seg.model.state_dict()
+    assert all(torch.equal(v, state[k]) for k, v in m.state_dict().items())
+    assert torch.allclose(a, b, atol=1e-5)  # the segmenter convolves channels-last
     _, meta = read_checkpoint(p)
     assert meta["schema_version"] == "1.0"
 

@@ -2,8 +2,8 @@
 
 A top-down raster has no preferred orientation, and training already shows the network every
 mirror and quarter turn. At inference each of the chosen dihedral transforms of the raster
-channels goes through the network (``MaskRCNNSegmenter.detect``); every detection's mask
-probabilities are mapped back to the raster grid by the inverse transform. Detections of one
+channels goes through the network, all in one batch (``MaskRCNNSegmenter.detect_many``); every
+detection's mask probabilities are mapped back to the raster grid by the inverse transform. Detections of one
 class from all passes are then grouped greedily, best score first: a detection joins the group
 whose leading mask it overlaps with IoU above ``group_iou``, taking at most one detection per pass
 (the best). A group becomes one instance whose mask probability is the mean of its members' and
@@ -85,20 +85,31 @@ def _concat(parts: list[Detections], shape: tuple[int, int]) -> Detections:
 
 def vote(passes: list[Detections], *, mask_threshold: float = 0.5, group_iou: float = 0.5) -> Detections:
     """Merge the detections of several passes on one grid into one set (see the module docstring)."""
-    n = len(passes)
-    if n == 0:
+    if not passes:
         raise ValueError("vote needs at least one pass")
+    return _vote(passes, [np.ones(len(p.labels), bool) for p in passes], mask_threshold=mask_threshold,
+                 group_iou=group_iou)
+
+
+def _vote(passes: list[Detections], chosen: list[np.ndarray], *, mask_threshold: float,
+          group_iou: float) -> Detections:
+    """:func:`vote` of the detections ``chosen`` (bool (N_k,) per pass), read from the passes
+    where they lie: no copy of every pass's full-raster masks is made."""
+    n = len(passes)
     shape = passes[0].probs.shape[1:]
-    labels = np.concatenate([p.labels for p in passes])
-    scores = np.concatenate([p.scores for p in passes])
-    probs = np.concatenate([p.probs for p in passes]) if len(labels) else np.zeros((0, *shape), np.float32)
-    which = np.concatenate([np.full(len(p.labels), k) for k, p in enumerate(passes)]) if len(labels) else \
-        np.zeros(0, int)
+    sel = [np.flatnonzero(c) for c in chosen]
+    labels = np.concatenate([p.labels[s] for p, s in zip(passes, sel)]).astype(np.int64)
+    scores = np.concatenate([p.scores[s] for p, s in zip(passes, sel)]).astype(np.float32)
+    which = np.concatenate([np.full(len(s), k) for k, s in enumerate(sel)])
+    local = np.concatenate(sel)
     if not len(labels):
-        return Detections(labels.astype(np.int64), scores.astype(np.float32), probs, np.zeros((0, 4), np.float32))
-    binary = np.asfortranarray((probs > mask_threshold).transpose(1, 2, 0).astype(np.uint8))
-    rles = mask_utils.encode(binary)
-    out_l, out_s, out_p = [], [], []
+        return Detections(labels, scores, np.zeros((0, *shape), np.float32), np.zeros((0, 4), np.float32))
+    rles = []
+    for p, s in zip(passes, sel):
+        if len(s):
+            rles += mask_utils.encode(np.asfortranarray((p.probs[s] > mask_threshold).transpose(1, 2, 0),
+                                                        dtype=np.uint8))
+    groups: list[tuple[int, np.ndarray]] = []
     for cls in np.unique(labels):
         idx = np.where(labels == cls)[0]
         idx = idx[np.argsort(-scores[idx], kind="stable")]
@@ -118,12 +129,14 @@ def vote(passes: list[Detections], *, mask_threshold: float = 0.5, group_iou: fl
                 members.append(b)
                 seen.add(int(which[idx[b]]))
                 taken[b] = True
-            rows = idx[members]
-            out_l.append(int(cls))
-            out_s.append(float(scores[rows].sum() / n))
-            out_p.append(probs[rows].mean(0))
-    p = np.stack(out_p).astype(np.float32)
-    return Detections(np.asarray(out_l, np.int64), np.asarray(out_s, np.float32), p, mask_boxes(p, mask_threshold))
+            groups.append((int(cls), idx[members]))
+    out_p = np.empty((len(groups), *shape), np.float32)
+    for g, (_, rows) in enumerate(groups):
+        # the mean of the members' probabilities, summed in score order as a stacked array
+        out_p[g] = np.stack([passes[which[r]].probs[local[r]] for r in rows]).mean(0)
+    out_l = np.asarray([cls for cls, _ in groups], np.int64)
+    out_s = np.asarray([float(scores[rows].sum() / n) for _, rows in groups], np.float32)
+    return Detections(out_l, out_s, out_p, mask_boxes(out_p, mask_threshold))
 
 
 @dataclass
@@ -180,6 +193,16 @@ class TTASegmenter:
         # nothing observed or bad values: the base segmenter's own message (no transform sees more)
         return segment_detected(self.base, raster, method=self.name, detect=detect)
 
+    def _one_by_one(self, arrays: list[np.ndarray], cell: float, thresholds: list[float]):
+        """(detections, note) of each array from a base without ``detect_many``, at its threshold."""
+        base, keep = self.base, self.base.score_threshold
+        try:
+            for a, thr in zip(arrays, thresholds):
+                base.score_threshold = thr
+                yield base.detect(a, cell=cell)
+        finally:
+            base.score_threshold = keep
+
     def detect(self, channels: np.ndarray, *, cell: float) -> tuple[Detections, str]:
         """The voted detections of float32 (C, H, W) channels (as ``MaskRCNNSegmenter.detect``)."""
         base = self.base
@@ -194,21 +217,22 @@ class TTASegmenter:
         thresholds = {t: self.candidate_score for t in self.transforms}
         if unvoted:
             thresholds["identity"] = min(keep, self.candidate_score)
-        try:
-            for t in self.transforms:
-                base.score_threshold = thresholds[t]
-                det, n = base.detect(np.ascontiguousarray(forward(channels, t)), cell=cell)
-                note = note or n
-                probs = np.ascontiguousarray(inverse(det.probs, t)) if len(det.labels) else \
-                    np.zeros((0, *shape), np.float32)
-                passes.append(Detections(det.labels, det.scores, probs, np.zeros((len(det.labels), 4), np.float32)))
-        finally:
-            base.score_threshold = keep
+        arrays = [np.ascontiguousarray(forward(channels, t)) for t in self.transforms]
+        if callable(getattr(base, "detect_many", None)):  # all turns through the network together
+            results = base.detect_many(arrays, cell=cell, score_thresholds=[thresholds[t] for t in self.transforms])
+        else:
+            results = self._one_by_one(arrays, cell, [thresholds[t] for t in self.transforms])
+        for t, (det, n) in zip(self.transforms, results):
+            note = note or n
+            probs = np.ascontiguousarray(inverse(det.probs, t)) if len(det.labels) else \
+                np.zeros((0, *shape), np.float32)
+            passes.append(Detections(det.labels, det.scores, probs, np.zeros((len(det.labels), 4), np.float32)))
+            del det
         parts = []
         for name, cls in CLASS_IDS.items():
             if name in self.classes:
-                cands = [_select(p, (p.labels == cls) & (p.scores >= self.candidate_score)) for p in passes]
-                parts.append(vote(cands, mask_threshold=base.mask_threshold, group_iou=self.group_iou))
+                chosen = [(p.labels == cls) & (p.scores >= self.candidate_score) for p in passes]
+                parts.append(_vote(passes, chosen, mask_threshold=base.mask_threshold, group_iou=self.group_iou))
             else:
                 parts.append(_select(passes[0], (passes[0].labels == cls) & (passes[0].scores >= keep)))
         merged = _concat(parts, shape)

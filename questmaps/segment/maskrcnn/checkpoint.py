@@ -12,13 +12,13 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torchvision.models.detection import MaskRCNN
 
 from questmaps.errors import CheckpointError
 from questmaps.io.atomic import atomic_path
 from questmaps.segment.maskrcnn.model import (
     CLASSES,
     ArchSpec,
+    MaskRCNN,
     build_maskrcnn,
     load_state_dict_strict,
 )

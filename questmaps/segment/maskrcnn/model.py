@@ -31,6 +31,10 @@ from typing import Any
 
 import torch
 from torch import nn
+
+import questmaps.segment.maskrcnn.vision  # noqa: F401  (before torchvision: see there)
+
+# isort: split
 from torchvision.models import resnet50
 from torchvision.models._utils import IntermediateLayerGetter
 from torchvision.models.detection import MaskRCNN

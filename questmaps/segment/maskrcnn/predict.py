@@ -12,19 +12,19 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torchvision.models.detection import MaskRCNN
 
 from questmaps.errors import CheckpointError, InputError
 from questmaps.raster.grid import GridSpec, Raster
 from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint
 from questmaps.segment.maskrcnn.dataset import MODES, base_scale, resize_channels
-from questmaps.segment.maskrcnn.model import ROOM_CLASS, TRANSITION_CLASS
+from questmaps.segment.maskrcnn.model import ROOM_CLASS, TRANSITION_CLASS, MaskRCNN
 from questmaps.segment.polygons import (
     largest_component,
     link_transition,
@@ -50,20 +50,35 @@ class Detections:
     boxes: np.ndarray
 
 
+@dataclass
+class _Plan:
+    """How one raster goes into the network: raster (h, w), rescaled (sh, sw), per-axis scales,
+    window offsets (x, y) in rescaled px, the window images, whether tiled, the note saying so."""
+
+    shape: tuple[int, int]
+    small_shape: tuple[int, int]
+    scale: tuple[float, float]
+    windows: list[tuple[int, int]]
+    images: list[torch.Tensor]
+    tiled: bool
+    note: str
+
+
 def paste_mask(prob: torch.Tensor, box: np.ndarray, shape: tuple[int, int], scale: tuple[float, float],
-               offset: tuple[float, float]) -> np.ndarray:
+               offset: tuple[float, float], *, out: np.ndarray | None = None) -> np.ndarray:
     """Resample one M x M mask probability map at raster cell centres.
 
     prob: float (M, M); box: x1 y1 x2 y2 in model px of the window; raster cell (r, c) has its centre
     at model px ((c + 0.5) * sx - ox, (r + 0.5) * sy - oy) for the window at (ox, oy).
     torchvision projects GT masks into boxes with ``roi_align(aligned=False)``, which puts pixel
     centres at integer coordinates: the half-pixel shift below matches that.
+    out: a zero float32 (H, W) array to paste into (default: a new one).
     """
     h, w = shape
     sx, sy = scale
     ox, oy = offset
     x0, y0, x1, y1 = (float(v) for v in box)
-    out = np.zeros(shape, np.float32)
+    out = np.zeros(shape, np.float32) if out is None else out
     c0 = max(0, math.floor((x0 + ox) / sx - 1))
     c1 = min(w, math.ceil((x1 + ox) / sx + 1))
     r0 = max(0, math.floor((y0 + oy) / sy - 1))
@@ -107,7 +122,9 @@ class MaskRCNNSegmenter:
     def __init__(self, model: MaskRCNN, *, meta: dict, score_threshold: float = 0.5, mask_threshold: float = 0.5,
                  min_room_m2: float = 0.4, min_transition_m2: float = 0.01, tile_overlap: float = 0.5,
                  max_cell_m: float | None = None, stitch: bool = False):
-        self.model = model.eval()
+        # Channels-last convolutions take about 40 % less CPU here (the same detections; scores
+        # move in the sixth decimal). ``model`` itself is converted.
+        self.model = model.eval().to(memory_format=torch.channels_last)
         self.meta = meta
         self.mode = str(meta["mode"])
         self.in_channels = int(meta["in_channels"])
@@ -131,22 +148,62 @@ class MaskRCNNSegmenter:
         return f"maskrcnn ({', '.join(self.describe_parts())})"
 
     # -- detection ---------------------------------------------------------------------------
+    #: Most model inputs (windows of all the arrays of one ``detect_many`` call) in one forward.
+    max_batch = 8
+
     @torch.no_grad()
-    def _run(self, images: list[torch.Tensor]) -> list[dict[str, torch.Tensor]]:
+    def _run(self, images: list[torch.Tensor], *, min_score: float | None = None) -> list[dict[str, torch.Tensor]]:
+        """The network's detections of each image, in batches of ``max_batch``.
+
+        min_score: the callers keep only scores >= min_score, so the box head drops the rest
+        before the mask head (whose work grows with the detections): the same detections come
+        out as without it (NMS never lets a lower score suppress a higher one).
+        """
         m = self.model
         dev = next(m.parameters()).device
-        batch, _ = m.transform([im.to(dev) for im in images])
-        feats = m.backbone(batch.tensors)
-        proposals, _ = m.rpn(batch, feats)
-        dets, _ = m.roi_heads(feats, proposals, batch.image_sizes)
-        # boxes in model px (the transform does not rescale), masks (N, 1, 28, 28)
-        return [{k: v.cpu() for k, v in d.items()} for d in dets]
+        heads = m.roi_heads
+        floor = heads.score_thresh
+        if min_score is not None:  # the head keeps scores > its threshold: the float32 just below
+            heads.score_thresh = max(floor, float(np.nextafter(np.float32(min_score), np.float32(-1))))
+        out = []
+        try:
+            for k in range(0, len(images), self.max_batch):
+                batch, _ = m.transform([im.to(dev) for im in images[k:k + self.max_batch]])
+                feats = m.backbone(batch.tensors.contiguous(memory_format=torch.channels_last))
+                proposals, _ = m.rpn(batch, feats)
+                dets, _ = m.roi_heads(feats, proposals, batch.image_sizes)
+                # boxes in model px (the transform does not rescale), masks (N, 1, 28, 28)
+                out += [{key: v.cpu() for key, v in d.items()} for d in dets]
+        finally:
+            heads.score_thresh = floor
+        return out
 
     def detect(self, channels: np.ndarray, *, cell: float) -> tuple[Detections, str]:
         """Raw detections of float32 (C, H, W) channels in [0, 1] with cells of ``cell`` m.
 
         Also returns a note on how the raster went in (as is, rescaled or tiled).
         """
+        return next(self.detect_many([channels], cell=cell))
+
+    def detect_many(self, arrays: list[np.ndarray], *, cell: float,
+                    score_thresholds: list[float] | None = None) -> Iterator[tuple[Detections, str]]:
+        """:meth:`detect` of each float32 (C, H, W) array (e.g. the turns of test-time augmentation),
+        the windows of all of them through the network together; ``score_thresholds``: the score
+        kept of each (default ``score_threshold``). Yields one (detections, note) per array, in
+        order, each pasted when it is reached: a caller that keeps one at a time holds one
+        array's full-raster masks, not all of them."""
+        thresholds = [self.score_threshold] * len(arrays) if score_thresholds is None else list(score_thresholds)
+        plans = [self._plan(a, cell) for a in arrays]
+        images = [im for p in plans for im in p.images]
+        dets = self._run(images, min_score=min(thresholds)) if images else []
+        k = 0
+        for plan, thr in zip(plans, thresholds):
+            n = len(plan.images)
+            yield self._collect(plan, dets[k:k + n], thr)
+            dets[k:k + n] = [None] * n  # the network's output of that array is no longer needed
+            k += n
+
+    def _plan(self, channels: np.ndarray, cell: float) -> _Plan:
         c, h, w = channels.shape
         size = self.image_size
         s = base_scale((h, w), cell=cell, image_size=size, max_cell_m=self.max_cell_m)
@@ -168,46 +225,56 @@ class MaskRCNNSegmenter:
             crop = small[:, y:y + size, x:x + size]
             img[:, :crop.shape[1], :crop.shape[2]] = crop
             images.append(torch.from_numpy(img))
-        labels, scores, probs, boxes = [], [], [], []
-        cut: dict[str, list] = {"labels": [], "scores": [], "probs": [], "boxes": [], "windows": []}
-        for (x, y), det in zip(windows, self._run(images)):
+        return _Plan((h, w), (sh, sw), (sx, sy), windows, images, tiled, note)
+
+    def _collect(self, plan: _Plan, dets: list[dict[str, torch.Tensor]], score_threshold: float
+                 ) -> tuple[Detections, str]:
+        """One array's detections from the network's output on its windows."""
+        (h, w), (sh, sw), (sx, sy), size = plan.shape, plan.small_shape, plan.scale, self.image_size
+        whole, cut = [], []  # (x, y, box, label, score, 28 x 28 mask) of each kept detection
+        for (x, y), det in zip(plan.windows, dets):
             for b, lab, sc, pm in zip(det["boxes"].numpy(), det["labels"].numpy(), det["scores"].numpy(),
                                       det["masks"]):
-                if sc < self.score_threshold:
+                if sc < score_threshold:
                     continue  # pasting is the costly part: skip what post-processing drops anyway
                 # An instance cut by an inner tile edge is whole in an overlapping neighbour, or,
                 # when longer than a tile, stitched from its pieces (``stitch``) when ``stitch``.
-                is_cut = tiled and ((b[0] < 1 and x > 0) or (b[1] < 1 and y > 0)
-                                    or (b[2] > size - 1 and x + size < sw) or (b[3] > size - 1 and y + size < sh))
+                is_cut = plan.tiled and ((b[0] < 1 and x > 0) or (b[1] < 1 and y > 0)
+                                         or (b[2] > size - 1 and x + size < sw) or (b[3] > size - 1 and y + size < sh))
                 if is_cut and not self.stitch:
                     continue
-                out = cut if is_cut else {"labels": labels, "scores": scores, "probs": probs, "boxes": boxes}
-                out["probs"].append(paste_mask(pm[0], b, (h, w), (sx, sy), (x, y)))
-                out["labels"].append(int(lab))
-                out["scores"].append(float(sc))
-                out["boxes"].append([(b[0] + x) / sx, (b[1] + y) / sy, (b[2] + x) / sx, (b[3] + y) / sy])
-                if is_cut:
-                    cut["windows"].append([int(y / sy), int(math.ceil((y + size) / sy)),
-                                           int(x / sx), int(math.ceil((x + size) / sx))])
-        if cut["labels"]:
+                (cut if is_cut else whole).append((x, y, b, int(lab), float(sc), pm[0]))
+
+        def pasted(items: list) -> np.ndarray:
+            probs = np.zeros((len(items), h, w), np.float32)  # pasted in place: no list to stack
+            for i, (x, y, b, _, _, pm) in enumerate(items):
+                paste_mask(pm, b, (h, w), (sx, sy), (x, y), out=probs[i])
+            return probs
+
+        def boxes_of(items: list) -> list:
+            return [[(b[0] + x) / sx, (b[1] + y) / sy, (b[2] + x) / sx, (b[3] + y) / sy] for x, y, b, *_ in items]
+
+        probs = pasted(whole)
+        labels, scores, boxes = [e[3] for e in whole], [e[4] for e in whole], boxes_of(whole)
+        if cut:
             from questmaps.segment.maskrcnn.stitch import stitch_pieces
 
-            whole = [p > self.mask_threshold for p in probs]
+            windows = [[int(y / sy), int(math.ceil((y + size) / sy)), int(x / sx), int(math.ceil((x + size) / sx))]
+                       for x, y, *_ in cut]
             sl, ss, sp, sb = stitch_pieces(
-                np.asarray(cut["labels"], np.int64), np.asarray(cut["scores"], np.float32),
-                np.stack(cut["probs"]), np.asarray(cut["boxes"], np.float32),
-                np.asarray(cut["windows"], np.int64), whole_masks=whole,
+                np.asarray([e[3] for e in cut], np.int64), np.asarray([e[4] for e in cut], np.float32),
+                pasted(cut), np.asarray(boxes_of(cut), np.float32),
+                np.asarray(windows, np.int64), whole_masks=[p > self.mask_threshold for p in probs],
                 whole_labels=np.asarray(labels, np.int64), thr=self.mask_threshold)
             labels += sl.tolist()
             scores += ss.tolist()
-            probs += list(sp)
+            probs = np.concatenate([probs, sp.astype(np.float32, copy=False)])
             boxes += sb.tolist()
-        d = Detections(np.asarray(labels, np.int64), np.asarray(scores, np.float32),
-                       np.stack(probs) if probs else np.zeros((0, h, w), np.float32),
+        d = Detections(np.asarray(labels, np.int64), np.asarray(scores, np.float32), probs,
                        np.asarray(boxes, np.float32).reshape(-1, 4))
-        if tiled:
+        if plan.tiled:
             d = _merge_duplicates(d, self.mask_threshold)
-        return d, note
+        return d, plan.note
 
     # -- post-processing -----------------------------------------------------------------------
     def segment(self, raster: Raster) -> Segmentation:

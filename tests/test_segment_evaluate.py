@@ -185,3 +185,45 @@ def test_visible_transition_scores_ignore_hidden_doorways():
 
     full = prf1([gt], [pred])
     assert full["transition_recall"] == 1.0 and full["transition_precision"] == pytest.approx(2 / 3)
+
+
+def test_room_graph_edges_score_the_links_not_the_masks():
+    import numpy as np
+    from shapely.geometry import box
+
+    from questmaps.metrics.segmentation import SceneMasks
+    from questmaps.raster.grid import GridSpec
+    from questmaps.segment.evaluate import room_graph_edges
+    from questmaps.segment.types import RoomInstance, TransitionInstance
+
+    grid = GridSpec(0, 0, 0.1, 40, 10)
+
+    def cols(c0, c1, r0=0, r1=10):
+        a = np.zeros(grid.shape, bool)
+        a[r0:r1, c0:c1] = True
+        return a
+
+    # GT: rooms 10 | 11 | 12 | 13 in a row, doorways 10-11 and 11-12 and 12-13
+    gt = SceneMasks(grid=grid, rooms=[cols(0, 10), cols(10, 20), cols(20, 30), cols(30, 40)],
+                    room_ids=[10, 11, 12, 13])
+    pairs = [(10, 11), (11, 12), (12, 13)]
+    rooms = [RoomInstance(k, 0, cols(10 * k, 10 * k + 10), box(0, 0, 1, 1), 0.9) for k in range(3)]
+    # room 13 is not found; predicted: a link 0-1 drawn off the GT doorway (its mask one cell wide,
+    # linked by the rooms it touches), a wrong link 0-2, no link 1-2
+    thin = cols(9, 11, 4, 5)
+    pred = Segmentation(grid=grid, level=0, rooms=rooms, transitions=[
+        TransitionInstance(0, 0, thin, box(0, 0, 1, 1), 0.9),
+        TransitionInstance(1, 0, cols(0, 1, 0, 1), box(0, 0, 1, 1), 0.9, room_a=0, room_b=2),
+    ])
+    assert room_graph_edges(gt, pairs, pred) == (1, 2, 2)  # 12-13 left out: room 13 was not found
+    perfect = Segmentation(grid=grid, level=0, rooms=rooms, transitions=[
+        TransitionInstance(0, 0, thin, box(0, 0, 1, 1), 0.9, room_a=0, room_b=1),
+        TransitionInstance(1, 0, thin, box(0, 0, 1, 1), 0.9, room_a=1, room_b=2),
+    ])
+    assert room_graph_edges(gt, pairs, perfect) == (2, 2, 2)
+
+
+def test_room_graph_in_the_metrics(dataset, tmp_path):
+    res = evaluate_segmenter(segment_fn=_gt_fn(), scenes_dir=dataset, out_metrics=tmp_path / "m.json")
+    g = res["room_graph"]
+    assert g["n_gt"] >= 2 and g["precision"] == pytest.approx(1.0) and g["recall"] == pytest.approx(1.0)

@@ -45,6 +45,7 @@ from questmaps.metrics.segmentation import (
 )
 from questmaps.raster.grid import Raster
 from questmaps.scene import Scene
+from questmaps.segment.polygons import link_transition
 from questmaps.segment.types import Segmentation
 
 SegmentFn = Callable[[Raster], Segmentation]
@@ -190,6 +191,44 @@ def visible_transition_metrics(gts: list[SceneMasks], preds: list[Segmentation],
             **{k: v for k, v in {**ap, **f}.items() if k.startswith("transition")}}
 
 
+def room_graph_edges(gt: SceneMasks, gt_pairs: list[tuple[int, int]], kept: Segmentation, *,
+                     iou: float = 0.5) -> tuple[int, int, int]:
+    """(true, predicted, ground-truth) room-graph edges of one level: the doorway links between
+    rooms that were found, whatever the doorways' masks look like.
+
+    Predicted rooms are matched to GT rooms one-to-one (IoU > ``iou``, best first). A predicted
+    edge is a pair of matched rooms that a kept transition joins (its ``room_a``/``room_b``, or
+    the two rooms its mask touches most); a GT edge is a pair of matched GT rooms that a GT
+    doorway joins (``gt_pairs``: the level's non-stair transitions). Edges touching a room that
+    was not found are left out of both: this scores the doorway inference, not the rooms. A route
+    through doorways exists exactly where these edges do.
+    """
+    rooms = kept.rooms
+    pairs = match_greedy(mask_iou(gt.rooms, [r.mask for r in rooms]), threshold=iou)
+    to_gt = {rooms[pi].room_id: gt.room_ids[gi] for gi, pi in pairs}
+    found = set(to_gt.values())
+    truth = {frozenset(p) for p in gt_pairs if p[0] in found and p[1] in found and p[0] != p[1]}
+    masks, ids = [r.mask for r in rooms], [r.room_id for r in rooms]
+    pred = set()
+    for t in kept.transitions:
+        a, b = (t.room_a, t.room_b) if t.room_b is not None else link_transition(t.mask, masks, ids)
+        if a in to_gt and b in to_gt and to_gt[a] != to_gt[b]:
+            pred.add(frozenset((to_gt[a], to_gt[b])))
+    return len(pred & truth), len(pred), len(truth)
+
+
+def room_graph_metrics(records: list[LevelRecord], *, iou: float = 0.5) -> dict:
+    """Precision / recall / F1 of the room-graph edges (:func:`room_graph_edges`) over ``records``."""
+    tp = n_pred = n_gt = 0
+    for r in records:
+        a, b, c = room_graph_edges(r.gt, r.gt_pairs, r.kept, iou=iou)
+        tp, n_pred, n_gt = tp + a, n_pred + b, n_gt + c
+    p = tp / n_pred if n_pred else 0.0
+    rec = tp / n_gt if n_gt else 0.0
+    return {"precision": p, "recall": rec, "f1": 2 * p * rec / (p + rec) if p + rec else 0.0,
+            "tp": tp, "n_pred": n_pred, "n_gt": n_gt}
+
+
 def _round(d: object) -> object:
     if isinstance(d, dict):
         return {k: _round(v) for k, v in d.items()}
@@ -205,7 +244,8 @@ class LevelRecord:
 
     scene: index of its scene in the evaluated list; kinds: per GT transition ``"<kind>,lintel"``
     or ``",no_lintel"``; tags: the scene's style tags; heldout: its held-out style or None;
-    seconds: the segmenter's wall time; row: its line of ``per_scene.csv``."""
+    seconds: the segmenter's wall time; row: its line of ``per_scene.csv``; gt_pairs: the (room_a,
+    room_b) of the level's GT doorways (stairs left out), for :func:`room_graph_edges`."""
 
     gt: SceneMasks
     pred: Segmentation
@@ -216,6 +256,7 @@ class LevelRecord:
     heldout: str | None
     seconds: float
     row: dict
+    gt_pairs: list[tuple[int, int]] = dataclasses.field(default_factory=list)
 
 
 def evaluate_level(fn: SegmentFn, raster, scene: Scene, *, scene_index: int, tags: list[str],
@@ -254,7 +295,8 @@ def evaluate_level(fn: SegmentFn, raster, scene: Scene, *, scene_index: int, tag
         "seconds": round(seconds, 4),
         "notes": " | ".join(kept.notes),
     }
-    return LevelRecord(gt, pred, kept, scene_index, kinds, tags, heldout, seconds, row)
+    pairs = [(t.room_a, t.room_b) for t in scene.transitions if t.level == raster.level and t.kind != "stairs"]
+    return LevelRecord(gt, pred, kept, scene_index, kinds, tags, heldout, seconds, row, pairs)
 
 
 def summarize(records: list[LevelRecord], *, name: str, split: str | None, n_scenes: int,
@@ -296,6 +338,7 @@ def summarize(records: list[LevelRecord], *, name: str, split: str | None, n_sce
         }
     metrics["transition_recall_by_kind"] = _kind_recall(gts, kept, kinds, iou=iou)
     metrics["visible_transitions"] = visible_transition_metrics(gts, preds, kinds, iou=iou, kept=kept)
+    metrics["room_graph"] = room_graph_metrics(records, iou=iou)
     metrics["failures"] = failures
     return _round(metrics)
 

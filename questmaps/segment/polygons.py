@@ -116,8 +116,13 @@ def link_transition(
     """
     if not room_masks:
         return None, None
-    ring = ndimage.binary_dilation(transition_mask, iterations=max(1, reach_cells))
-    touch = [(int((ring & rm).sum()), rid) for rm, rid in zip(room_masks, room_ids)]
+    # The ring lies within ``reach`` cells of the transition's box: dilated and counted there only.
+    reach = max(1, reach_cells)
+    window = _box(transition_mask, reach)
+    if window is None:
+        return None, None
+    ring = ndimage.binary_dilation(transition_mask[window], iterations=reach)
+    touch = [(int(np.count_nonzero(ring & rm[window])), rid) for rm, rid in zip(room_masks, room_ids)]
     touch = sorted([t for t in touch if t[0] > 0], reverse=True)[:2]
     if not touch:
         return None, None
@@ -127,12 +132,27 @@ def link_transition(
     return a, b
 
 
+def _box(mask: np.ndarray, margin: int = 0) -> tuple[slice, slice] | None:
+    """The rows and columns of ``mask``'s True cells, grown by ``margin`` (clipped); None if none."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if not rows.size:
+        return None
+    cols = np.flatnonzero(mask[rows[0]:rows[-1] + 1].any(axis=0))
+    h, w = mask.shape
+    return (slice(max(int(rows[0]) - margin, 0), min(int(rows[-1]) + 1 + margin, h)),
+            slice(max(int(cols[0]) - margin, 0), min(int(cols[-1]) + 1 + margin, w)))
+
+
 def largest_component(mask: np.ndarray) -> np.ndarray:
     """The largest 4-connected component of a bool mask (the mask itself when it has one)."""
-    from scipy import ndimage
-
-    lab, n = ndimage.label(mask)
+    window = _box(mask)
+    if window is None:
+        return mask
+    # Labelled inside the mask's box: the same components, numbered in the same scan order.
+    lab, n = ndimage.label(mask[window])
     if n <= 1:
         return mask
-    sizes = ndimage.sum(mask, lab, index=np.arange(1, n + 1))
-    return lab == int(np.argmax(sizes)) + 1
+    sizes = ndimage.sum(mask[window], lab, index=np.arange(1, n + 1))
+    out = np.zeros(mask.shape, bool)
+    out[window] = lab == int(np.argmax(sizes)) + 1
+    return out

@@ -51,6 +51,14 @@ def _panels(n: int):
     return fig, axes.ravel()[:n]
 
 
+def _add_polygon(ax, patch, xy: np.ndarray) -> None:
+    """``ax.add_patch(patch)`` for a straight-edged polygon of data vertices ``xy``: the data
+    limits grow by the vertices themselves (``add_patch`` finds the same limits by walking the
+    path segment by segment, which takes longer than drawing a long room outline)."""
+    ax.add_artist(patch)
+    ax.update_datalim(xy)
+
+
 def level_indices(bundle: MapBundle) -> list[int]:
     """The level indices that have a raster or rooms, lowest first."""
     ids = {r.level for r in bundle.rasters} | {r.level for r in bundle.rooms}
@@ -75,14 +83,16 @@ def plot_overview(bundle: MapBundle, path: str | Path, *, dpi: int = 130) -> Pat
             _background(ax, raster)
         for room in (r for r in bundle.rooms if r.level == lvl and not r.polygon.is_empty):
             xy = np.asarray(room.polygon.exterior.coords)
-            ax.add_patch(
+            _add_polygon(
+                ax,
                 MplPolygon(
                     xy,
                     closed=True,
                     facecolor=(*colors[room.room_id], 0.5),
                     edgecolor=colors[room.room_id] * 0.6,
                     linewidth=1.5,
-                )
+                ),
+                xy,
             )
             p = room.polygon.representative_point()
             score = "" if np.isnan(room.label_score) else f" {room.label_score:.2f}"
@@ -96,14 +106,11 @@ def plot_overview(bundle: MapBundle, path: str | Path, *, dpi: int = 130) -> Pat
                 bbox={"boxstyle": "round,pad=0.2", "fc": "white", "alpha": 0.8, "lw": 0},
             )
         for t in (t for t in bundle.transitions if t.level == lvl and not t.polygon.is_empty):
-            ax.add_patch(
-                MplPolygon(
-                    np.asarray(t.polygon.exterior.coords),
-                    closed=True,
-                    facecolor=DOOR_COLOR,
-                    edgecolor=DOOR_COLOR,
-                    linewidth=1.0,
-                )
+            xy = np.asarray(t.polygon.exterior.coords)
+            _add_polygon(
+                ax,
+                MplPolygon(xy, closed=True, facecolor=DOOR_COLOR, edgecolor=DOOR_COLOR, linewidth=1.0),
+                xy,
             )
             c = t.polygon.centroid
             ax.plot(

@@ -67,6 +67,33 @@ def _column_bounds(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             np.array([a[:, d].max() for d in range(a.shape[1])]))
 
 
+def group_keys(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``np.unique(key, return_index=True, return_inverse=True, return_counts=True)`` of int64
+    keys: (sorted unique keys, index of each one's first occurrence, each key's position among
+    them, counts).
+
+    One ``np.sort`` of key and position packed into one int64 (the key in the high bits) instead
+    of ``np.unique``'s argsort, which numpy runs several times slower than a sort (2.3 M voxel
+    keys: 0.1 s instead of 0.35 s); keys too large to pack, or negative, go to ``np.unique``.
+    """
+    key = np.asarray(key, np.int64).reshape(-1)
+    n = len(key)
+    bits = max(1, (n - 1).bit_length())
+    if n == 0 or int(key.min()) < 0 or int(key.max()) >= 1 << (62 - bits):
+        uniq, first, inv, count = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
+        return uniq, first, inv.reshape(-1), count
+    packed = np.sort((key << bits) | np.arange(n, dtype=np.int64))
+    order = packed & ((1 << bits) - 1)
+    packed >>= bits
+    start = np.empty(n, bool)
+    start[0] = True
+    np.not_equal(packed[1:], packed[:-1], out=start[1:])
+    starts = np.flatnonzero(start)
+    inv = np.empty(n, np.int64)
+    inv[order] = np.cumsum(start) - 1
+    return packed[starts], order[starts], inv, np.diff(np.append(starts, n))
+
+
 def _voxelize(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Voxel centroids float64 (M, 3) m and integer voxel coordinates int64 (M, 3)."""
     pts = np.asarray(points, np.float32)
@@ -78,8 +105,7 @@ def _voxelize(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarra
         col = ((pts[:, d] - lo[d]) * inv_m).astype(np.int64)
         np.clip(col, 0, dims[d] - 1, out=col)
         key += col * mult
-    uniq, inv, count = np.unique(key, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
+    uniq, _, inv, count = group_keys(key)
     cent = np.empty((len(uniq), 3))
     for d in range(3):
         cent[:, d] = np.bincount(inv, weights=pts[:, d], minlength=len(uniq))
@@ -123,8 +149,7 @@ def _cell_normals(cent: np.ndarray, ijk: np.ndarray, cells: int) -> tuple[np.nda
     c = ijk // cells
     dims = _column_bounds(c)[1] + 1
     key = (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
-    _, inv, count = np.unique(key, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
+    _, _, inv, count = group_keys(key)
     k = len(count)
     # centred on the cell's first voxel so the sums of squares keep their precision
     first = np.zeros(k, np.int64)

@@ -19,8 +19,8 @@ def downsample_cloud(
     pts = scene.points
     if len(pts) == 0:
         return pts, None, np.zeros(0, np.int32)
-    # One point per occupied voxel (the first in scan order): exact integer voxel keys and one
-    # np.unique, a third of the CPU time of open3d's voxel_down_sample with its float64 copies.
+    # One point per occupied voxel (the first in scan order): exact integer voxel keys grouped by
+    # one sort (``group_keys``), a fraction of the CPU time of open3d's voxel_down_sample.
     # Column by column (the same keys as whole-array arithmetic): a reduction over axis 0 of a
     # narrow (N, 3) array walks it row by row, and (N, 3) int64 temporaries triple the memory.
     key = np.zeros(len(pts), np.int64)
@@ -32,15 +32,15 @@ def downsample_cloud(
         v *= mult
         key += v
         mult *= span
-    _, keep = np.unique(key, return_index=True)
+    from questmaps.levels import group_keys, split_levels
+
+    _, keep, _, _ = group_keys(key)
     out = pts[keep]
     cols = scene.colors[keep] if scene.colors is not None else None
     rooms = np.full(len(out), NO_ROOM, np.int32)
     by_level = {s.level: s for s in segs}
     if not by_level or not levels:
         return out, cols, rooms
-    from questmaps.levels import split_levels
-
     for lv, idx in zip(levels, split_levels(out, list(levels))):  # the storeys' own cut
         seg = by_level.get(lv.index)
         if seg is None:

@@ -91,6 +91,9 @@ segmenter:
     enabled: true
     min_angle_deg: 1.0        # levels closer than this to the axes go in as they are
     margin_m: 0.5             # the turned canvas reaches this far past the scanned cells
+    max_directions: 1         # > 1: wings whose walls run in other directions each get a pass turned onto them (questmaps.segment.align)
+    min_direction_share: 0.15 # ... a direction counts when this share of the wall cells follow it
+    region_window_m: 3.0      # a cell belongs to the direction most walls within this follow
   # The training-free segmenter (questmaps.segment.geometric.segmenter); lengths in m, areas in m2.
   geometric:
     wall_gap_m: 0.4           # thickest wall: faces closer than this are one wall band

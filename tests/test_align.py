@@ -168,3 +168,53 @@ def test_the_shipped_network_turned_and_voted_on_a_turned_house():
     assert covered.max() <= 1
     plain = build_segmenter(cfg, name="maskrcnn", checkpoint=ckpt, tta=False, align=False)
     assert plain.describe() == f"maskrcnn ({ckpt.name})"
+
+
+def two_wings(deg_b: float) -> tuple[Raster, list]:
+    """Two copies of the three rooms side by side, the second turned by ``deg_b`` against the
+    first: a building whose wings' walls run in two directions."""
+    a = [affinity.translate(r, -10.0, 0.0) for r in ROOMS]
+    b = [affinity.translate(affinity.rotate(r, deg_b, origin=(0, 0)), 2.0, 0.0) for r in ROOMS]
+    doors = [(affinity.translate(d, -10.0, 0.0), k) for d, k in DOORS]
+    doors += [(affinity.translate(affinity.rotate(d, deg_b, origin=(0, 0)), 2.0, 0.0), k) for d, k in DOORS]
+    return scan_raster(a + b, doors), a + b
+
+
+def test_wings_in_two_directions_are_found_and_mapped():
+    from questmaps.segment.align import direction_regions, wall_directions
+
+    raster, rooms = two_wings(30.0)
+    dirs = wall_directions(raster, max_directions=3)
+    assert len(dirs) == 2
+    assert sorted(round(d) for d in dirs) == [0, 30]
+    regions = direction_regions(raster, dirs)
+    zero = int(np.argmin(np.abs(dirs)))
+    for k, poly in enumerate(rooms):
+        m = polygon_to_mask(poly, raster.grid)
+        share = (regions[m] == zero).mean()
+        assert share > 0.9 if k < 3 else share < 0.1, (k, share)
+    # one building on its axes, or turned as a whole: one direction
+    single, _ = turned_house(23.3)
+    assert len(wall_directions(single, max_directions=3)) == 1
+
+
+def test_each_wing_is_read_from_the_pass_turned_onto_its_own_walls():
+    raster, rooms = two_wings(30.0)
+    det = FreeSpaceDetector()
+    seg = AlignedSegmenter(det, max_directions=3).segment(raster)
+    assert len(det.shapes) == 2  # one pass per direction
+    assert any("2 wall directions" in n for n in seg.notes)
+    assert len(seg.rooms) == 6
+    covered = np.zeros(raster.grid.shape, int)
+    for r in seg.rooms:
+        covered += r.mask
+    assert covered.max() <= 1
+    for poly in rooms:
+        gt = polygon_to_mask(poly, raster.grid)
+        assert max((gt & r.mask).sum() / (gt | r.mask).sum() for r in seg.rooms) > 0.8
+    # with one direction allowed, one pass as before
+    det1 = FreeSpaceDetector()
+    AlignedSegmenter(det1, max_directions=1).segment(raster)
+    assert len(det1.shapes) == 1
+    with pytest.raises(InputError, match="max_directions"):
+        AlignedSegmenter(FreeSpaceDetector(), max_directions=0)

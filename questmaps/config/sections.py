@@ -104,6 +104,9 @@ class AlignConfig:
     enabled: bool = True
     min_angle_deg: float = 1.0
     margin_m: float = 0.5
+    max_directions: int = 1
+    min_direction_share: float = 0.15
+    region_window_m: float = 3.0
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,18 @@ own grid and post-processes there as a single pass would: the output lives on th
 grid, and its notes say by how much the level was turned. Levels within ``min_angle_deg`` of the
 axes go through unturned. Training-free; it works for any building whose walls mostly meet at
 right angles or run parallel (curved or angled walls only need a straight majority).
+
+Wings turned against each other (a ring of offices round a courtyard, a corridor bending at 30
+degrees) have no single right turn. With ``max_directions`` > 1, :func:`wall_directions` finds
+each direction that at least ``min_direction_share`` of the wall cells follow (every wall cell
+votes with its structure-tensor orientation), :func:`direction_regions` gives every cell the
+direction most walls within ``region_window_m`` follow, the detector runs once per direction,
+and each instance is kept from the pass turned onto the walls of the region most of its mask lies
+in. None of 36 generated houses (seeds 2000-2023, 3000-3011) has a second direction at the default
+share, so houses take the single turn as before. On four generated ring office floors (seeds
+5000-5003, 31-74 rooms, a plan kept out of training) with the shipped house-trained model, three
+directions gave room F1 0.882 -> 0.885, doorway AP 0.526 -> 0.547, doorway recall 0.390 ->
+0.391, at two passes a level: too little for the time, so ``max_directions`` is 1 by default.
 """
 
 from __future__ import annotations
@@ -72,6 +84,105 @@ def wall_angle(raster: Raster, *, coarse_deg: float = 1.0, fine_deg: float = 0.1
     fine = best + np.radians(np.arange(-coarse_deg, coarse_deg + 1e-9, fine_deg))
     a = float(np.degrees(fine[int(np.argmax(_profile_score(xy, fine)))]))
     return (a + 45.0) % 90.0 - 45.0
+
+
+def wall_cells(raster: Raster) -> np.ndarray:
+    """bool (H, W): the slice the wall directions are read from (the ceiling slice: walls and
+    lintels, furniture below it; the floor slice when the ceiling slice is nearly empty)."""
+    occ = raster.o_ceiling if int(raster.o_ceiling.sum()) >= MIN_WALL_CELLS else raster.o_floor
+    return np.asarray(occ, bool)
+
+
+def _fold(deg: np.ndarray) -> np.ndarray:
+    """Angles (deg) folded onto [-45, 45): walls meeting at right angles share a direction."""
+    return (np.asarray(deg) + 45.0) % 90.0 - 45.0
+
+
+def cell_directions(occ: np.ndarray, *, sigma: float = 2.0, min_coherence: float = 0.5) -> np.ndarray:
+    """float32 (H, W): each wall cell's direction (deg in [-45, 45), see :func:`wall_angle`) from
+    the structure tensor of the blurred slice; NaN off the walls, at corners and in clutter (where
+    the local gradients do not agree on one orientation, coherence < ``min_coherence``)."""
+    img = cv2.GaussianBlur(occ.astype(np.float32), (0, 0), 1.0)
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
+    jxx = cv2.GaussianBlur(gx * gx, (0, 0), sigma)
+    jyy = cv2.GaussianBlur(gy * gy, (0, 0), sigma)
+    jxy = cv2.GaussianBlur(gx * gy, (0, 0), sigma)
+    diff = jxx - jyy
+    coherence = np.sqrt(diff * diff + 4 * jxy * jxy) / np.maximum(jxx + jyy, 1e-9)
+    # the gradient's direction is across the wall; folded by 90 degrees it is the wall's too
+    deg = _fold(np.degrees(0.5 * np.arctan2(2 * jxy, diff)))
+    out = np.full(occ.shape, np.nan, np.float32)
+    keep = occ & (coherence >= min_coherence)
+    out[keep] = deg[keep]
+    return out
+
+
+def wall_directions(raster: Raster, *, max_directions: int = 4, min_share: float = 0.15,
+                    min_separation_deg: float = 10.0, tolerance_deg: float = 4.0) -> list[float]:
+    """The wall directions of a level (deg in [-45, 45)), the strongest first: one for a building
+    whose walls meet at right angles, several for wings turned against each other. Empty without
+    walls.
+
+    Each wall cell votes for its own direction (:func:`cell_directions`); a direction is kept when
+    at least ``min_share`` of the votes lie within ``tolerance_deg`` of it and it is at least
+    ``min_separation_deg`` from a stronger one. Each direction is then refined by the projection
+    profiles (:func:`wall_angle`'s search) of the cells voting for it.
+    """
+    occ = wall_cells(raster)
+    if int(occ.sum()) < MIN_WALL_CELLS:
+        return []
+    deg = cell_directions(occ)
+    votes = deg[np.isfinite(deg)]
+    if votes.size < MIN_WALL_CELLS:
+        a = wall_angle(raster)
+        return [] if a is None else [a]
+    hist = np.bincount(np.floor(votes + 45.0).astype(np.int64) % 90, minlength=90).astype(np.float64)
+    width = int(round(tolerance_deg))
+    # votes within the tolerance of each whole degree (the histogram is circular)
+    near = sum(np.roll(hist, k) for k in range(-width, width + 1))
+    rows, cols = np.nonzero(occ)
+    found: list[float] = []
+    for k in np.argsort(-near, kind="stable"):
+        centre = float(k) - 45.0 + 0.5
+        if near[k] < min_share * votes.size or len(found) >= max_directions:
+            break
+        if any(abs(_fold(np.array(centre - f))) < min_separation_deg for f in found):
+            continue
+        mine = np.isfinite(deg[rows, cols]) & (np.abs(_fold(deg[rows, cols] - centre)) <= tolerance_deg + 1)
+        xy = np.stack([cols[mine], rows[mine]], 1).astype(np.float64) + 0.5
+        fine = np.radians(centre + np.arange(-tolerance_deg - 1, tolerance_deg + 1 + 1e-9, 0.1))
+        refined = float(_fold(np.degrees(fine[int(np.argmax(_profile_score(xy, fine)))])))
+        if not any(abs(_fold(np.array(refined - f))) < min_separation_deg for f in found):
+            found.append(refined)
+    return found
+
+
+def direction_regions(raster: Raster, directions: list[float], *, window_m: float = 3.0,
+                      tolerance_deg: float = 6.0) -> np.ndarray:
+    """int16 (H, W): for every cell, the index in ``directions`` of the walls around it (the
+    direction most wall cells within ``window_m`` follow; the nearest such wall's where none is
+    that close)."""
+    occ = wall_cells(raster)
+    deg = cell_directions(occ)
+    h, w = occ.shape
+    if len(directions) <= 1:
+        return np.zeros((h, w), np.int16)
+    size = max(3, int(round(window_m / raster.grid.cell)) | 1)
+    share = []
+    votes = np.zeros((h, w), bool)
+    for d in directions:
+        mine = np.isfinite(deg) & (np.abs(_fold(np.nan_to_num(deg) - d)) <= tolerance_deg)
+        votes |= mine
+        share.append(cv2.boxFilter(mine.astype(np.float32), -1, (size, size), normalize=False))
+    label = np.argmax(np.stack(share), 0).astype(np.int16)
+    some = np.max(np.stack(share), 0) > 0
+    if not some.all() and votes.any():
+        from scipy import ndimage
+
+        _, (ri, ci) = ndimage.distance_transform_edt(~some, return_indices=True)
+        label = label[ri, ci]
+    return label
 
 
 @dataclass(frozen=True)
@@ -153,16 +264,25 @@ class AlignedSegmenter:
     detector: object
     min_angle_deg: float = 1.0
     margin_m: float = 0.5
+    max_directions: int = 1
+    min_direction_share: float = 0.15
+    region_window_m: float = 3.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_angle_deg < 45 or self.margin_m < 0:
             raise InputError(f"segmenter.align: min_angle_deg must be in [0, 45) and margin_m >= 0, got "
                              f"{self.min_angle_deg}, {self.margin_m}")
+        if self.max_directions < 1 or not 0 < self.min_direction_share <= 1 or self.region_window_m <= 0:
+            raise InputError("segmenter.align: max_directions must be >= 1, min_direction_share in (0, 1] and "
+                             f"region_window_m > 0, got {self.max_directions}, {self.min_direction_share}, "
+                             f"{self.region_window_m}")
 
     @classmethod
     def from_config(cls, detector: object, config: AlignConfig) -> AlignedSegmenter:
         """From the config's ``segmenter.align`` (its ``enabled`` switch is the caller's business)."""
-        return cls(detector, min_angle_deg=config.min_angle_deg, margin_m=config.margin_m)
+        return cls(detector, min_angle_deg=config.min_angle_deg, margin_m=config.margin_m,
+                   max_directions=config.max_directions, min_direction_share=config.min_direction_share,
+                   region_window_m=config.region_window_m)
 
     @property
     def network(self):
@@ -186,13 +306,29 @@ class AlignedSegmenter:
 
     def detect_turned(self, raster: Raster, channels: np.ndarray, cell: float) -> tuple[Detections, list[str]]:
         """The detector's detections of ``raster`` (its ``channels``), turned onto the walls' axes
-        and back; and notes on how it went in."""
-        shape = channels.shape[1:]
+        and back; and notes on how it went in. With ``max_directions`` > 1 and wings whose walls
+        run in other directions, each part is read from the pass turned onto its own walls."""
+        if self.max_directions > 1:
+            directions = wall_directions(raster, max_directions=self.max_directions,
+                                         min_share=self.min_direction_share)
+            if len(directions) > 1:
+                return self._detect_wings(raster, channels, cell, directions)
         angle = wall_angle(raster)
         if angle is None or abs(angle) < self.min_angle_deg:
             det, note = self.detector.detect(channels, cell=cell)
             why = "no walls to align to" if angle is None else f"walls within {self.min_angle_deg:g} deg of the axes"
             return det, [note, f"not turned ({why})"]
+        det, note, canvas = self._turned(raster, channels, cell, angle)
+        return det, [note, f"turned {-angle:+.1f} deg onto the walls' axes ({canvas[1]}x{canvas[0]} cells)"]
+
+    def _turned(self, raster: Raster, channels: np.ndarray, cell: float,
+                angle: float) -> tuple[Detections, str, tuple[int, int]]:
+        """The detector's detections with the level turned by ``-angle`` deg, back on its grid;
+        the detector's note and the turned canvas's shape."""
+        shape = channels.shape[1:]
+        if abs(angle) < self.min_angle_deg:
+            det, note = self.detector.detect(channels, cell=cell)
+            return det, note, shape
         # The canvas holds the scanned area (stray range outliers beyond it would widen the
         # canvas and shrink the level at the network's input size).
         seen = observed_mask(raster.density, window_cells=cells(0.45, cell, minimum=3) | 1)
@@ -202,4 +338,35 @@ class AlignedSegmenter:
         probs = np.stack([turn.backward(p, shape) for p in det.probs]) if len(det.labels) else \
             np.zeros((0, *shape), np.float32)
         det = Detections(det.labels, det.scores, probs, mask_boxes(probs, self.network.mask_threshold))
-        return det, [note, f"turned {-angle:+.1f} deg onto the walls' axes ({turn.shape[1]}x{turn.shape[0]} cells)"]
+        return det, note, turn.shape
+
+    def _detect_wings(self, raster: Raster, channels: np.ndarray, cell: float,
+                      directions: list[float]) -> tuple[Detections, list[str]]:
+        """One pass per wall direction; an instance is kept from the pass turned onto the walls of
+        the part of the level most of its mask lies in (:func:`direction_regions`)."""
+        shape = channels.shape[1:]
+        regions = direction_regions(raster, directions, window_m=self.region_window_m)
+        thr = self.network.mask_threshold
+        labels, scores, probs, notes = [], [], [], []
+        for k, angle in enumerate(directions):
+            det, note, _ = self._turned(raster, channels, cell, angle)
+            notes.append(note)
+            for i in range(len(det.labels)):
+                on = det.probs[i] > thr
+                if not on.any():
+                    continue
+                if int(np.argmax(np.bincount(regions[on], minlength=len(directions)))) != k:
+                    continue
+                labels.append(det.labels[i])
+                scores.append(det.scores[i])
+                probs.append(det.probs[i])
+        if probs:
+            p = np.stack(probs).astype(np.float32)
+            det = Detections(np.asarray(labels), np.asarray(scores, np.float32), p, mask_boxes(p, thr))
+        else:
+            det = Detections(np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros((0, *shape), np.float32),
+                             np.zeros((0, 4), np.float32))
+        share = np.bincount(regions.ravel(), minlength=len(directions)) / regions.size
+        parts = ", ".join(f"{-a:+.1f} deg ({100 * sh:.0f} %)" for a, sh in zip(directions, share))
+        return det, [notes[0], f"{len(directions)} wall directions: each part turned onto its own walls' "
+                               f"axes ({parts})"]

@@ -228,13 +228,19 @@ class TTASegmenter:
                 np.zeros((0, *shape), np.float32)
             passes.append(Detections(det.labels, det.scores, probs, np.zeros((len(det.labels), 4), np.float32)))
             del det
-        parts = []
-        for name, cls in CLASS_IDS.items():
-            if name in self.classes:
-                chosen = [(p.labels == cls) & (p.scores >= self.candidate_score) for p in passes]
-                parts.append(_vote(passes, chosen, mask_threshold=base.mask_threshold, group_iou=self.group_iou))
-            else:
-                parts.append(_select(passes[0], (passes[0].labels == cls) & (passes[0].scores >= keep)))
-        merged = _concat(parts, shape)
+        if not unvoted:  # one vote over every class: grouped per class, out in class order as below
+            ids = list(CLASS_IDS.values())
+            chosen = [np.isin(p.labels, ids) & (p.scores >= self.candidate_score) for p in passes]
+            merged = _vote(passes, chosen, mask_threshold=base.mask_threshold, group_iou=self.group_iou)
+        else:
+            parts = []
+            for name, cls in CLASS_IDS.items():
+                if name in self.classes:
+                    chosen = [(p.labels == cls) & (p.scores >= self.candidate_score) for p in passes]
+                    parts.append(_vote(passes, chosen, mask_threshold=base.mask_threshold,
+                                       group_iou=self.group_iou))
+                else:
+                    parts.append(_select(passes[0], (passes[0].labels == cls) & (passes[0].scores >= keep)))
+            merged = _concat(parts, shape)
         voted = " and ".join(self.classes) or "nothing"
         return merged, f"{note}; test-time augmentation: {len(self.transforms)} transforms, {voted} voted"

@@ -657,6 +657,7 @@ stages:
       - questmaps/objects/fusion.py
       - questmaps/objects/lift.py
       - questmaps/objects/masks.py
+      - questmaps/objects/odometry.py
       - questmaps/objects/records.py
       - questmaps/objects/table.py
       - questmaps/raster
@@ -685,6 +686,7 @@ stages:
       - questmaps/synth/stairs.py
       - questmaps/synth/storey.py
       - questmaps/synth/style.py
+      - questmaps/synth/views.py
       - questmaps/synth/walk.py
       - questmaps/viz/__init__.py
       - questmaps/viz/raster_preview.py
@@ -748,6 +750,7 @@ stages:
       - questmaps/objects/fusion.py
       - questmaps/objects/lift.py
       - questmaps/objects/masks.py
+      - questmaps/objects/odometry.py
       - questmaps/objects/records.py
       - questmaps/objects/table.py
       - questmaps/pipeline/__init__.py

@@ -169,6 +169,9 @@ frames:                 # questmaps.config.RenderConfig (questmaps.synth.render)
   frames_per_room: 24
   camera_height_m: 1.45 # above the room's floor (hand-held)
   pitch_deg: -20.0      # mean downward tilt; +-12 deg as the walker looks round
+  views_per_object: 3   # then frames of each object from directions spread round it (0: none)
+  view_height_min_m: 1.0  # camera heights of those views above the floor
+  view_height_max_m: 1.7
   depth_noise_sigma: 0.005  # m at 1 m, growing with depth squared
   missing_depth_share: 0.02 # pixels per frame with no depth (grazing surfaces first); glass, misses and > max_depth_m also none
   max_depth_m: 8.0
@@ -194,6 +197,13 @@ object_map:
   merge_overlap: 0.7      # final post-merge: point overlap above this ...
   merge_cosine: 0.7       # ... and feature cosine above this
   merge_box_overlap: 0.0  # then alike pairs whose boxes overlap more than this share of the smaller (0: off)
+  refine_poses: true      # frame-to-model point-to-plane ICP (open3d) against the depth fused so far
+  icp_voxel_m: 0.05       # its downsampling
+  icp_max_correspondence_m: 0.05  # inlier distance (a first pass at twice it)
+  icp_max_depth_m: 2.5    # farther depth left out (its noise grows with depth squared)
+  icp_min_fitness: 0.3    # a registration explaining less of the frame is not taken ...
+  icp_max_step_m: 0.08    # ... nor one moving the pose more than this
+  icp_max_step_deg: 1.5
 
 # Where the DAG's scenes come from (questmaps.datasets.importer.DatasetConfig): generated
 # (source: synth, the synth section) or imported from a licensed dataset you hold.

@@ -4,7 +4,9 @@ precision >= 0.85 at 3D IoU 0.25, association accuracy >= 0.95 on GT rooms).
 Each house is rendered (``questmaps.synth.render``, the ``frames`` defaults), masked by the
 ``render`` mask generator (its realistic faults) or the clean instance masks (``--masks provided``),
 captioned by the tagger and embedded with the bundled sentence encoder, fused, assigned to the GT
-rooms, and scored. Prints one JSON line per house and the mean::
+rooms, and scored: ``recall`` over all GT objects (the headline), ``recall_visible`` over those
+the frames show at all (``questmaps.objects.evaluate.visible_object_ids``). Prints one JSON line
+per house and the mean::
 
     .venv/bin/python benchmarks/object_map_house.py --seeds 0 1 2 --masks render
 """
@@ -18,11 +20,18 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
+from questmaps.config import ObjectMapConfig
 from questmaps.embed import build_text_embedder
 from questmaps.io.frames import write_frames
 from questmaps.objects.detect_config import DetectConfig, build_detectors
-from questmaps.objects.evaluate import association_accuracy, evaluate_object_map, gt_boxes
+from questmaps.objects.evaluate import (
+    association_accuracy,
+    evaluate_object_map,
+    gt_boxes,
+    visible_object_ids,
+)
 from questmaps.objects.export import build_object_map
 from questmaps.objects.features import categories_of_objects
 from questmaps.objects.rooms import assign_records, gt_room_segmentations
@@ -31,21 +40,33 @@ from questmaps.synth.render import render_house_frames
 
 
 def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | None = None,
+                  frames_settings: dict | None = None, refine_poses: bool | None = None,
                   min_rooms: int = 3, max_rooms: int = 8, work: Path) -> dict:
     house = build_house(seed=seed, min_rooms=min_rooms, max_rooms=max_rooms)
-    kw = {} if frames_per_room is None else {"frames_per_room": frames_per_room}
-    folder = write_frames(work / f"house{seed}" / "frames", render_house_frames(house, **kw))
+    kw = dict(frames_settings or {}) | ({} if frames_per_room is None else {"frames_per_room": frames_per_room})
+    om = ObjectMapConfig() if refine_poses is None else ObjectMapConfig(refine_poses=refine_poses)
     cfg = DetectConfig(masks=masks)
+    visible: set[int] = set()
+
+    def frames():  # the GT objects the frames show at all, counted as they are rendered
+        for f in render_house_frames(house, **kw):
+            visible.update(visible_object_ids([(f.instances, f.depth_m)], min_px=cfg.min_mask_px))
+            yield f
+
+    t0 = time.perf_counter()
+    folder = write_frames(work / f"house{seed}" / "frames", frames())
+    render_s = time.perf_counter() - t0
     mask_gen, feats = build_detectors(cfg, categories=categories_of_objects(house.objects), embedder=embedder)
     t0 = time.perf_counter()
     result = build_object_map(folder, mask_generator=mask_gen, feature_extractor=feats, progress=False,
+                              config=om,
                               detect_kwargs={"min_mask_px": cfg.min_mask_px, "max_box_frac": cfg.max_box_frac,
                                              "min_confidence": cfg.min_confidence})
     seconds = time.perf_counter() - t0
     segs = gt_room_segmentations(house.rooms)
     records, _ = assign_records(result.records, segmentations=segs, levels=house.levels)
     scores = evaluate_object_map(records.boxes, records.captions, house.objects,
-                                 pred_room_ids=list(records.room_ids))
+                                 pred_room_ids=list(records.room_ids), visible_ids=visible)
     # the association step alone: GT object centres on the GT rooms
     gt_cent = np.array([b.center for b in gt_boxes(house.objects)])
     gt_assign, _ = assign_records(
@@ -57,11 +78,12 @@ def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | Non
     n_frames = result.frames.read
     return {
         "seed": seed, "rooms": len(house.rooms), "gt_objects": len(house.objects), "frames": n_frames,
-        "seconds": round(seconds, 2), "frames_per_s": round(n_frames / seconds, 2),
+        "render_seconds": round(render_s, 2), "seconds": round(seconds, 2), "frames_per_s": round(n_frames / seconds, 2),
         **{k: round(v, 4) for k, v in scores.items()},
         "gt_association_accuracy": round(association_accuracy(
             list(gt_assign.room_ids), [o.room_id for o in house.objects]), 4),
         "detections": result.detect.kept, "stats": result.object_map.stats,
+        "odometry": vars(result.odometry),
     }
 
 
@@ -71,19 +93,26 @@ def main() -> None:
     ap.add_argument("--masks", choices=["render", "provided"], default="render")
     ap.add_argument("--frames-per-room", type=int, default=None)
     ap.add_argument("--max-rooms", type=int, default=8)
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="frames settings (params.yaml frames keys) other than their defaults")
+    ap.add_argument("--refine-poses", choices=["on", "off"], default=None,
+                    help="object_map.refine_poses (default: its default)")
     args = ap.parse_args()
     embedder = build_text_embedder("minilm")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             row = measure_house(seed, masks=args.masks, embedder=embedder, frames_per_room=args.frames_per_room,
+                                frames_settings={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.set)},
+                                refine_poses=None if args.refine_poses is None else args.refine_poses == "on",
                                 max_rooms=args.max_rooms, work=Path(tmp))
             print(json.dumps(row))
             rows.append(row)
-    keys = ("precision", "recall", "f1", "mean_iou", "caption_accuracy", "association_accuracy",
-            "gt_association_accuracy", "frames_per_s")
+    keys = ("precision", "recall", "recall_visible", "f1", "mean_iou", "caption_accuracy", "association_accuracy",
+            "gt_association_accuracy", "frames", "render_seconds", "seconds", "frames_per_s")
     print(json.dumps({"mean": {k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in keys},
-                      "masks": args.masks, "houses": len(rows)}))
+                      "masks": args.masks, "houses": len(rows), "set": args.set,
+                      "refine_poses": args.refine_poses}))
 
 
 if __name__ == "__main__":

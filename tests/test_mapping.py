@@ -210,7 +210,7 @@ def test_a_scene_folder_with_frames_gets_its_objects_from_them(tmp_path):
 
     folder = write_scene(two_room_scene(points_target=40_000), tmp_path / "scene")
     render_scene_frames(two_room_house(), folder, width=160, height=120, frames_per_room=16,
-                        progress=False, threads=1)
+                        views_per_object=0, progress=False, threads=1)
     s = map_scene(folder, out=tmp_path / "bundle", segmenter="gt", progress=False, pictures=False)
     meta = read_bundle_meta(tmp_path / "bundle")
     assert meta["objects_source"] == "3D object map from the posed RGB-D frames"

@@ -16,6 +16,7 @@ from questmaps.objects.evaluate import (
     caption_names,
     evaluate_object_map,
     match_boxes,
+    visible_object_ids,
 )
 from questmaps.objects.export import build_object_map
 from questmaps.objects.masks import ProvidedMaskGenerator
@@ -113,6 +114,26 @@ def test_scores_count_matches_captions_and_rooms():
     assert s["association_accuracy"] == 0.5
     s = evaluate_object_map([shifted, chair], ["table", "chair"], gt, pred_room_ids=[10, 11], room_map={10: 5, 11: 6})
     assert s["association_accuracy"] == 1.0 and s["caption_accuracy"] == 1.0
+
+
+def test_recall_over_the_objects_the_frames_show():
+    gt = _gt_objects()
+    inst = np.zeros((4, 8), np.uint16)
+    inst[:, :3] = 1  # object 0: 12 pixels, of which 4 without depth
+    inst[0, 7] = 2  # object 1: one pixel
+    depth = np.ones((4, 8), np.float32)
+    depth[:, 0] = np.nan
+    assert visible_object_ids([(inst, depth)], min_px=8) == {0}
+    assert visible_object_ids([(inst, depth)], min_px=9) == set()
+    assert visible_object_ids([(inst, depth), (inst, np.ones_like(depth))], min_px=1) == {0, 1}
+    assert visible_object_ids([], min_px=1) == set()
+    table, chair = gt_boxes()
+    s = evaluate_object_map([table], ["table"], gt, visible_ids={0})
+    assert s["recall"] == 0.5 and s["recall_visible"] == 1.0 and s["n_visible"] == 1.0
+    s = evaluate_object_map([chair], ["chair"], gt, visible_ids={0})
+    assert s["recall"] == 0.5 and s["recall_visible"] == 0.0
+    s = evaluate_object_map([table], ["table"], gt, visible_ids=set())
+    assert np.isnan(s["recall_visible"]) and "recall_visible" not in evaluate_object_map([table], ["t"], gt)
 
 
 def test_caption_names_category_synonyms_not_near_misses():

@@ -23,8 +23,8 @@ from questmaps.synth.render import (
 from questmaps.synth.walk import inside_room, plan_walk, visit_order
 
 W, H = 80, 60
-CLEAN = dict(width=W, height=H, frames_per_room=6, depth_noise_sigma=0.0, missing_depth_share=0.0,
-             pose_drift_m=0.0, pose_drift_deg=0.0, threads=1)
+CLEAN = dict(width=W, height=H, frames_per_room=6, views_per_object=0, depth_noise_sigma=0.0,
+             missing_depth_share=0.0, pose_drift_m=0.0, pose_drift_deg=0.0, threads=1)
 
 
 @pytest.fixture(scope="module")
@@ -164,9 +164,34 @@ def test_walk_stays_inside_rooms_and_visits_all(house):
     assert abs(yaw[-1] - yaw[0]) > np.pi  # looks around
 
 
+def test_walk_films_each_object_from_several_sides_and_heights(house):
+    walk = plan_walk(house.rooms, house.transitions, house.objects, house.levels,
+                     frames_per_room=6, camera_height_m=1.45, pitch_deg=-20.0,
+                     rng=np.random.default_rng(0), views_per_object=3, height_range_m=(1.0, 1.7))
+    rooms = {r.room_id: r for r in house.rooms}
+    assert len(walk) == 12 + 3 * len(house.objects)
+    views = [p for p in walk if p.room_id == 0][6:]  # the table's room: its look-round, then the table
+    assert all(inside_room(p, rooms[p.room_id]) for p in walk)
+    assert all(1.0 - 1e-9 <= p.position[2] <= 1.7 + 1e-9 for p in views)
+    assert np.ptp([p.position[2] for p in views]) > 0.2  # heights spread
+    centre = np.asarray(TABLE_CENTER)
+    bearings = []
+    for p in views:
+        d = centre - p.position
+        assert abs(np.angle(np.exp(1j * (np.arctan2(d[1], d[0]) - p.yaw)))) < 0.3  # aimed at it
+        assert abs(np.arctan2(d[2], np.hypot(d[0], d[1])) - p.pitch) < 0.3
+        bearings.append(np.arctan2(-d[1], -d[0]))
+    spread = np.abs(np.angle(np.exp(1j * (np.array(bearings)[:, None] - np.array(bearings)[None]))))
+    assert spread.max() > np.deg2rad(60)  # from several sides
+    assert all(p.walked_m > 0 for p in views)
+    none = plan_walk(house.rooms, house.transitions, house.objects, house.levels, frames_per_room=6,
+                     camera_height_m=1.45, pitch_deg=-20.0, rng=np.random.default_rng(0))
+    assert len(none) == 12
+
+
 def test_render_scene_frames_writes_a_readable_folder(house, tmp_path):
     out = render_scene_frames(house, tmp_path / "scene", width=W, height=H, frames_per_room=3,
-                              progress=False, threads=1)
+                              views_per_object=0, progress=False, threads=1)
     assert out == tmp_path / "scene" / "frames"
     stats = FrameStats()
     frames = list(iter_frames(tmp_path / "scene", stats=stats))
@@ -195,6 +220,8 @@ def test_generated_scene_is_rebuilt(tmp_path):
         (dict(missing_depth_share=1.0), "missing_depth_share"),
         (dict(fov_deg=0.0), "fov_deg"),
         (dict(width=0), "image size"),
+        (dict(views_per_object=-1), "views_per_object"),
+        (dict(views_per_object=2, view_height_min_m=1.8, view_height_max_m=1.2), "view_height_min_m"),
     ],
 )
 def test_bad_settings(house, kwargs, message):

@@ -19,8 +19,11 @@ class RenderConfig:
     """The ``frames:`` section of params.yaml: how generated houses are filmed.
 
     width, height: image size (px). fov_deg: horizontal field of view (deg).
-    frames_per_room: frames taken in each room. camera_height_m: above the room's floor.
-    pitch_deg: mean tilt of the optical axis (negative = down), +-12 deg as the walker looks round.
+    frames_per_room: frames taken looking round each room. camera_height_m: above the room's
+    floor, while looking round. pitch_deg: mean tilt of the optical axis (negative = down) while
+    looking round, +-12 deg as the walker looks round.
+    views_per_object: then frames of each object, from directions spread round it (0: none).
+    view_height_min_m, view_height_max_m: camera heights of those, above the floor.
     depth_noise_sigma: depth noise std (m) at 1 m, growing with depth squared.
     missing_depth_share: share of the pixels of each frame with their depth dropped.
     max_depth_m: no depth beyond this range. depth_scale: depth PNG units per metre.
@@ -35,6 +38,9 @@ class RenderConfig:
     frames_per_room: int = 24
     camera_height_m: float = 1.45
     pitch_deg: float = -20.0
+    views_per_object: int = 3
+    view_height_min_m: float = 1.0
+    view_height_max_m: float = 1.7
     depth_noise_sigma: float = 0.005
     missing_depth_share: float = 0.02
     max_depth_m: float = 8.0
@@ -147,6 +153,10 @@ class ObjectMapConfig:
     merge_cosine: ... and whose features' cosine exceeds this.
     merge_box_overlap: then also alike pairs whose boxes overlap by more than this share of the
         smaller box (0: off, ConceptGraphs' rule only).
+    refine_poses: register each frame against the depth fused so far before lifting its masks
+        (``questmaps.objects.odometry``: open3d point-to-plane ICP), to take out the tracker's
+        drift. icp_voxel_m, icp_max_correspondence_m, icp_max_depth_m, icp_min_fitness,
+        icp_max_step_m, icp_max_step_deg: its ``refine_poses`` keyword arguments.
     """
 
     max_depth_m: float | None = None
@@ -163,10 +173,21 @@ class ObjectMapConfig:
     merge_overlap: float = 0.7
     merge_cosine: float = 0.7
     merge_box_overlap: float = 0.0
+    refine_poses: bool = True
+    icp_voxel_m: float = 0.05
+    icp_max_correspondence_m: float = 0.05
+    icp_max_depth_m: float = 2.5
+    icp_min_fitness: float = 0.3
+    icp_max_step_m: float = 0.08
+    icp_max_step_deg: float = 1.5
 
     def fuse_kwargs(self) -> dict:
-        """The keyword arguments of ``fuse`` (every field)."""
-        return asdict(self)
+        """The keyword arguments of ``fuse`` (every field but the pose refinement's)."""
+        return {k: v for k, v in asdict(self).items() if k != "refine_poses" and not k.startswith("icp_")}
+
+    def odometry_kwargs(self) -> dict:
+        """The keyword arguments of ``questmaps.objects.odometry.refine_poses``."""
+        return {k.removeprefix("icp_"): v for k, v in asdict(self).items() if k.startswith("icp_")}
 
     def __post_init__(self) -> None:
         for key in ("voxel_m", "dbscan_eps", "spatial_radius_m"):

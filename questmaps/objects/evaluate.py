@@ -10,12 +10,17 @@ Predicted and GT boxes are matched one-to-one by the Hungarian assignment on 3D 
 - association accuracy: the predicted object's room is the GT object's room (room ids compared
   through ``room_map`` when the rooms are predicted ones).
 
+Recall is over all GT objects (the headline figure). ``recall_visible`` counts only the GT objects
+the frames show at all (``visible_object_ids``: in at least one frame with ``min_px`` pixels of
+depth, the frame-coverage convention of ConceptGraphs-style evaluations): what the mapping makes
+of what it was shown, apart from what the walk never filmed.
+
 Every function is pure and returns plain numbers.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -67,9 +72,13 @@ def evaluate_object_map(
     pred_room_ids: Sequence[int] | None = None,
     room_map: Mapping[int, int] | None = None,
     iou_threshold: float = IOU_THRESHOLD,
+    visible_ids: Collection[int] | None = None,
 ) -> dict[str, float]:
     """Precision, recall, F1 at ``iou_threshold``, mean IoU of the matches, caption accuracy and
     (with ``pred_room_ids``) association accuracy over the matched pairs.
+
+    visible_ids: the object ids of the GT objects the frames show (``visible_object_ids``); with
+    them, ``n_visible`` and ``recall_visible`` (matched visible objects over visible objects).
 
     room_map: predicted room id -> GT room id (predicted rooms); None compares ids as they are
     (objects assigned to the GT rooms). Ratios with nothing to count are NaN (e.g. precision of
@@ -94,7 +103,26 @@ def evaluate_object_map(
         rooms = list(pred_room_ids)
         mapped = [room_map.get(int(rooms[p]), -1) if room_map is not None else int(rooms[p]) for p, _ in pairs]
         out["association_accuracy"] = association_accuracy(mapped, [gt_objects[g].room_id for _, g in pairs])
+    if visible_ids is not None:
+        seen = {int(i) for i in visible_ids}
+        n_vis = sum(o.object_id in seen for o in gt_objects)
+        hit = sum(gt_objects[g].object_id in seen for _, g in pairs)
+        out["n_visible"] = float(n_vis)
+        out["recall_visible"] = hit / n_vis if n_vis else nan
     return out
+
+
+def visible_object_ids(instance_depth: Iterable[tuple[np.ndarray, np.ndarray]], *,
+                       min_px: int) -> set[int]:
+    """Object ids shown by the frames: (instances uint16 (H, W) = object_id + 1, 0 none; depth
+    float (H, W), NaN none) pairs, an object counting where one frame has ``min_px`` of its
+    pixels with depth."""
+    seen: set[int] = set()
+    for inst, depth in instance_depth:
+        ids = np.asarray(inst)[np.isfinite(np.asarray(depth))]
+        counts = np.bincount(ids.astype(np.int64).ravel())
+        seen.update(int(i) - 1 for i in np.flatnonzero(counts >= min_px) if i > 0)
+    return seen
 
 
 def association_accuracy(pred_room_ids: Sequence[int], gt_room_ids: Sequence[int]) -> float:

@@ -1,7 +1,8 @@
 """Posed RGB-D frames -> the objects table: read, detect, fuse (one call, with a progress bar).
 
 ``build_object_map`` is what ``questmaps objects SCENE_OR_FRAMES --out objects.parquet`` runs: it
-reads ``frames/`` (``questmaps.io.frames``), detects each frame
+reads ``frames/`` (``questmaps.io.frames``), refines their poses (``questmaps.objects.odometry``,
+when ``refine_poses`` is on), detects each frame
 (``questmaps.objects.detect.detect_frame``: masks + features), fuses the detections
 (``questmaps.objects.fusion.fuse``) and returns the objects as ``ObjectRecords``; with ``out`` it
 also writes the objects table and ``object_points.npz`` beside it.
@@ -9,6 +10,7 @@ also writes the objects table and ``object_points.npz`` beside it.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +21,7 @@ from questmaps.config import ObjectMapConfig
 from questmaps.io.frames import FrameStats, iter_frames, read_frames_index, resolve_frames_folder
 from questmaps.objects.detect import DetectStats, detect_frame
 from questmaps.objects.fusion import ObjectMap, fuse
+from questmaps.objects.odometry import OdometryStats, refine_poses
 from questmaps.objects.records import ObjectRecords, make_records, write_object_records
 from questmaps.scene import Level
 
@@ -31,6 +34,7 @@ class ObjectMapResult:
     object_map: the fused map (points, features, caption votes, per-object sources).
     embedder: the features' embedding space (the table's ``embedder`` metadata).
     frames: what the frame reader read and skipped. detect: what the mask filters dropped.
+    odometry: what the pose refinement registered (all zero when it is off).
     """
 
     records: ObjectRecords
@@ -38,6 +42,7 @@ class ObjectMapResult:
     embedder: str
     frames: FrameStats
     detect: DetectStats
+    odometry: OdometryStats = dataclasses.field(default_factory=OdometryStats)
 
 
 def records_from_map(omap: ObjectMap, *, levels: Sequence[Level] = (), dim: int | None = None) -> ObjectRecords:
@@ -85,10 +90,13 @@ def build_object_map(
     config = config or ObjectMapConfig()
     folder = resolve_frames_folder(frames_folder)
     index = read_frames_index(folder)
-    fstats, dstats = FrameStats(), DetectStats()
+    fstats, dstats, ostats = FrameStats(), DetectStats(), OdometryStats()
 
     def detections() -> Iterator:
-        for frame in iter_frames(folder, index=index, stats=fstats):
+        frames = iter_frames(folder, index=index, stats=fstats)
+        if config.refine_poses:
+            frames = refine_poses(frames, stats=ostats, **config.odometry_kwargs())
+        for frame in frames:
             yield frame, detect_frame(frame, mask_generator, feature_extractor, stats=dstats,
                                       **(detect_kwargs or {}))
 
@@ -98,7 +106,8 @@ def build_object_map(
     embedder = str(getattr(feature_extractor, "name", ""))
     if out is not None:
         write_object_records(records, out, embedder=embedder)
-    return ObjectMapResult(records=records, object_map=omap, embedder=embedder, frames=fstats, detect=dstats)
+    return ObjectMapResult(records=records, object_map=omap, embedder=embedder, frames=fstats, detect=dstats,
+                           odometry=ostats)
 
 
 class _progress:

@@ -10,6 +10,7 @@ pixels of a batch of frames are cast in one ``RaycastingScene.cast_rays`` call. 
   light and stereo sensors), no depth beyond ``max_depth_m``, on window glass and at misses, and a
   ``missing_depth_share`` of pixels dropped (grazing surfaces first);
 - instance ids: ``object_id + 1`` of the house's objects (0 for walls, floors, ceilings, doors);
+- the walk: a look round each room, then a few views of each object (``views_per_object``);
 - the pose a tracker would report: the true pose with a drift that grows as a random walk with
   the distance walked (``pose_drift_m``, ``pose_drift_deg`` per metre, about the camera).
 """
@@ -231,6 +232,9 @@ def render_house_frames(
     frames_per_room: int = _D.frames_per_room,
     camera_height_m: float = _D.camera_height_m,
     pitch_deg: float = _D.pitch_deg,
+    views_per_object: int = _D.views_per_object,
+    view_height_min_m: float = _D.view_height_min_m,
+    view_height_max_m: float = _D.view_height_max_m,
     depth_noise_sigma: float = _D.depth_noise_sigma,
     missing_depth_share: float = _D.missing_depth_share,
     max_depth_m: float = _D.max_depth_m,
@@ -248,6 +252,10 @@ def render_house_frames(
     if depth_noise_sigma < 0 or not 0.0 <= missing_depth_share < 1.0 or max_depth_m <= 0:
         raise InputError("depth_noise_sigma must be >= 0, missing_depth_share in [0, 1), "
                          "max_depth_m > 0")
+    if views_per_object < 0 or not 0.0 < view_height_min_m <= view_height_max_m:
+        raise InputError("views_per_object must be >= 0 and 0 < view_height_min_m <= "
+                         f"view_height_max_m, got {views_per_object}, {view_height_min_m}, "
+                         f"{view_height_max_m}")
     base_seed = int(house.meta.get("seed", 0)) if isinstance(house.meta, dict) else 0
     rng = np.random.default_rng([base_seed, int(seed), 7])
     K = camera_matrix(width, height, fov_deg)
@@ -255,7 +263,8 @@ def render_house_frames(
     walk: list[CameraPose] = plan_walk(
         house.rooms, house.transitions, house.objects, house.levels,
         frames_per_room=frames_per_room, camera_height_m=camera_height_m, pitch_deg=pitch_deg,
-        rng=rng, obstacles=door_leaf_footprints(house),
+        rng=rng, obstacles=door_leaf_footprints(house), views_per_object=views_per_object,
+        height_range_m=(view_height_min_m, view_height_max_m),
     )
     true = np.stack([camera_to_world(p.position, p.yaw, p.pitch, p.roll) for p in walk])
     reported = drifted_poses(true, np.array([p.walked_m for p in walk]), drift_m=pose_drift_m,

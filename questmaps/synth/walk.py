@@ -5,8 +5,10 @@ stairs last), walking between rooms through the doorways' centres. Inside a room
 doorway it came in by to one to three stations spread over the room's free floor (the interior
 shrunk away from the walls, minus the furniture footprints), looking around once (a full turn of
 yaw over the room's frames) with the camera tilted down, so every wall and every object of the
-room is seen. Frames are taken only inside rooms; the distance walked in between still counts
-for the pose drift of the renderer.
+room is seen. Then it films each object of the room from a few sides, at camera heights between
+knee-high and eye level, tilted toward it (``questmaps.synth.views``), walking from one viewpoint
+to the nearest next. Frames are taken only inside rooms; the distance walked in between still
+counts for the pose drift of the renderer.
 """
 
 from __future__ import annotations
@@ -17,10 +19,11 @@ import networkx as nx
 import numpy as np
 import shapely
 import shapely.ops
-from shapely.geometry import Point, Polygon
+from shapely.geometry import Point
 
 from questmaps.errors import InputError
 from questmaps.scene import Level, ObjectGT, RoomGT, TransitionGT
+from questmaps.synth.views import footprint, object_views, tour
 
 _WALL_CLEARANCE = 0.45  # m, how far from walls the walker's stations stay
 _OBJECT_CLEARANCE = 0.25  # m, around furniture footprints
@@ -66,19 +69,12 @@ def free_floor(room: RoomGT, objects: list[ObjectGT],
     """Where the walker may stand in ``room``: away from walls, furniture and ``obstacles``
     (other footprints in world XY, e.g. open door leaves); may be empty."""
     free = room.polygon.buffer(-_WALL_CLEARANCE)
-    feet = [_footprint(o).buffer(_OBJECT_CLEARANCE) for o in objects if o.room_id == room.room_id]
+    feet = [footprint(o).buffer(_OBJECT_CLEARANCE) for o in objects if o.room_id == room.room_id]
     if obstacles is not None and not obstacles.is_empty:
         feet.append(obstacles.buffer(_OBJECT_CLEARANCE))
     if feet:
         free = free.difference(shapely.union_all(feet))
     return free
-
-
-def _footprint(o: ObjectGT) -> Polygon:
-    signs = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)
-    axes = np.asarray(o.rotation, float)[:2, :2]
-    corners = np.asarray(o.center, float)[:2] + (signs * np.asarray(o.half_extents)[:2]) @ axes.T
-    return Polygon(corners)
 
 
 def room_stations(room: RoomGT, objects: list[ObjectGT], *, max_stations: int = 3,
@@ -123,7 +119,7 @@ def _clearest_spot(room: RoomGT, objects: list[ObjectGT],
     clear = shapely.distance(room.polygon.exterior, pts)
     for o in objects:
         if o.room_id == room.room_id:
-            clear = np.minimum(clear, shapely.distance(_footprint(o), pts))
+            clear = np.minimum(clear, shapely.distance(footprint(o), pts))
     if obstacles is not None and not obstacles.is_empty:
         clear = np.minimum(clear, shapely.distance(obstacles, pts))
     return cand[int(np.argmax(clear))]
@@ -166,8 +162,12 @@ def plan_walk(
     pitch_deg: float,
     rng: np.random.Generator,
     obstacles: shapely.Geometry | None = None,
+    views_per_object: int = 0,
+    height_range_m: tuple[float, float] = (1.0, 1.7),
 ) -> list[CameraPose]:
-    """The frames of a walk through every room (``frames_per_room`` each), in walking order.
+    """The frames of a walk through every room, in walking order: ``frames_per_room`` looking
+    round each room, then up to ``views_per_object`` of each of its objects (camera heights in
+    ``height_range_m`` above the floor; 0: no object views).
 
     obstacles: footprints (world XY) the walker keeps clear of besides the objects' boxes.
     """
@@ -232,6 +232,13 @@ def plan_walk(
             poses.append(CameraPose(position=p, yaw=float(yaw[k]), pitch=float(pitch[k]),
                                     roll=float(roll[k]), room_id=rid, walked_m=float(step[k])))
         here, prev_room, since_last = pts[-1], rid, 0.0
+        views = object_views(room, objects, views=views_per_object, floor_z=floor.get(room.level, 0.0),
+                             height_range_m=height_range_m, rng=rng, obstacles=obstacles)
+        for v in tour(views, here):
+            roll_v = float(np.deg2rad(rng.normal(0.0, 1.0)))
+            poses.append(CameraPose(position=v.position, yaw=v.yaw, pitch=v.pitch, roll=roll_v,
+                                    room_id=rid, walked_m=float(np.linalg.norm(v.position - here))))
+            here = v.position
     return poses
 
 

@@ -1,0 +1,158 @@
+"""Frame-to-model pose refinement of posed RGB-D frames (open3d point-to-plane ICP).
+
+A tracker's poses drift: by the end of a walk the views of one object no longer line up. Real
+scanning pipelines (KinectFusion, BundleFusion, ConceptGraphs' own SLAM front ends) register each
+frame against the surface fused so far. ``refine_poses`` does that before masks are lifted: each
+frame's depth, back-projected and voxel-downsampled, is registered by open3d's point-to-plane ICP
+(``o3d.pipelines.registration.registration_icp``) against the model points near it, starting from
+the reported pose with the correction found so far. Of the step only the directions the frame's
+surfaces pin down are kept (ICP slides along a lone wall), and half of it is taken (registration
+errors are random and cancel, drift is not); the refined frame's points then join the model. A
+registration that explains too little of the frame (``min_fitness``) or moves the pose more than a
+tracker's drift could (``max_step_m``, ``max_step_deg``) is not taken: the frame keeps the
+correction of the frame before and stays out of the model. The first frame defines the world, as
+the tracker's does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from questmaps.io.frames import Frame, pose_problem
+from questmaps.o3d import o3d
+
+_MIN_POINTS = 200  # a frame or model crop with fewer points is not registered
+_CROP_PAD_M = 0.3  # model points this far beyond the frame's bounds are kept for ICP
+_STRIDE = 4  # every this many pixels' depth (each way) is registered
+_DAMPING = 0.5  # share of each registration's step taken: random errors cancel, drift does not
+_MIN_EIGEN = 0.03  # step directions the frame's surfaces constrain less (normalised) are dropped
+
+
+@dataclass
+class OdometryStats:
+    """What ``refine_poses`` did: frames registered, rejected (no fit, or new ground: the
+    correction so far), passed (bad pose or too little depth)."""
+
+    registered: int = 0
+    rejected: int = 0
+    passed: int = 0
+
+
+def _camera_points(frame: Frame, *, stride: int, max_depth_m: float) -> np.ndarray:
+    """float64 (N, 3) camera-frame points of every ``stride``-th pixel with depth in range."""
+    d = frame.depth_m[::stride, ::stride].astype(np.float64)
+    v, u = np.nonzero(np.isfinite(d) & (d > 0) & (d < max_depth_m))
+    z = d[v, u]
+    K = frame.K
+    u, v = u * stride, v * stride
+    return np.c_[(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z]
+
+
+def _rotation_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def _well_posed_step(src, target, pose: np.ndarray, est: np.ndarray, dist: float,
+                     damping: float) -> np.ndarray:
+    """float64 (4, 4) the world-frame step ``est @ inv(pose)`` kept only along the directions the
+    frame's surfaces pin down.
+
+    Point-to-plane ICP slides freely along a lone wall or floor (depth noise moves it there):
+    the step, as a twist about the frame's centroid, is projected onto the eigenvectors of the
+    normalised point-to-plane normal matrix (rows [(q - c) x n, n] of the correspondences) whose
+    eigenvalues reach ``_MIN_EIGEN`` (as LOAM's degeneracy handling).
+    """
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(src.points) @ est[:3, :3].T + est[:3, 3]
+    d, idx = cKDTree(np.asarray(target.points)).query(q, distance_upper_bound=dist)
+    ok = np.isfinite(d)
+    step = est @ np.linalg.inv(pose)
+    if ok.sum() < 6:
+        return np.eye(4)
+    c = q[ok].mean(0)
+    n = np.asarray(target.normals)[idx[ok]]
+    J = np.c_[np.cross(q[ok] - c, n), n]
+    lam, vec = np.linalg.eigh(J.T @ J / ok.sum())
+    R = step[:3, :3]
+    xi = np.r_[Rotation.from_matrix(R).as_rotvec(), R @ c + step[:3, 3] - c]
+    keep = vec[:, lam >= _MIN_EIGEN]
+    xi = damping * (keep @ (keep.T @ xi))
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_rotvec(xi[:3]).as_matrix()
+    out[:3, 3] = c + xi[3:] - out[:3, :3] @ c
+    return out
+
+
+def refine_poses(
+    frames: Iterable[Frame],
+    *,
+    voxel_m: float,
+    max_correspondence_m: float,
+    max_depth_m: float,
+    min_fitness: float,
+    max_step_m: float,
+    max_step_deg: float,
+    stats: OdometryStats | None = None,
+) -> Iterator[Frame]:
+    """The frames again, each with its pose refined against the model fused from those before.
+
+    voxel_m: model and frame downsampling (m). max_correspondence_m: ICP's inlier distance (a
+    coarse pass at twice it first). max_depth_m: farther depth is left out (its noise grows with
+    depth squared). min_fitness: least share of the frame's points with a model point within
+    ``max_correspondence_m`` for the registration to be taken. max_step_m, max_step_deg: largest
+    change of the pose it may make over the reported pose with the correction so far.
+    Frames with a bad pose or too little depth pass unchanged (counted in ``stats``).
+    """
+    stats = stats if stats is not None else OdometryStats()
+    reg = o3d.pipelines.registration
+    point_to_plane = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=max_correspondence_m))
+    criteria = reg.ICPConvergenceCriteria(max_iteration=20)
+    normals = o3d.geometry.KDTreeSearchParamHybrid(radius=3.0 * voxel_m, max_nn=20)
+    correction = np.eye(4)  # world <- the tracker's world, as far as found
+    model: o3d.geometry.PointCloud | None = None
+    for frame in frames:
+        cam = _camera_points(frame, stride=_STRIDE, max_depth_m=max_depth_m)
+        if pose_problem(frame.pose) is not None or len(cam) < _MIN_POINTS:
+            stats.passed += 1
+            yield frame
+            continue
+        src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cam)).voxel_down_sample(voxel_m)
+        src.estimate_normals(normals)
+        src.orient_normals_towards_camera_location(np.zeros(3))
+        pose = correction @ frame.pose
+        if model is not None:
+            world = np.asarray(src.points) @ pose[:3, :3].T + pose[:3, 3]
+            box = o3d.geometry.AxisAlignedBoundingBox(world.min(0) - _CROP_PAD_M,
+                                                      world.max(0) + _CROP_PAD_M)
+            target = model.crop(box)
+            if len(target.points) >= _MIN_POINTS and len(src.points) >= _MIN_POINTS:
+                est = pose
+                for dist in (2.0 * max_correspondence_m, max_correspondence_m):
+                    est = reg.registration_icp(src, target, dist, est, point_to_plane,
+                                               criteria).transformation
+                est = _well_posed_step(src, target, pose, est, max_correspondence_m, _DAMPING) @ pose
+                after = reg.evaluate_registration(src, target, max_correspondence_m, est)
+                step = est @ np.linalg.inv(pose)
+                taken = (after.fitness >= min_fitness and np.linalg.norm(step[:3, 3]) <= max_step_m
+                         and _rotation_deg(step[:3, :3]) <= max_step_deg)
+                if taken:
+                    pose = est
+                    correction = pose @ np.linalg.inv(frame.pose)
+                    stats.registered += 1
+                else:
+                    stats.rejected += 1
+                    yield dataclasses.replace(frame, pose=pose)
+                    continue  # a frame that does not fit stays out of the model
+            else:
+                stats.rejected += 1
+        else:
+            stats.registered += 1
+        src.transform(pose)
+        model = src if model is None else (model + src).voxel_down_sample(voxel_m)
+        yield dataclasses.replace(frame, pose=pose)

@@ -1,0 +1,66 @@
+"""Frame-to-model pose refinement (questmaps.objects.odometry): drift taken out, bad frames passed."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from synth_fixtures import two_room_house
+
+from questmaps.config import ObjectMapConfig
+from questmaps.objects.odometry import OdometryStats, refine_poses
+from questmaps.synth.render import render_house_frames
+
+CLEAN = dict(width=320, height=240, frames_per_room=12, views_per_object=2, depth_noise_sigma=0.0,
+             missing_depth_share=0.0, pose_drift_m=0.0, pose_drift_deg=0.0, threads=1)
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return list(render_house_frames(two_room_house(), **CLEAN))
+
+
+def _drifted(frames, per_frame_m=0.004, per_frame_deg=0.05):
+    """The frames with a pose error growing frame by frame (a tracker's drift), first frame exact."""
+    out = []
+    for k, f in enumerate(frames):
+        a = np.deg2rad(per_frame_deg * k)
+        err = np.eye(4)
+        err[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+        c = f.pose[:3, 3]
+        err[:3, 3] = c - err[:3, :3] @ c + [per_frame_m * k, 0.5 * per_frame_m * k, 0.0]
+        out.append(dataclasses.replace(f, pose=err @ f.pose))
+    return out
+
+
+def _error(frames, truth):
+    return float(np.mean([np.linalg.norm(a.pose[:3, 3] - b.pose[:3, 3]) for a, b in zip(frames, truth)]))
+
+
+def test_refine_poses_takes_out_frame_drift(frames):
+    drifted = _drifted(frames)
+    stats = OdometryStats()
+    refined = list(refine_poses(drifted, stats=stats, **ObjectMapConfig().odometry_kwargs()))
+    assert len(refined) == len(frames) and stats.registered >= len(frames) // 3
+    assert _error(refined, frames) < 0.8 * _error(drifted, frames)  # 5.6 -> 4.0 cm
+    assert all(np.allclose(r.pose[3], [0, 0, 0, 1]) for r in refined)
+    assert np.allclose(refined[0].pose, drifted[0].pose)  # the first frame defines the world
+
+
+def test_refine_poses_keeps_exact_poses_and_passes_bad_frames(frames):
+    bad_pose = dataclasses.replace(frames[3], pose=np.full((4, 4), np.nan))
+    no_depth = dataclasses.replace(frames[4], depth_m=np.full_like(frames[4].depth_m, np.nan))
+    stream = frames[:3] + [bad_pose, no_depth] + frames[5:]
+    stats = OdometryStats()
+    refined = list(refine_poses(stream, stats=stats, **ObjectMapConfig().odometry_kwargs()))
+    assert stats.passed == 2 and np.isnan(refined[3].pose).all() and refined[4] is no_depth
+    assert _error(refined[5:], frames[5:]) < 0.03  # depth-exact frames: ICP adds ~1.5 cm
+    assert list(refine_poses([], **ObjectMapConfig().odometry_kwargs())) == []
+
+
+def test_object_map_config_splits_fusion_and_odometry_keywords():
+    cfg = ObjectMapConfig()
+    assert "refine_poses" not in cfg.fuse_kwargs() and not any(k.startswith("icp_") for k in cfg.fuse_kwargs())
+    assert set(cfg.odometry_kwargs()) == {"voxel_m", "max_correspondence_m", "max_depth_m", "min_fitness",
+                                          "max_step_m", "max_step_deg"}

@@ -62,3 +62,30 @@ def test_empty_and_all_empty_masks():
     blank = Detections(np.array([1, 1]), np.array([0.9, 0.8], np.float32), np.zeros((2, 5, 5), np.float32),
                        np.zeros((2, 4), np.float32))
     assert len(_merge_duplicates(blank, 0.5).scores) == 2  # empty masks are never duplicates
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_pasted_windows_keep_what_full_rasters_keep(seed):
+    """Detections given as the windows they were pasted into (tiled rasters) keep the same ones,
+    in the same order, as their full rasters do."""
+    from questmaps.segment.maskrcnn.predict import _unique_windows
+
+    rng = np.random.default_rng(100 + seed)
+    d = _detections(rng, 40)
+    windows = []
+    for p in d.probs:
+        if rng.random() < 0.1:
+            windows.append(None)  # a box that covers no cell: a zero mask
+            continue
+        r0, c0 = rng.integers(0, 10, 2)
+        r1, c1 = p.shape[0] - rng.integers(0, 10), p.shape[1] - rng.integers(0, 10)
+        p[:r0], p[r1:], p[:, :c0], p[:, c1:] = 0, 0, 0, 0  # nothing outside the pasted window
+        windows.append((int(r0), int(r1), int(c0), int(c1), p[r0:r1, c0:c1].copy()))
+    for k, w in enumerate(windows):
+        if w is None:
+            d.probs[k] = 0
+    got = _unique_windows(windows, d.labels, d.scores, 0.5)
+    want = _merge_duplicates(d, 0.5)
+    assert got.tolist() == _reference(d, 0.5)
+    assert np.array_equal(d.scores[got], want.scores) and np.array_equal(d.labels[got], want.labels)
+    assert len(_unique_windows([], np.zeros(0, np.int64), np.zeros(0, np.float32), 0.5)) == 0

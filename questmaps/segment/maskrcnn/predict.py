@@ -74,17 +74,28 @@ def paste_mask(prob: torch.Tensor, box: np.ndarray, shape: tuple[int, int], scal
     centres at integer coordinates: the half-pixel shift below matches that.
     out: a zero float32 (H, W) array to paste into (default: a new one).
     """
+    out = np.zeros(shape, np.float32) if out is None else out
+    window = paste_window(prob, box, shape, scale, offset)
+    if window is not None:
+        r0, r1, c0, c1, values = window
+        out[r0:r1, c0:c1] = values
+    return out
+
+
+def paste_window(prob: torch.Tensor, box: np.ndarray, shape: tuple[int, int], scale: tuple[float, float],
+                 offset: tuple[float, float]) -> tuple[int, int, int, int, np.ndarray] | None:
+    """:func:`paste_mask` as (r0, r1, c0, c1, float32 values of those raster rows and columns); the
+    mask is zero elsewhere. None when the box covers no cell."""
     h, w = shape
     sx, sy = scale
     ox, oy = offset
     x0, y0, x1, y1 = (float(v) for v in box)
-    out = np.zeros(shape, np.float32) if out is None else out
     c0 = max(0, math.floor((x0 + ox) / sx - 1))
     c1 = min(w, math.ceil((x1 + ox) / sx + 1))
     r0 = max(0, math.floor((y0 + oy) / sy - 1))
     r1 = min(h, math.ceil((y1 + oy) / sy + 1))
     if c1 <= c0 or r1 <= r0:
-        return out
+        return None
     xs = (np.arange(c0, c1) + 0.5) * sx - ox - 0.5
     ys = (np.arange(r0, r1) + 0.5) * sy - oy - 0.5
     u = 2 * (xs - x0) / max(x1 - x0, 1e-6) - 1
@@ -95,8 +106,7 @@ def paste_mask(prob: torch.Tensor, box: np.ndarray, shape: tuple[int, int], scal
     inside = ((ys >= y0) & (ys < y1))[:, None] & ((xs >= x0) & (xs < x1))[None, :]
     val = F.grid_sample(prob[None, None].float(), grid, mode="bilinear", padding_mode="border",
                         align_corners=False)[0, 0]
-    out[r0:r1, c0:c1] = np.where(inside, val.numpy(), 0.0)
-    return out
+    return r0, r1, c0, c1, np.where(inside, val.numpy(), 0.0).astype(np.float32, copy=False)
 
 
 def _windows(length: int, size: int, overlap: float) -> list[int]:
@@ -254,6 +264,20 @@ class MaskRCNNSegmenter:
         def boxes_of(items: list) -> list:
             return [[(b[0] + x) / sx, (b[1] + y) / sy, (b[2] + x) / sx, (b[3] + y) / sy] for x, y, b, *_ in items]
 
+        if plan.tiled and not cut:
+            # Tiles overlap, so most detections are one instance seen in several tiles: they are
+            # de-duplicated on their pasted windows, and only the kept ones become full rasters.
+            windows = [paste_window(m, b, (h, w), (sx, sy), (x, y)) for x, y, b, _, _, m in whole]
+            keep = _unique_windows(windows, np.asarray([e[3] for e in whole], np.int64),
+                                   np.asarray([e[4] for e in whole], np.float32), self.mask_threshold)
+            probs = np.zeros((len(keep), h, w), np.float32)
+            for i, k in enumerate(keep):
+                if windows[k] is not None:
+                    r0, r1, c0, c1, values = windows[k]
+                    probs[i, r0:r1, c0:c1] = values
+            boxes = np.asarray(boxes_of(whole), np.float32).reshape(-1, 4)
+            return Detections(np.asarray([whole[k][3] for k in keep], np.int64),
+                              np.asarray([whole[k][4] for k in keep], np.float32), probs, boxes[keep]), plan.note
         probs = pasted(whole)
         labels, scores, boxes = [e[3] for e in whole], [e[4] for e in whole], boxes_of(whole)
         if cut:
@@ -341,6 +365,53 @@ def _merge_duplicates(d: Detections, thr: float, iou: float = 0.5) -> Detections
             keep.append(int(i))
     k = np.asarray(keep, np.int64)
     return Detections(d.labels[k], d.scores[k], d.probs[k], d.boxes[k])
+
+
+def _unique_windows(windows: list, labels: np.ndarray, scores: np.ndarray, thr: float,
+                    iou: float = 0.5) -> np.ndarray:
+    """The indices :func:`_merge_duplicates` keeps, in its order, for detections given as pasted
+    windows ((r0, r1, c0, c1, values) or None, see :func:`paste_window`) instead of full rasters:
+    the same masks, boxes, areas and intersections, read inside the windows."""
+    n = len(scores)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    binm, r0, r1, c0, c1 = [None] * n, np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64), \
+        np.zeros(n, np.int64)
+    area = np.zeros(n, np.int64)
+    origin = np.zeros((n, 2), np.int64)
+    for i, win in enumerate(windows):
+        if win is None:
+            continue
+        wr0, _, wc0, _, values = win
+        m = values > thr
+        rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        if not rows.size:
+            continue
+        binm[i], area[i], origin[i] = m, int(np.count_nonzero(m)), (wr0, wc0)
+        r0[i], r1[i] = wr0 + rows[0], wr0 + rows[-1] + 1
+        c0[i], c1[i] = wc0 + cols[0], wc0 + cols[-1] + 1
+    has = area > 0
+    order = np.argsort(-scores, kind="stable")
+    keep: list[int] = []
+    for i in order:
+        dup = False
+        if has[i] and keep:
+            k = np.asarray(keep)
+            y0, y1 = np.maximum(r0[k], r0[i]), np.minimum(r1[k], r1[i])
+            x0, x1 = np.maximum(c0[k], c0[i]), np.minimum(c1[k], c1[i])
+            cand = k[(labels[k] == labels[i]) & has[k] & (y1 > y0) & (x1 > x0)]
+            for j in cand:
+                ya, yb = max(r0[i], r0[j]), min(r1[i], r1[j])
+                xa, xb = max(c0[i], c0[j]), min(c1[i], c1[j])
+                (oi, pi), (oj, pj) = origin[i], origin[j]
+                inter = np.count_nonzero(binm[i][ya - oi:yb - oi, xa - pi:xb - pi]
+                                         & binm[j][ya - oj:yb - oj, xa - pj:xb - pj])
+                if inter / (area[i] + area[j] - inter) > iou:
+                    dup = True
+                    break
+        if not dup:
+            keep.append(int(i))
+    return np.asarray(keep, np.int64)
 
 
 def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, notes: list[str] | None = None,

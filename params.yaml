@@ -39,6 +39,9 @@ synth_extra:
   out: data/scenes-extra
   scenes: 450
   seed: 100
+  office_floors: 60         # office floors added to the extra training scenes (all plans but office_heldout)
+  office_seed: 7000
+  office_heldout: [ring_office]  # plans kept out of training: the held-out check on office floors
 
 raster:
   cell: 0.05            # m per cell

@@ -11,7 +11,10 @@ and code did not change.
 ``--extra`` makes more training houses for the segmenter with the same generator settings: the
 ``synth_extra`` section gives their number and first seed (after the benchmark's seeds, so no house
 of the benchmark's val or test split is repeated), and every one of them is in the ``train`` split,
-so none has a held-out style.
+so none has a held-out style. With them come ``office_floors`` office floors
+(``questmaps.synth.office``, from ``office_seed``) so that the segmenter learns corridors and
+rows of offices too; the plans of ``office_heldout`` (``ring_office``) are never drawn: they are
+the check on office floors the network has not seen.
 
 When params.yaml ``dataset.source`` names a real dataset (matterport3d, structured3d, scannet),
 the ``synth`` stage imports it instead (``questmaps.datasets``), one Prefect task per scene, into
@@ -40,11 +43,31 @@ from questmaps.synth.generate import dataset_plan, make_scene_folder, write_scen
 def extra_config(config: Config) -> SynthConfig:
     """The ``synth`` settings with ``synth_extra``'s ``scenes`` and ``seed``, all in ``train``."""
     base, extra = config.synth, config.synth_extra
-    if extra.seed < base.seed + base.scenes and extra.seed + extra.scenes > base.seed:
-        raise InputError(f"synth_extra seeds {extra.seed}..{extra.seed + extra.scenes - 1} "
-                         f"overlap the benchmark's {base.seed}..{base.seed + base.scenes - 1}", config.source)
+    _check_seeds(config, "synth_extra", extra.seed, extra.scenes)
     return replace(base, out=extra.out, scenes=extra.scenes, seed=extra.seed,
                    splits=SplitsConfig(train=1.0, val=0.0, test=0.0))
+
+
+def extra_office_config(config: Config) -> SynthConfig | None:
+    """The ``synth_extra`` office floors (``office_floors`` from ``office_seed``, all in
+    ``train``, never a plan of ``office_heldout``), or None when there are none."""
+    extra = config.synth_extra
+    if extra.office_floors <= 0:
+        return None
+    _check_seeds(config, "synth_extra office", extra.office_seed, extra.office_floors)
+    if extra.office_seed < extra.seed + extra.scenes and extra.office_seed + extra.office_floors > extra.seed:
+        raise InputError(f"synth_extra office_seed {extra.office_seed}..{extra.office_seed + extra.office_floors - 1} "
+                         f"overlaps the extra houses' {extra.seed}..{extra.seed + extra.scenes - 1}", config.source)
+    houses = extra_config(config)
+    return replace(houses, scenes=extra.office_floors, seed=extra.office_seed, office_floor_share=1.0,
+                   heldout_styles=tuple(houses.heldout_styles) + tuple(extra.office_heldout))
+
+
+def _check_seeds(config: Config, what: str, seed: int, n: int) -> None:
+    base = config.synth
+    if seed < base.seed + base.scenes and seed + n > base.seed:
+        raise InputError(f"{what} seeds {seed}..{seed + n - 1} "
+                         f"overlap the benchmark's {base.seed}..{base.seed + base.scenes - 1}", config.source)
 
 
 @task(cache_policy=NO_CACHE, retries=1)
@@ -55,15 +78,21 @@ def make_scene(item: dict, cache_dir: str, threads: int) -> dict:
 
 
 @flow(name="synth", validate_parameters=False, task_runner=scene_task_runner(max_workers=2))
-def synth_flow(out: Path, cfg: SynthConfig) -> int:
-    splits = {k: v for k, v in asdict(cfg.splits).items() if v > 0}
-    plan, run_settings = dataset_plan(
-        n_scenes=cfg.scenes, seed=cfg.seed, splits=splits,
-        heldout_styles=list(cfg.heldout_styles), heldout_share=cfg.heldout_share,
-        min_rooms=cfg.min_rooms, max_rooms=cfg.max_rooms,
-        two_storey_share=cfg.two_storey_share, difficulty=to_plain(cfg.difficulty),
-        office_floor_share=cfg.office_floor_share,
-    )
+def synth_flow(out: Path, cfg: SynthConfig, *more: SynthConfig) -> int:
+    """Generate the scenes of ``cfg`` (and of each of ``more``: further sets into the same
+    folder and table, e.g. the extra office floors) into ``out``; the number of scenes."""
+    plan, settings = [], []
+    for c in (cfg, *more):
+        splits = {k: v for k, v in asdict(c.splits).items() if v > 0}
+        p, run_settings = dataset_plan(
+            n_scenes=c.scenes, seed=c.seed, splits=splits,
+            heldout_styles=list(c.heldout_styles), heldout_share=c.heldout_share,
+            min_rooms=c.min_rooms, max_rooms=c.max_rooms,
+            two_storey_share=c.two_storey_share, difficulty=to_plain(c.difficulty),
+            office_floor_share=c.office_floor_share,
+        )
+        plan += p
+        settings.append(run_settings | {"config": asdict(c)})
     cache = WORK_CACHE / "synth" / code_fingerprint("flows.synth")  # new generator code: new houses
     futures = [make_scene.submit(item, str(cache / item["key"]), cfg.threads) for item in plan]
     rows = [f.result() for f in futures]
@@ -73,8 +102,9 @@ def synth_flow(out: Path, cfg: SynthConfig) -> int:
     write_scenes_table(rows, out)
     import json
 
+    record = settings[0] if not more else {"sets": settings}
     with atomic_path(out / "synth_params.json") as tmp:
-        tmp.write_text(json.dumps(run_settings | {"config": asdict(cfg)}, indent=2, sort_keys=True, default=list))
+        tmp.write_text(json.dumps(record, indent=2, sort_keys=True, default=list))
     return len(rows)
 
 
@@ -112,8 +142,11 @@ def main() -> None:
         n = import_flow(args.out, config.dataset)
         print(f"import {config.dataset.source}: {n} scenes in {args.out}")
         return
-    cfg = extra_config(config) if args.extra else config.synth
-    n = synth_flow(args.out, cfg)
+    if args.extra:
+        office = extra_office_config(config)
+        n = synth_flow(args.out, extra_config(config), *([office] if office is not None else []))
+    else:
+        n = synth_flow(args.out, config.synth)
     print(f"synth: {n} scenes in {args.out}")
 
 

@@ -87,6 +87,25 @@ def test_extra_training_houses_take_the_benchmark_settings_and_new_seeds(tmp_pat
         load_config(params)
 
 
+def test_extra_office_floors_are_training_floors_without_the_held_out_plans(tmp_path):
+    import flows.synth as fs
+    from questmaps.errors import InputError
+
+    params = tmp_path / "params.yaml"
+    base = {"scenes": 10, "seed": 0, "heldout_styles": ["curved_walls"]}
+    extra = {"scenes": 4, "seed": 10, "office_floors": 3, "office_seed": 50}
+    params.write_text(yaml.safe_dump({"synth": base, "synth_extra": extra}))
+    office = fs.extra_office_config(load_config(params))
+    assert (office.scenes, office.seed, office.office_floor_share, office.splits.train) == (3, 50, 1.0, 1.0)
+    assert set(office.heldout_styles) == {"curved_walls", "ring_office"}
+    params.write_text(yaml.safe_dump({"synth": base, "synth_extra": extra | {"office_floors": 0}}))
+    assert fs.extra_office_config(load_config(params)) is None
+    for seed in (5, 12):  # the benchmark's seeds, the extra houses' seeds
+        params.write_text(yaml.safe_dump({"synth": base, "synth_extra": extra | {"office_seed": seed}}))
+        with pytest.raises(InputError, match="overlap"):
+            fs.extra_office_config(load_config(params))
+
+
 # --- flows under a Prefect test server -----------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -67,6 +67,9 @@ class SynthExtraConfig:
     out: str = "data/scenes-extra"
     scenes: int = 450
     seed: int = 100
+    office_floors: int = 60
+    office_seed: int = 7000
+    office_heldout: tuple[str, ...] = ("ring_office",)
 
 
 # --------------------------------------------------------------------------- raster

@@ -38,6 +38,10 @@ HORIZONTAL_DEG = 20.0
 VERTICAL_DEG = 30.0
 # A height band becomes a floor/ceiling candidate with this share of the fullest band's voxels.
 CANDIDATE_SHARE = 0.02
+# A band up to a slab's thickness above a storey's ceiling, with at least this many wall voxels
+# rising from it per wall voxel below it, is the next storey's floor even when the walls below
+# win: the storey under it ends inside the wall window below the band.
+SLAB_TOP_WALLS = 0.5
 
 
 @dataclass(frozen=True)
@@ -371,6 +375,15 @@ def _storeys(
     ceiling: _Peak | None = None
     for i, p in enumerate(peaks):
         if not p.is_floor:
+            if (floor is not None and ceiling is not None and 0 < p.z - ceiling.z <= max_slab_m
+                    and p.walls_above >= SLAB_TOP_WALLS * p.walls_below
+                    and any(c.z - p.z >= min_level_height for c in ceilings)):
+                # the top face of the slab over this storey's ceiling: the lower storey's walls
+                # end within the wall window below it and outnumber the walls rising from it
+                out.append((floor, ceiling))
+                near = [p, *(q for q in peaks[i + 1:] if q.is_floor and q.z - p.z <= floor_merge_m)]
+                floor, ceiling = max(near, key=lambda q: q.area), None
+                continue
             if floor is not None and p in ceilings and p.z - floor.z >= min_level_height:
                 ceiling = p if ceiling is None or p.z > ceiling.z else ceiling
             continue

@@ -32,7 +32,10 @@ in. None of 36 generated houses (seeds 2000-2023, 3000-3011) has a second direct
 share, so houses take the single turn as before. On four generated ring office floors (seeds
 5000-5003, 31-74 rooms, a plan kept out of training) with the shipped house-trained model, three
 directions gave room F1 0.882 -> 0.885, doorway AP 0.526 -> 0.547, doorway recall 0.390 ->
-0.391, at two passes a level: too little for the time, so ``max_directions`` is 1 by default.
+0.391, at two passes a level; with the checkpoint fine-tuned on office floors it lost (room F1
+0.938 -> 0.909, doorway AP 0.602 -> 0.576): a network that has seen turned wings reads them well
+enough, and a pass turned for one wing cuts the rooms that span two. ``max_directions`` is 1 by
+default.
 """
 
 from __future__ import annotations

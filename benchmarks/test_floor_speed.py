@@ -7,7 +7,7 @@ Floors (``benchmarks/floors.py``, built once into ``out/bench/``): a 34-room off
 2.3 M points given as a bare scan (``scan.ply``: levels estimated, no ground truth, no objects),
 and the 10-room house as a scene folder (its objects go through the tagger and the labeler).
 Each map reports its wall time, CPU time, peak resident memory (the child's ``ru_maxrss``) and the
-bundle's per-stage wall times (``extra_info``). Targets on 2 cores (issue 12): office floor
+bundle's per-stage wall times (``extra_info``). Targets on 2 cores: office floor
 <= 10 s and <= 1.5 GB, house <= 5 s. The bad-input cases (a 20 M-point level, a 200 m x 200 m
 floor) record their peak memory and check the 200 m floor is refused in one line.
 

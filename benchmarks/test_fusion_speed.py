@@ -73,3 +73,23 @@ def test_detect_and_fuse_speed(benchmark, frames, detectors):
     benchmark.extra_info.update(frames=n, objects=len(omap), cpu_fps=n / min(cpu),
                                 wall_fps=n / benchmark.stats.stats.min)
     assert len(omap) > 0
+
+
+def test_refine_detect_and_fuse_speed(benchmark, frames, detectors):
+    """What ``questmaps objects`` runs by default: each frame's pose refined against the depth
+    fused so far (``object_map.refine_poses``, open3d ICP), then detection and fusion."""
+    from questmaps.config import ObjectMapConfig
+    from questmaps.objects.odometry import refine_poses
+
+    masks, feats = detectors
+    kwargs = ObjectMapConfig().odometry_kwargs()
+    cpu: list[float] = []
+
+    def run():
+        return fuse((f, detect_frame(f, masks, feats)) for f in refine_poses(frames, **kwargs))
+
+    omap = benchmark.pedantic(_timed, args=(run, cpu), rounds=2, iterations=1)
+    n = len(frames)
+    benchmark.extra_info.update(frames=n, objects=len(omap), cpu_fps=n / min(cpu),
+                                wall_fps=n / benchmark.stats.stats.min)
+    assert len(omap) > 0

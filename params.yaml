@@ -120,7 +120,7 @@ segmenter:
   # floor slice shows a door-width gap in the wall between them, a doorway is added or a predicted
   # one confirmed, linked to exactly those two rooms.
   doorways:
-    enabled: false
+    enabled: true
     add: true                 # add gaps no predicted doorway overlaps (scored add_score)
     confirm: true             # a predicted doorway on a gap scores at least confirm_score, linked to its two rooms
     room_score: 0.5           # rooms considered (an evaluation keeps low-score rooms for AP)
@@ -136,6 +136,8 @@ segmenter:
     flank_m: 0.3              # wall seen within this beyond both ends
     chance: 0.01              # the run of misses must be this unlikely for the wall's own hit rate ...
     window_m: 1.5             # ... read this far beside it
+    max_lintel_share: 0.5     # at most this share of the gap with a lintel in the ceiling slice: doors
+                              # with a lintel are the network's; gaps open floor to ceiling are not
 
 labeler:
   variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)

@@ -121,3 +121,21 @@ def test_stitch_joins_a_corridor_cut_by_tiles_and_drops_cut_copies():
                           np.zeros((0, 4), np.float32), np.zeros((0, 4), np.int64), whole_masks=[],
                           whole_labels=np.array([]))
     assert len(empty[0]) == 0
+
+
+def test_a_gap_under_a_lintel_is_left_to_the_network():
+    """A floor-slice gap where the ceiling slice shows the wall going on above it (a door with a
+    lintel, or furniture hiding the wall at floor height) is not added; an opening from floor to
+    ceiling is."""
+    r, masks = _raster(0.9)
+    o_ceiling = np.zeros_like(r.o_floor)
+    o_ceiling[5:75, 58:61] = True  # the wall's head, over the gap as well
+    covered = Raster(density=r.density, o_ceiling=o_ceiling, o_floor=r.o_floor, grid=r.grid, level=0,
+                     floor_z=0.0, ceiling_z=2.6)
+    assert find_gaps(covered, masks, [0, 1], max_lintel_share=0.5) == []
+    assert len(find_gaps(covered, masks, [0, 1], max_lintel_share=1.0)) == 1
+    open_head = o_ceiling.copy()
+    open_head[31:49, 58:61] = False  # the opening reaches the ceiling
+    opened = Raster(density=r.density, o_ceiling=open_head, o_floor=r.o_floor, grid=r.grid, level=0,
+                    floor_z=0.0, ceiling_z=2.6)
+    assert len(find_gaps(opened, masks, [0, 1], max_lintel_share=0.5)) == 1

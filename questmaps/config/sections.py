@@ -143,7 +143,7 @@ class HybridConfig:
 class DoorwaysConfig:
     """Doorways from wall gaps between predicted rooms (``questmaps.segment.doorways``)."""
 
-    enabled: bool = False
+    enabled: bool = True
     add: bool = True
     confirm: bool = True
     room_score: float = 0.5
@@ -159,6 +159,7 @@ class DoorwaysConfig:
     flank_m: float = 0.3
     chance: float = 0.01
     window_m: float = 1.5
+    max_lintel_share: float = 0.5
 
 
 @dataclass(frozen=True)

@@ -44,13 +44,15 @@ def build_segmenter(
     score_threshold: float | None = None,
     tta: bool | None = None,
     align: bool | None = None,
+    doorways: bool | None = None,
 ) -> Segmenter:
     """The segmenter ``name`` (default ``config.map.segmenter``) as ``config`` sets it up.
 
     checkpoint: a Mask R-CNN checkpoint (maskrcnn, hybrid); default from the config.
     score_threshold: the Mask R-CNN's kept-detection floor (default ``segmenter.score_threshold``;
         evaluations pass a low floor so AP ranks every detection).
-    tta, align: force test-time augmentation / alignment on or off (default: the config's).
+    tta, align, doorways: force test-time augmentation / alignment / doorways from wall gaps on or
+        off (default: the config's).
     Raises InputError (unknown name, gt without GT rooms) or CheckpointError (missing file).
     """
     name = name or config.map.segmenter
@@ -87,7 +89,7 @@ def build_segmenter(
         from questmaps.segment.align import AlignedSegmenter
 
         seg = AlignedSegmenter.from_config(seg, settings.align)
-    if settings.doorways.enabled:
+    if settings.doorways.enabled if doorways is None else doorways:
         from questmaps.segment.doorways import GapDoorwaySegmenter
 
         seg = GapDoorwaySegmenter(seg, asdict(settings.doorways))

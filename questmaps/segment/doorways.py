@@ -9,14 +9,28 @@ line that have no floor-slice wall within ``wall_pad_m`` are gaps. A gap is a do
 - it is ``min_width_m``-``max_width_m`` long along the line (door widths 0.6-2.5 m),
 - wall is seen on that line beyond both of its ends (a gap in a wall, not the end of one),
 - at least ``min_floor_share`` of it holds scan points (``D`` > 0): the scanner saw floor
-  through it; an unscanned stretch of wall or a pane of glass shows (almost) nothing there.
+  through it; an unscanned stretch of wall or a pane of glass shows (almost) nothing there;
+- at most ``max_lintel_share`` of it has a lintel in the ceiling slice ``O_ceiling``: a doorway
+  with a lintel is what the network finds well (the ceiling slice shows it), and a floor-slice
+  gap under a wall that goes on above it is mostly furniture hiding the wall at floor height. The
+  gaps kept are the openings from floor to ceiling, the network's blind spot (openings without a
+  lintel were found 64 % of the time on the test houses).
 
 A predicted transition overlapping such a gap is *confirmed*: it is linked to exactly the two
 rooms the gap joins and scores at least ``confirm_score`` (so a doorway the network saw faintly is
 kept). A gap no predicted transition overlaps is *added*, scored ``add_score``: its mask is the gap
 widened by ``margin_m`` into the two rooms (walls left out), the threshold zone of a ground-truth
 doorway. Only rooms scoring at least ``room_score`` count (an evaluation keeps low-score rooms for
-AP). No network, no training: ``questmaps evaluate-segmenter`` measures what it adds.
+AP). No network, no training: ``questmaps evaluate-segmenter`` measures what it adds, in mask
+P/R/F1 and in the room graph's edges (``room_graph``: the links a route needs).
+
+Measured with the shipped checkpoint (default map settings otherwise) on generated houses never
+trained on, 12 (seeds 3000-3011, where the lintel rule was chosen) and 24 (seeds 2000-2023), and
+on 4 ring office floors (a plan kept out of training), doorway F1 / room-graph edge F1:
+without gap doorways 0.834 / 0.821, 0.849 / 0.869 and 0.618 / 0.564; with gaps but no lintel
+rule 0.836 / 0.835, 0.812 / 0.840 and 0.561 / 0.321; with the rule (the default) 0.856 / 0.847,
+0.846 / 0.872 and 0.608 / 0.500. On the ring floors, glass partitions look like openings from
+floor to ceiling; that loss is the price of the route through the open doorways of houses.
 """
 
 from __future__ import annotations
@@ -56,6 +70,7 @@ def find_gaps(
     raster: Raster, room_masks: list[np.ndarray], room_ids: list[int], *, band_m: float = 0.4,
     min_width_m: float = 0.5, max_width_m: float = 2.5, min_floor_share: float = 0.5,
     margin_m: float = 0.15, flank_m: float = 0.3, chance: float = 0.01, window_m: float = 1.5,
+    max_lintel_share: float = 1.0,
 ) -> list[Gap]:
     """Door-width gaps in the floor-slice walls between pairs of rooms (see the module doc).
 
@@ -70,6 +85,7 @@ def find_gaps(
     as this one (its share of bins with a hit) would show such a run of misses with at most
     this probability (``window_m``: how far beside the run the wall's hit rate is read).
     ``min_width_m`` is a little under the narrowest door: jambs and leaves narrow the gap seen.
+    ``max_lintel_share``: the largest share of the run with ceiling-slice hits (1 keeps every gap).
     """
     grid = raster.grid
     cell = grid.cell
@@ -78,6 +94,7 @@ def find_gaps(
         return []
     observed = np.asarray(raster.density) > 0
     wall = np.asarray(raster.o_floor, bool)
+    lintel = np.asarray(raster.o_ceiling, bool)
     band = max(2, int(round(band_m / cell)))
     margin = margin_m / cell
     flank = max(1, int(round(flank_m / cell)))
@@ -109,7 +126,8 @@ def find_gaps(
                 continue
             for mask_crop, width in _runs(zone, line, wall[sl], observed[sl], da, db, lo_bins=lo_bins,
                                           hi_bins=hi_bins, flank=flank, min_floor_share=min_floor_share,
-                                          margin=margin, chance=chance, window=window):
+                                          margin=margin, chance=chance, window=window,
+                                          lintel=lintel[sl], max_lintel_share=max_lintel_share):
                 mask = np.zeros(shape, bool)
                 mask[sl] = mask_crop
                 gaps.append(Gap(mask=mask, room_a=int(min(room_ids[i], room_ids[j])),
@@ -118,7 +136,7 @@ def find_gaps(
 
 
 def _runs(zone, line, wall, observed, da, db, *, lo_bins, hi_bins, flank, min_floor_share, margin,
-          chance, window):
+          chance, window, lintel=None, max_lintel_share=1.0):
     """(mask, width in cells) of each doorway run of one pair's strip (crop arrays)."""
     rr, cc = np.nonzero(line)
     pts = np.c_[rr, cc].astype(np.float64)
@@ -135,6 +153,10 @@ def _runs(zone, line, wall, observed, da, db, *, lo_bins, hi_bins, flank, min_fl
     sep = float(np.median(da[rr, cc] + db[rr, cc]))
     between = np.maximum(da[zr, zc], db[zr, zc]) <= sep + 1.5
     hit = np.bincount(s - lo, weights=wall[zr, zc] & between, minlength=n) > 0
+    # the ceiling slice over the same line: a lintel (or the wall going on above a gap that is
+    # only furniture hiding the wall at floor height)
+    head = (np.bincount(s - lo, weights=lintel[zr, zc] & between, minlength=n) > 0) if lintel is not None \
+        else np.zeros(n, bool)
     # floor seen through the gap: cells of neither room (the wall's footprint), else the line
     inside = (np.minimum(da[zr, zc], db[zr, zc]) >= 1) & between
     seen = np.bincount(s - lo, weights=observed[zr, zc] & inside, minlength=n) > 0
@@ -155,6 +177,7 @@ def _runs(zone, line, wall, observed, da, db, *, lo_bins, hi_bins, flank, min_fl
         ok = lo_bins <= width <= hi_bins
         ok = ok and hit[max(k - flank, 0):k].any() and hit[e + 1:e + 1 + flank].any()
         ok = ok and seen[k:e + 1].mean() >= min_floor_share
+        ok = ok and head[k:e + 1].mean() <= max_lintel_share
         # How often the scan shows this wall beside the run (window bins each side): a run of
         # misses this long by chance in so sparse a wall is no door.
         side = np.r_[max(k - window, 0):k, e + 1:min(e + 1 + window, n)]

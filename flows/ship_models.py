@@ -26,8 +26,9 @@ from questmaps.label.model_card import write_labeler_card
 from questmaps.segment.maskrcnn.card import write_model_card
 
 SEGMENTER_NOTES = [
-    ("Trained and evaluated on generated houses only (questmaps.synth); real scans differ "
-     "(clutter, scanner patterns, building styles the generator lacks)."),
+    ("Trained and evaluated on generated buildings only (questmaps.synth: houses, and office floors where "
+     "the training data above lists them); real scans differ (clutter, scanner patterns, building styles "
+     "the generator lacks)."),
     "The test split holds generator styles kept out of training (params.yaml synth.heldout_styles).",
 ]
 

@@ -28,13 +28,16 @@ def write_model_card(checkpoint: Path, out: Path, *, evaluations: dict[str, dict
     size_mb = Path(checkpoint).stat().st_size / 2**20
     arch = meta["arch"]
     p = meta.get("params", {})
+    base = meta.get("finetuned_from")
+    origin = ("Trained from scratch (no pretrained weights)." if not base else
+              f"Trained from scratch (no pretrained weights) as {base.get('file', 'an earlier checkpoint')}, "
+              f"then fine-tuned on the data below ({base.get('why', 'see the notes')}).")
     lines = [
         f"# {Path(checkpoint).name}",
         "",
         (f"Mask R-CNN (torchvision) room / transition segmenter, profile `{meta['profile']}`, "
          f"`{meta['mode']}`-channel input ({meta['in_channels']} channel(s)), {meta['image_size']} px "
-         f"inputs, classes {meta.get('classes')}. File size {size_mb:.1f} MiB. Trained from scratch "
-         "(no pretrained weights)."),
+         f"inputs, classes {meta.get('classes')}. File size {size_mb:.1f} MiB. {origin}"),
         "",
         "## Use",
         "",
@@ -56,6 +59,8 @@ def write_model_card(checkpoint: Path, out: Path, *, evaluations: dict[str, dict
         json.dumps(meta.get("trained_on", {}), indent=2, sort_keys=True),
         "```",
         "",
+        *([] if not base else ["Fine-tuned from:", "", "```json", json.dumps(base, indent=2, sort_keys=True),
+                               "```", ""]),
         (f"Training seed {p.get('seed')}; epochs run {meta.get('epochs_run')} of {p.get('epochs')}; "
          f"date (UTC) {meta.get('date')}."),
         "",

@@ -129,9 +129,8 @@ def work_cache(tmp_path, monkeypatch):
 
 def test_synth_and_rasterize_flows_cache_each_scene(harness, work_cache, tmp_path, monkeypatch):
     import flows.synth as fs
-    from flows.rasterize import rasterize_flow
-
     import questmaps.synth.generate as gen
+    from flows.rasterize import rasterize_flow
 
     calls = []  # houses actually generated (a house already in the work cache is not)
     real = gen.generate_scene

@@ -371,5 +371,5 @@ class AlignedSegmenter:
                              np.zeros((0, 4), np.float32))
         share = np.bincount(regions.ravel(), minlength=len(directions)) / regions.size
         parts = ", ".join(f"{-a:+.1f} deg ({100 * sh:.0f} %)" for a, sh in zip(directions, share))
-        return det, [notes[0], f"{len(directions)} wall directions: each part turned onto its own walls' "
-                               f"axes ({parts})"]
+        note = f"{len(directions)} wall directions: each part turned onto its own walls' axes ({parts})"
+        return det, [notes[0], note]

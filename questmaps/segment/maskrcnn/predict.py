@@ -342,29 +342,39 @@ def _merge_duplicates(d: Detections, thr: float, iou: float = 0.5) -> Detections
     binm = d.probs > thr
     rows, cols = binm.any(axis=2), binm.any(axis=1)  # (N, H), (N, W)
     area = binm.sum(axis=(1, 2))
-    has = area > 0
     r0, r1 = np.argmax(rows, axis=1), rows.shape[1] - np.argmax(rows[:, ::-1], axis=1)
     c0, c1 = np.argmax(cols, axis=1), cols.shape[1] - np.argmax(cols[:, ::-1], axis=1)
-    order = np.argsort(-d.scores, kind="stable")
+    k = _greedy_unique(d.scores, d.labels, area, (r0, r1, c0, c1),
+                       lambda i, ya, yb, xa, xb: binm[i, ya:yb, xa:xb], iou)
+    return Detections(d.labels[k], d.scores[k], d.probs[k], d.boxes[k])
+
+
+def _greedy_unique(scores: np.ndarray, labels: np.ndarray, area: np.ndarray, box: tuple, crop,
+                   iou: float) -> np.ndarray:
+    """Indices kept by greedy de-duplication, highest score first: a detection is dropped when its
+    mask overlaps a kept one of its class with IoU above ``iou``. area: cells per mask (0: empty,
+    kept); box: (r0, r1, c0, c1) arrays of the tight mask boxes; crop(i, ya, yb, xa, xb): mask i's
+    cells in that window of the level grid. Only pairs whose boxes overlap are compared, inside the
+    overlap (the union is area_i + area_j - intersection)."""
+    r0, r1, c0, c1 = box
+    has = area > 0
     keep: list[int] = []
-    for i in order:
+    for i in np.argsort(-scores, kind="stable"):
         dup = False
         if has[i] and keep:
             k = np.asarray(keep)
             y0, y1 = np.maximum(r0[k], r0[i]), np.minimum(r1[k], r1[i])
             x0, x1 = np.maximum(c0[k], c0[i]), np.minimum(c1[k], c1[i])
-            cand = k[(d.labels[k] == d.labels[i]) & has[k] & (y1 > y0) & (x1 > x0)]
-            for j in cand:
+            for j in k[(labels[k] == labels[i]) & has[k] & (y1 > y0) & (x1 > x0)]:
                 ya, yb = max(r0[i], r0[j]), min(r1[i], r1[j])
                 xa, xb = max(c0[i], c0[j]), min(c1[i], c1[j])
-                inter = np.count_nonzero(binm[i, ya:yb, xa:xb] & binm[j, ya:yb, xa:xb])
+                inter = np.count_nonzero(crop(i, ya, yb, xa, xb) & crop(j, ya, yb, xa, xb))
                 if inter / (area[i] + area[j] - inter) > iou:
                     dup = True
                     break
         if not dup:
             keep.append(int(i))
-    k = np.asarray(keep, np.int64)
-    return Detections(d.labels[k], d.scores[k], d.probs[k], d.boxes[k])
+    return np.asarray(keep, np.int64)
 
 
 def _unique_windows(windows: list, labels: np.ndarray, scores: np.ndarray, thr: float,
@@ -390,28 +400,11 @@ def _unique_windows(windows: list, labels: np.ndarray, scores: np.ndarray, thr: 
         binm[i], area[i], origin[i] = m, int(np.count_nonzero(m)), (wr0, wc0)
         r0[i], r1[i] = wr0 + rows[0], wr0 + rows[-1] + 1
         c0[i], c1[i] = wc0 + cols[0], wc0 + cols[-1] + 1
-    has = area > 0
-    order = np.argsort(-scores, kind="stable")
-    keep: list[int] = []
-    for i in order:
-        dup = False
-        if has[i] and keep:
-            k = np.asarray(keep)
-            y0, y1 = np.maximum(r0[k], r0[i]), np.minimum(r1[k], r1[i])
-            x0, x1 = np.maximum(c0[k], c0[i]), np.minimum(c1[k], c1[i])
-            cand = k[(labels[k] == labels[i]) & has[k] & (y1 > y0) & (x1 > x0)]
-            for j in cand:
-                ya, yb = max(r0[i], r0[j]), min(r1[i], r1[j])
-                xa, xb = max(c0[i], c0[j]), min(c1[i], c1[j])
-                (oi, pi), (oj, pj) = origin[i], origin[j]
-                inter = np.count_nonzero(binm[i][ya - oi:yb - oi, xa - pi:xb - pi]
-                                         & binm[j][ya - oj:yb - oj, xa - pj:xb - pj])
-                if inter / (area[i] + area[j] - inter) > iou:
-                    dup = True
-                    break
-        if not dup:
-            keep.append(int(i))
-    return np.asarray(keep, np.int64)
+    def crop(i, ya, yb, xa, xb):
+        oi, pi = origin[i]
+        return binm[i][ya - oi:yb - oi, xa - pi:xb - pi]
+
+    return _greedy_unique(scores, labels, area, (r0, r1, c0, c1), crop, iou)
 
 
 def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, notes: list[str] | None = None,

@@ -55,19 +55,20 @@ def extra_office_config(config: Config) -> SynthConfig | None:
     if extra.office_floors <= 0:
         return None
     _check_seeds(config, "synth_extra office", extra.office_seed, extra.office_floors)
-    if extra.office_seed < extra.seed + extra.scenes and extra.office_seed + extra.office_floors > extra.seed:
-        raise InputError(f"synth_extra office_seed {extra.office_seed}..{extra.office_seed + extra.office_floors - 1} "
-                         f"overlaps the extra houses' {extra.seed}..{extra.seed + extra.scenes - 1}", config.source)
+    _check_seeds(config, "synth_extra office", extra.office_seed, extra.office_floors,
+                 other=(extra.seed, extra.scenes, "the extra houses'"))
     houses = extra_config(config)
     return replace(houses, scenes=extra.office_floors, seed=extra.office_seed, office_floor_share=1.0,
                    heldout_styles=tuple(houses.heldout_styles) + tuple(extra.office_heldout))
 
 
-def _check_seeds(config: Config, what: str, seed: int, n: int) -> None:
-    base = config.synth
-    if seed < base.seed + base.scenes and seed + n > base.seed:
-        raise InputError(f"{what} seeds {seed}..{seed + n - 1} "
-                         f"overlap the benchmark's {base.seed}..{base.seed + base.scenes - 1}", config.source)
+def _check_seeds(config: Config, what: str, seed: int, n: int, *,
+                 other: tuple[int, int, str] | None = None) -> None:
+    """Refuse seeds ``seed``..``seed + n - 1`` overlapping ``other`` (first seed, count, whose;
+    default: the benchmark's)."""
+    lo, m, whose = other if other is not None else (config.synth.seed, config.synth.scenes, "the benchmark's")
+    if seed < lo + m and seed + n > lo:
+        raise InputError(f"{what} seeds {seed}..{seed + n - 1} overlap {whose} {lo}..{lo + m - 1}", config.source)
 
 
 @task(cache_policy=NO_CACHE, retries=1)

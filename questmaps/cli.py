@@ -302,8 +302,8 @@ def evaluate_labeler(
 
 
 def _quiet_model_loading() -> None:
-    # Nothing reaches for a model hub; the sentence encoder turns off transformers' loading bar
-    # itself when it loads (so a command that needs no encoder does not import transformers).
+    # Nothing reaches for a model hub (the bundled sentence encoder reads its package folder and
+    # imports no transformers; other models may).
     import os
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")

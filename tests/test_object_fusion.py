@@ -24,7 +24,13 @@ from questmaps.io.frames import Frame, intrinsics_matrix
 from questmaps.objects.boxes import OrientedBox, box_from_corners, box_iou_matrix, fit_gravity_box
 from questmaps.objects.detections import Detection2D
 from questmaps.objects.fusion import _Obj, _post_merge, fuse
-from questmaps.objects.lift import backproject, dbscan_labels, largest_cluster, voxel_downsample
+from questmaps.objects.lift import (
+    backproject,
+    dbscan_labels,
+    largest_cluster,
+    median_depth,
+    voxel_downsample,
+)
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +69,33 @@ def test_voxel_downsample_averages_each_voxel():
     assert len(out) == 2
     assert np.allclose(sorted(out[:, 0]), [0.015, 0.5])
     assert voxel_downsample(np.zeros((0, 3), np.float32), 0.025).shape == (0, 3)
+
+
+@pytest.mark.parametrize("size", [5, 7])
+def test_median_depth_cuts_noise_keeps_edges_and_holes(size):
+    """A wall at 4 m with a box face at 3 m in front of it, depth noise of 8 cm: the filtered depth
+    has a fraction of the noise, the face's edge stays on its column, missing pixels stay missing."""
+    rng = np.random.default_rng(0)
+    true = np.full((60, 80), 4.0, np.float32)
+    true[:, 40:] = 3.0
+    noisy = true + rng.normal(0, 0.08, true.shape).astype(np.float32)
+    noisy[10:13, 10:13] = np.nan
+    out = median_depth(noisy, size)
+    inner = np.zeros_like(true, bool)
+    inner[size:-size, size:-size] = True
+    inner[:, 40 - size:40 + size] = False
+    inner[5:20, 5:20] = False
+    err_in, err_out = np.abs(noisy - true)[inner], np.abs(out - true)[inner]
+    assert np.mean(err_out) < 0.5 * np.mean(err_in)
+    assert np.all(np.abs(out[20:40, 30:39] - 4.0) < 0.3) and np.all(np.abs(out[20:40, 41:50] - 3.0) < 0.3)
+    assert np.isnan(out[10:13, 10:13]).all() and out.dtype == np.float32
+    assert median_depth(noisy, 0) is noisy and median_depth(noisy, 1) is noisy
+
+
+def test_depth_median_window_must_be_odd():
+    with pytest.raises(InputError, match="depth_median_px"):
+        ObjectMapConfig(depth_median_px=4)
+    assert "depth_median_px" not in ObjectMapConfig().fuse_kwargs()
 
 
 def test_largest_cluster_drops_a_far_blob():

@@ -153,6 +153,11 @@ class ObjectMapConfig:
     merge_cosine: ... and whose features' cosine exceeds this.
     merge_box_overlap: then also alike pairs whose boxes overlap by more than this share of the
         smaller box (0: off, ConceptGraphs' rule only).
+    depth_median_px: each frame's depth goes through a median filter of this window (px, odd;
+        0 or 1: off) before anything reads it, as RGB-D mapping front ends smooth raw depth
+        (KinectFusion's bilateral filter): the noise of far depth, which smears thin objects
+        over tens of centimetres, falls while depth edges stay where they are. Missing depth
+        stays missing.
     refine_poses: register each frame against the depth fused so far before lifting its masks
         (``questmaps.objects.odometry``: open3d point-to-plane ICP), to take out the tracker's
         drift. icp_voxel_m, icp_max_correspondence_m, icp_max_depth_m, icp_min_fitness,
@@ -173,6 +178,7 @@ class ObjectMapConfig:
     merge_overlap: float = 0.7
     merge_cosine: float = 0.7
     merge_box_overlap: float = 0.0
+    depth_median_px: int = 5
     refine_poses: bool = True
     icp_voxel_m: float = 0.05
     icp_max_correspondence_m: float = 0.05
@@ -183,7 +189,7 @@ class ObjectMapConfig:
 
     def fuse_kwargs(self) -> dict:
         """The keyword arguments of ``fuse`` (every field but the pose refinement's)."""
-        return {k: v for k, v in asdict(self).items() if k != "refine_poses" and not k.startswith("icp_")}
+        return {k: v for k, v in asdict(self).items() if k not in ("refine_poses", "depth_median_px") and not k.startswith("icp_")}
 
     def odometry_kwargs(self) -> dict:
         """The keyword arguments of ``questmaps.objects.odometry.refine_poses``."""
@@ -193,6 +199,8 @@ class ObjectMapConfig:
         for key in ("voxel_m", "dbscan_eps", "spatial_radius_m"):
             if not getattr(self, key) > 0:
                 raise InputError(f"object_map.{key} must be > 0, got {getattr(self, key)}")
+        if self.depth_median_px < 0 or (self.depth_median_px > 1 and self.depth_median_px % 2 == 0):
+            raise InputError(f"object_map.depth_median_px must be 0, 1 or an odd window, got {self.depth_median_px}")
         if self.max_depth_m is not None and not self.max_depth_m > 0:
             raise InputError(f"object_map.max_depth_m must be > 0 or null, got {self.max_depth_m}")
         if not -1.0 <= self.phys_bias <= 1.0:

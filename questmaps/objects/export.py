@@ -1,7 +1,7 @@
 """Posed RGB-D frames -> the objects table: read, detect, fuse (one call, with a progress bar).
 
 ``build_object_map`` is what ``questmaps objects SCENE_OR_FRAMES --out objects.parquet`` runs: it
-reads ``frames/`` (``questmaps.io.frames``), refines their poses (``questmaps.objects.odometry``,
+reads ``frames/`` (``questmaps.io.frames``), median-filters their depth (``depth_median_px``), refines their poses (``questmaps.objects.odometry``,
 when ``refine_poses`` is on), detects each frame
 (``questmaps.objects.detect.detect_frame``: masks + features), fuses the detections
 (``questmaps.objects.fusion.fuse``) and returns the objects as ``ObjectRecords``; with ``out`` it
@@ -21,6 +21,7 @@ from questmaps.config import ObjectMapConfig
 from questmaps.io.frames import FrameStats, iter_frames, read_frames_index, resolve_frames_folder
 from questmaps.objects.detect import DetectStats, detect_frame
 from questmaps.objects.fusion import ObjectMap, fuse
+from questmaps.objects.lift import median_depth
 from questmaps.objects.odometry import OdometryStats, refine_poses
 from questmaps.objects.records import ObjectRecords, make_records, write_object_records
 from questmaps.scene import Level
@@ -94,6 +95,9 @@ def build_object_map(
 
     def detections() -> Iterator:
         frames = iter_frames(folder, index=index, stats=fstats)
+        if config.depth_median_px > 1:
+            frames = (dataclasses.replace(f, depth_m=median_depth(f.depth_m, config.depth_median_px))
+                      for f in frames)
         if config.refine_poses:
             frames = refine_poses(frames, stats=ostats, **config.odometry_kwargs())
         for frame in frames:

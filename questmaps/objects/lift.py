@@ -36,6 +36,32 @@ def backproject(
     return (cam @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
 
 
+def median_depth(depth_m: np.ndarray, size: int) -> np.ndarray:
+    """float32 (H, W): ``depth_m`` (metres, NaN or <= 0 where missing) through a ``size`` x ``size``
+    median filter (odd; 0 or 1 returns it as it is); missing pixels stay missing, and a window
+    with mostly missing depth around a pixel takes it out (a median of zeros).
+
+    OpenCV's ``medianBlur`` for windows of 3 and 5 (float32, under a millisecond at 320 x 240),
+    ``scipy.ndimage.median_filter`` for larger ones.
+    """
+    if size <= 1:
+        return depth_m
+    d = np.asarray(depth_m, np.float32)
+    missing = ~(d > 0)  # NaN included
+    filled = np.where(missing, np.float32(0.0), d)
+    if size <= 5:
+        import cv2
+
+        out = cv2.medianBlur(filled, size)
+    else:
+        from scipy import ndimage
+
+        out = ndimage.median_filter(filled, size=size, mode="nearest")
+    out = out.astype(np.float32, copy=False)
+    out[missing | ~(out > 0)] = np.nan
+    return out
+
+
 def _voxel_groups(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(inverse int64 (n,): the voxel of each point, counts int64 (m,): points per voxel) for the
     occupied voxels of side ``voxel_m``; voxel hashing (integer coordinates packed into one int64

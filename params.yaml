@@ -210,6 +210,7 @@ object_map:
   icp_min_fitness: 0.3    # a registration explaining less of the frame is not taken ...
   icp_max_step_m: 0.08    # ... nor one moving the pose more than this
   icp_max_step_deg: 1.5
+  icp_structure: true     # first line each frame's heading up with the wall directions seen so far
 
 # Where the DAG's scenes come from (questmaps.datasets.importer.DatasetConfig): generated
 # (source: synth, the synth section) or imported from a licensed dataset you hold.

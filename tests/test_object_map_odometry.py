@@ -63,4 +63,21 @@ def test_object_map_config_splits_fusion_and_odometry_keywords():
     cfg = ObjectMapConfig()
     assert "refine_poses" not in cfg.fuse_kwargs() and not any(k.startswith("icp_") for k in cfg.fuse_kwargs())
     assert set(cfg.odometry_kwargs()) == {"voxel_m", "max_correspondence_m", "max_depth_m", "min_fitness",
-                                          "max_step_m", "max_step_deg"}
+                                          "max_step_m", "max_step_deg", "structure"}
+
+
+def _rotation_error_deg(frames, truth):
+    return float(np.mean([np.degrees(np.arccos(np.clip((np.trace(a.pose[:3, :3].T @ b.pose[:3, :3]) - 1) / 2, -1, 1)))
+                          for a, b in zip(frames, truth)]))
+
+
+def test_wall_headings_take_out_yaw_drift(frames):
+    """Yaw drift alone (0.1 deg a frame, about the camera): lining each frame's walls up with the
+    headings seen so far leaves a fraction of the rotation error that ICP alone leaves."""
+    kw = ObjectMapConfig().odometry_kwargs()
+    drifted = _drifted(frames, per_frame_m=0.0, per_frame_deg=0.1)
+    plain = list(refine_poses(drifted, **(kw | {"structure": False})))
+    lined_up = list(refine_poses(drifted, **(kw | {"structure": True})))
+    assert np.allclose(lined_up[0].pose, drifted[0].pose)
+    before, icp_only, ours = (_rotation_error_deg(f, frames) for f in (drifted, plain, lined_up))
+    assert ours < 0.5 * icp_only and ours < 0.5 * before

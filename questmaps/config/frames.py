@@ -161,7 +161,8 @@ class ObjectMapConfig:
     refine_poses: register each frame against the depth fused so far before lifting its masks
         (``questmaps.objects.odometry``: open3d point-to-plane ICP), to take out the tracker's
         drift. icp_voxel_m, icp_max_correspondence_m, icp_max_depth_m, icp_min_fitness,
-        icp_max_step_m, icp_max_step_deg: its ``refine_poses`` keyword arguments.
+        icp_max_step_m, icp_max_step_deg: its ``refine_poses`` keyword arguments. icp_structure:
+        each frame's heading is first lined up with the wall directions seen so far.
     """
 
     max_depth_m: float | None = None
@@ -186,6 +187,7 @@ class ObjectMapConfig:
     icp_min_fitness: float = 0.3
     icp_max_step_m: float = 0.08
     icp_max_step_deg: float = 1.5
+    icp_structure: bool = True
 
     def fuse_kwargs(self) -> dict:
         """The keyword arguments of ``fuse`` (every field but the pose refinement's)."""

@@ -12,6 +12,18 @@ registration that explains too little of the frame (``min_fitness``) or moves th
 tracker's drift could (``max_step_m``, ``max_step_deg``) is not taken: the frame keeps the
 correction of the frame before and stays out of the model. The first frame defines the world, as
 the tracker's does.
+
+Before ICP, the frame's heading is first set against the building itself (``structure``; the
+idea of Manhattan-world and structure-aware odometry, without assuming right angles). Yaw drift is
+what ICP against an already drifted model cannot take out, and a degree of it moves a surface
+3.5 cm at 2 m. But walls keep their directions: the headings of the frame's wall normals (within
+10 deg of horizontal; a histogram modulo 180 deg, so a wall seen from either side counts alike)
+are matched against the histogram of every wall heading seen so far, from the first frame on,
+and the yaw within +-4 deg that lines them up best is taken. Only the building's own directions
+are used, so walls at any angles work; a frame that shows too few wall normals keeps its yaw.
+The turn is found again for every frame: an error in one does not carry into the next. (Tilt
+was tried the same way from floor normals and made poses worse: normals of noisy depth seen at
+a grazing angle lean toward the camera.)
 """
 
 from __future__ import annotations
@@ -30,6 +42,11 @@ _CROP_PAD_M = 0.3  # model points this far beyond the frame's bounds are kept fo
 _STRIDE = 4  # every this many pixels' depth (each way) is registered
 _DAMPING = 0.5  # share of each registration's step taken: random errors cancel, drift does not
 _MIN_EIGEN = 0.03  # step directions the frame's surfaces constrain less (normalised) are dropped
+_WALL_SIN = np.sin(np.radians(10.0))  # normals this close to horizontal are walls
+_MIN_NORMALS = 40  # a frame with fewer wall normals keeps its yaw
+_YAW_BIN_DEG = 0.5
+_MAX_YAW_DEG = 4.0
+_YAW_SIGMA_DEG = 1.0  # smoothing of the wall-direction histogram
 
 
 @dataclass
@@ -89,6 +106,70 @@ def _well_posed_step(src, target, pose: np.ndarray, est: np.ndarray, dist: float
     return out
 
 
+def _heading_histogram(normals: np.ndarray) -> np.ndarray | None:
+    """float64 (180 / _YAW_BIN_DEG,) counts of the wall normals' headings modulo 180 deg (None when
+    under ``_MIN_NORMALS`` walls)."""
+    wall = normals[np.abs(normals[:, 2]) < _WALL_SIN]
+    if len(wall) < _MIN_NORMALS:
+        return None
+    heading = np.degrees(np.arctan2(wall[:, 1], wall[:, 0])) % 180.0
+    bins = int(round(180.0 / _YAW_BIN_DEG))
+    return np.bincount((heading / _YAW_BIN_DEG).astype(np.int64) % bins, minlength=bins).astype(np.float64)
+
+
+def _smooth_circular(hist: np.ndarray) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(hist, _YAW_SIGMA_DEG / _YAW_BIN_DEG, mode="wrap")
+
+
+def _yaw_offset_deg(hist: np.ndarray, reference: np.ndarray) -> float | None:
+    """The yaw (deg, within +-``_MAX_YAW_DEG``) turning the frame's ``hist`` onto the smoothed
+    ``reference`` best (parabolic refinement between bins); None when nothing lines up."""
+    steps = int(round(_MAX_YAW_DEG / _YAW_BIN_DEG))
+    shifts = np.arange(-steps, steps + 1)
+    score = np.array([hist @ np.roll(reference, -k) for k in shifts])
+    b = int(np.argmax(score))
+    if score[b] <= 0:
+        return None
+    frac = 0.0
+    if 0 < b < len(score) - 1:
+        den = score[b - 1] - 2 * score[b] + score[b + 1]
+        frac = 0.5 * (score[b - 1] - score[b + 1]) / den if den < 0 else 0.0
+    return float((shifts[b] + frac) * _YAW_BIN_DEG)
+
+
+def _rot_z(deg: float) -> np.ndarray:
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class _Structure:
+    """The wall headings of the frames so far (world, from the first frame on), and the yaw that
+    sets a frame against them."""
+
+    def __init__(self) -> None:
+        self.reference: np.ndarray | None = None
+
+    def correct(self, pose: np.ndarray, cam_normals: np.ndarray, *, first: bool = False) -> np.ndarray:
+        """``pose`` turned about world z through the camera centre so that its walls line up with
+        the headings seen so far (``first``: left as it is); its headings then join them."""
+        R = pose[:3, :3]
+        normals = cam_normals @ R.T
+        hist = _heading_histogram(normals)
+        if hist is None:
+            return pose
+        out = pose
+        if self.reference is not None and not first:
+            yaw = _yaw_offset_deg(hist, _smooth_circular(self.reference))
+            if yaw is not None:
+                out = pose.copy()
+                out[:3, :3] = _rot_z(yaw) @ R
+                hist = _heading_histogram(normals @ _rot_z(yaw).T)
+        self.reference = hist if self.reference is None else self.reference + hist
+        return out
+
+
 def refine_poses(
     frames: Iterable[Frame],
     *,
@@ -98,6 +179,7 @@ def refine_poses(
     min_fitness: float,
     max_step_m: float,
     max_step_deg: float,
+    structure: bool = True,
     stats: OdometryStats | None = None,
 ) -> Iterator[Frame]:
     """The frames again, each with its pose refined against the model fused from those before.
@@ -107,6 +189,8 @@ def refine_poses(
     depth squared). min_fitness: least share of the frame's points with a model point within
     ``max_correspondence_m`` for the registration to be taken. max_step_m, max_step_deg: largest
     change of the pose it may make over the reported pose with the correction so far.
+    structure: set each frame's rotation against the floors and wall directions first (the
+    module docstring).
     Frames with a bad pose or too little depth pass unchanged (counted in ``stats``).
     """
     stats = stats if stats is not None else OdometryStats()
@@ -116,6 +200,7 @@ def refine_poses(
     normals = o3d.geometry.KDTreeSearchParamHybrid(radius=3.0 * voxel_m, max_nn=20)
     correction = np.eye(4)  # world <- the tracker's world, as far as found
     model: o3d.geometry.PointCloud | None = None
+    shape = _Structure()
     for frame in frames:
         cam = _camera_points(frame, stride=_STRIDE, max_depth_m=max_depth_m)
         if pose_problem(frame.pose) is not None or len(cam) < _MIN_POINTS:
@@ -126,6 +211,8 @@ def refine_poses(
         src.estimate_normals(normals)
         src.orient_normals_towards_camera_location(np.zeros(3))
         pose = correction @ frame.pose
+        if structure:
+            pose = shape.correct(pose, np.asarray(src.normals), first=model is None)
         if model is not None:
             world = np.asarray(src.points) @ pose[:3, :3].T + pose[:3, 3]
             box = o3d.geometry.AxisAlignedBoundingBox(world.min(0) - _CROP_PAD_M,

@@ -201,7 +201,7 @@ object_map:
   min_object_points: 0
   merge_overlap: 0.7      # final post-merge: point overlap above this ...
   merge_cosine: 0.7       # ... and feature cosine above this
-  merge_box_overlap: 0.0  # then alike pairs whose boxes overlap more than this share of the smaller (0: off)
+  merge_box_overlap: 0.5  # then alike pairs whose boxes overlap more than this share of the smaller (0: off)
   depth_median_px: 5      # median filter of each frame's depth (px, odd; 0: off) before ICP and lifting
   refine_poses: true      # frame-to-model point-to-plane ICP (open3d) against the depth fused so far
   icp_voxel_m: 0.05       # its downsampling

@@ -178,7 +178,7 @@ class ObjectMapConfig:
     min_object_points: int = 0
     merge_overlap: float = 0.7
     merge_cosine: float = 0.7
-    merge_box_overlap: float = 0.0
+    merge_box_overlap: float = 0.5
     depth_median_px: int = 5
     refine_poses: bool = True
     icp_voxel_m: float = 0.05

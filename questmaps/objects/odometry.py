@@ -20,7 +20,8 @@ what ICP against an already drifted model cannot take out, and a degree of it mo
 10 deg of horizontal; a histogram modulo 180 deg, so a wall seen from either side counts alike)
 are matched against the histogram of every wall heading seen so far, from the first frame on,
 and the yaw within +-4 deg that lines them up best is taken. Only the building's own directions
-are used, so walls at any angles work; a frame that shows too few wall normals keeps its yaw.
+are used, so walls at any angles work; a frame that shows too few wall normals, or walls mostly in
+directions not seen before (their headings then join the reference), keeps its yaw.
 The turn is found again for every frame: an error in one does not carry into the next. (Tilt
 was tried the same way from floor normals and made poses worse: normals of noisy depth seen at
 a grazing angle lean toward the camera.)
@@ -47,6 +48,7 @@ _MIN_NORMALS = 40  # a frame with fewer wall normals keeps its yaw
 _YAW_BIN_DEG = 0.5
 _MAX_YAW_DEG = 4.0
 _YAW_SIGMA_DEG = 1.0  # smoothing of the wall-direction histogram
+_MIN_SUPPORT = 0.3  # share of a frame's wall normals on known directions for its yaw to be set
 
 
 @dataclass
@@ -125,17 +127,18 @@ def _smooth_circular(hist: np.ndarray) -> np.ndarray:
 
 def _yaw_offset_deg(hist: np.ndarray, reference: np.ndarray) -> float | None:
     """The yaw (deg, within +-``_MAX_YAW_DEG``) turning the frame's ``hist`` onto the smoothed
-    ``reference`` best (parabolic refinement between bins); None when nothing lines up."""
+    ``reference`` best (parabolic refinement between bins); None when the frame's walls are not
+    the reference's: under ``_MIN_SUPPORT`` of them on its directions, or the best turn at the
+    edge of the window (the tail of another direction, not a match)."""
     steps = int(round(_MAX_YAW_DEG / _YAW_BIN_DEG))
     shifts = np.arange(-steps, steps + 1)
-    score = np.array([hist @ np.roll(reference, -k) for k in shifts])
+    weight = reference / max(float(reference.max()), 1e-12)
+    score = np.array([hist @ np.roll(weight, -k) for k in shifts])
     b = int(np.argmax(score))
-    if score[b] <= 0:
+    if b in (0, len(score) - 1) or score[b] < _MIN_SUPPORT * hist.sum():
         return None
-    frac = 0.0
-    if 0 < b < len(score) - 1:
-        den = score[b - 1] - 2 * score[b] + score[b + 1]
-        frac = 0.5 * (score[b - 1] - score[b + 1]) / den if den < 0 else 0.0
+    den = score[b - 1] - 2 * score[b] + score[b + 1]
+    frac = 0.5 * (score[b - 1] - score[b + 1]) / den if den < 0 else 0.0
     return float((shifts[b] + frac) * _YAW_BIN_DEG)
 
 

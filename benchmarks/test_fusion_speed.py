@@ -76,17 +76,23 @@ def test_detect_and_fuse_speed(benchmark, frames, detectors):
 
 
 def test_refine_detect_and_fuse_speed(benchmark, frames, detectors):
-    """What ``questmaps objects`` runs by default: each frame's pose refined against the depth
-    fused so far (``object_map.refine_poses``, open3d ICP), then detection and fusion."""
+    """What ``questmaps objects`` runs by default (``build_object_map``): each frame's depth
+    median-filtered (``object_map.depth_median_px``), its pose refined against the depth fused so
+    far (``object_map.refine_poses``: wall headings, then open3d ICP), then detection and fusion."""
+    import dataclasses
+
     from questmaps.config import ObjectMapConfig
+    from questmaps.objects.lift import median_depth
     from questmaps.objects.odometry import refine_poses
 
     masks, feats = detectors
-    kwargs = ObjectMapConfig().odometry_kwargs()
+    cfg = ObjectMapConfig()
     cpu: list[float] = []
 
     def run():
-        return fuse((f, detect_frame(f, masks, feats)) for f in refine_poses(frames, **kwargs))
+        filtered = (dataclasses.replace(f, depth_m=median_depth(f.depth_m, cfg.depth_median_px)) for f in frames)
+        return fuse(((f, detect_frame(f, masks, feats)) for f in refine_poses(filtered, **cfg.odometry_kwargs())),
+                    **cfg.fuse_kwargs())
 
     omap = benchmark.pedantic(_timed, args=(run, cpu), rounds=2, iterations=1)
     n = len(frames)

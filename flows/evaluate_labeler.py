@@ -25,8 +25,14 @@ from questmaps.label.evaluate import evaluate_labeler
 
 
 def checkpoints_for(models: Path, variants: list[str]) -> list[Path]:
-    """``models/labeler-<variant>.pt`` for each variant, in the params order; all must exist."""
-    paths = [models / f"labeler-{v}.pt" for v in variants]
+    """``models/labeler-<variant>.pt`` for each variant, in the params order, or the one shipped
+    checkpoint named ``labeler-<profile>-<variant>.pt`` (as in ``models/``); all must exist."""
+    def find(v: str) -> Path:
+        exact = models / f"labeler-{v}.pt"
+        shipped = sorted(models.glob(f"labeler-*-{v}.pt"))
+        return shipped[0] if not exact.is_file() and len(shipped) == 1 else exact
+
+    paths = [find(v) for v in variants]
     missing = [p.name for p in paths if not p.is_file()]
     if missing:
         raise InputError(f"labeler checkpoints missing: {', '.join(missing)} (run dvc repro train_labeler)", models)

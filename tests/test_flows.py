@@ -240,6 +240,10 @@ def test_evaluate_labeler_names_missing_checkpoints(tmp_path):
     assert checkpoints_for(tmp_path, ["contrastive"]) == [tmp_path / "labeler-contrastive.pt"]
     with pytest.raises(InputError, match="labeler-gnn.pt"):
         checkpoints_for(tmp_path, ["contrastive", "gnn"])
+    shipped = tmp_path / "models"  # the name a shipped checkpoint has in models/
+    shipped.mkdir()
+    (shipped / "labeler-compact-contrastive.pt").write_bytes(b"")
+    assert checkpoints_for(shipped, ["contrastive"]) == [shipped / "labeler-compact-contrastive.pt"]
 
 
 def test_retraining_compares_versions_measured_the_same_way():

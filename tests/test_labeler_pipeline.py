@@ -241,3 +241,41 @@ def test_runs_are_logged_to_mlflow(dataset, emb, tmp_path, monkeypatch):
     assert ev["tags.training_run_id"] == tr["run_id"]
     assert ev["tags.checkpoint_sha256"] == tr["tags.checkpoint_sha256"] and len(tr["tags.checkpoint_sha256"]) == 64
     assert ev["tags.ablation"] == tr["tags.ablation"] == "variant=averaged"
+
+
+def test_fused_object_maps_are_scored_summarised_and_logged(dataset, emb, tmp_path, monkeypatch):
+    """With an objects folder (here each test scene's GT objects written as an objects table), the
+    fused scores and their gap reach the JSON, summary.csv and the MLflow evaluation run."""
+    import mlflow
+    import pandas as pd
+
+    from questmaps.io.scene_folder import read_scene
+    from questmaps.label.data import scene_splits
+    from questmaps.objects.boxes import OrientedBox
+    from questmaps.objects.records import make_records, write_object_records
+
+    objects = tmp_path / "objects"
+    for name, split in scene_splits(dataset).items():
+        if split != "test":
+            continue
+        scene = read_scene(dataset / name, load_points=False)
+        caps = [o.category for o in scene.objects]
+        boxes = [OrientedBox.from_half_extents(o.center, o.rotation, o.half_extents) for o in scene.objects]
+        rec = make_records(captions=caps, embeddings=emb.encode(caps), boxes=boxes,
+                           levels=[o.level for o in scene.objects], dim=emb.dim)
+        write_object_records(rec, objects / name / "objects.parquet", embedder=emb.name)
+    monkeypatch.setenv("QUESTMAPS_MLFLOW", "1")
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    ck = train_labeler(variant="averaged", scenes_dir=dataset, out=tmp_path / "a.pt", extra_rooms=10, text_embedder=emb)
+    res = evaluate_labeler(checkpoints=[ck], scenes_dir=dataset, out_metrics=tmp_path / "m.json", out_dir=tmp_path / "r",
+                           text_embedder=emb, objects_dir=objects)
+    fused = res["fused_objects"]["averaged"]
+    assert res["fused_objects"]["n_rooms"] == res["n_rooms"] and 0 <= fused["f1"] <= 1
+    assert res["fused_gap"]["averaged"] == pytest.approx(res["averaged"]["f1"] - fused["f1"], abs=1e-4)
+    summary = pd.read_csv(tmp_path / "r" / "summary.csv")
+    row = summary[(summary["set"] == "fused_objects") & (summary["variant"] == "averaged")]
+    assert len(row) == 1 and row["f1"].iloc[0] == pytest.approx(fused["f1"], abs=1e-4)
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = mlflow.search_runs(experiment_names=["labeler"])
+    ev = runs[runs["tags.mlflow.runName"] == "evaluate-averaged"].iloc[0]
+    assert ev["metrics.fused_f1"] == pytest.approx(fused["f1"]) and "metrics.fused_gap" in ev

@@ -166,7 +166,9 @@ def _write_summary(result: dict, path: Path) -> None:
     scenes = {v: result[v] for v in result["variants"]}
     ft = result.get("furnished_test", {})
     furnished = {v: ft[v] for v in ft.get("variants", [])}
-    for section, variants in (("scenes", scenes), ("furnished", furnished)):
+    fo = result.get("fused_objects", {})
+    fused = {v: fo[v] for v in result["variants"] if isinstance(fo.get(v), dict)}
+    for section, variants in (("scenes", scenes), ("furnished", furnished), ("fused_objects", fused)):
         for v, s in variants.items():
             rows.append({"set": section, "variant": v, "title": VARIANT_TITLES[v], "status": s.get("status", "run")}
                         | {k: s.get(k) for k in KEYS})
@@ -182,7 +184,11 @@ def _log(result: dict, out_dir: Path, checkpoints: dict[str, Path]) -> None:
         s = result[v]
         arts = [out_dir / name for name in s.get("artifacts", {}).values()]
         extra = result.get("furnished_test", {}).get(v, {})
-        metrics = {k: s[k] for k in KEYS if k in s} | {f"furnished_{k}": extra[k] for k in KEYS if k in extra}
+        fused = result.get("fused_objects", {}).get(v, {})
+        metrics = ({k: s[k] for k in KEYS if k in s} | {f"furnished_{k}": extra[k] for k in KEYS if k in extra}
+                   | {f"fused_{k}": fused[k] for k in KEYS if k in fused})
+        if v in result.get("fused_gap", {}):
+            metrics["fused_gap"] = result["fused_gap"][v]
         log_run(experiment="labeler", run_name=f"evaluate-{v}", params={"variant": v, "split": result["split"],
                 "embedder": result["embedder"], "n_rooms": result["n_rooms"]}, metrics=metrics,
                 artifacts=arts, tags={"stage": "evaluate_labeler", "status": s.get("status", "run")}

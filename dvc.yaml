@@ -11,6 +11,7 @@ stages:
       - questmaps/data
       - questmaps/datasets
       - questmaps/embed/__init__.py
+      - questmaps/embed/minibert.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py
@@ -80,6 +81,7 @@ stages:
       - questmaps/data
       - questmaps/datasets
       - questmaps/embed/__init__.py
+      - questmaps/embed/minibert.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py
@@ -509,6 +511,7 @@ stages:
       - questmaps/config
       - questmaps/data
       - questmaps/embed/__init__.py
+      - questmaps/embed/minibert.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py
@@ -568,6 +571,7 @@ stages:
       - questmaps/config
       - questmaps/data
       - questmaps/embed/__init__.py
+      - questmaps/embed/minibert.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py
@@ -813,6 +817,7 @@ stages:
       - questmaps/config
       - questmaps/data
       - questmaps/embed/__init__.py
+      - questmaps/embed/minibert.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py
@@ -872,6 +877,7 @@ stages:
       - questmaps/config
       - questmaps/data
       - questmaps/embed/__init__.py
+      - questmaps/embed/minibert.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py
@@ -937,6 +943,7 @@ stages:
       - questmaps/config
       - questmaps/data
       - questmaps/embed/__init__.py
+      - questmaps/embed/minibert.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py
@@ -1005,6 +1012,7 @@ stages:
       - questmaps/config
       - questmaps/data
       - questmaps/embed/__init__.py
+      - questmaps/embed/minibert.py
       - questmaps/embed/phrases.py
       - questmaps/embed/text.py
       - questmaps/errors.py

@@ -192,8 +192,8 @@ def refine_poses(
     depth squared). min_fitness: least share of the frame's points with a model point within
     ``max_correspondence_m`` for the registration to be taken. max_step_m, max_step_deg: largest
     change of the pose it may make over the reported pose with the correction so far.
-    structure: set each frame's rotation against the floors and wall directions first (the
-    module docstring).
+    structure: first turn each frame's heading onto the wall directions seen so far (the module
+    docstring).
     Frames with a bad pose or too little depth pass unchanged (counted in ``stats``).
     """
     stats = stats if stats is not None else OdometryStats()

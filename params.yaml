@@ -166,6 +166,7 @@ map:
   voxel_m: 0.05         # voxel size (m) of the cloud copy stored in the bundle (pictures, PLY)
   tagger_seed: 0        # synthetic scene folders: seed of the tagger that captions GT objects
   demo_seed: 7          # the house `questmaps demo` builds
+  runtime: auto         # networks at map/query time: auto (ONNX Runtime if installed, else torch) | onnx | torch
 
 frames:                 # questmaps.config.RenderConfig (questmaps.synth.render): posed RGB-D frames filmed in generated houses
   width: 320            # px

@@ -422,7 +422,7 @@ def estimate_levels(
     wall_window: tuple[float, float] = (0.08, 0.4),
     max_slab_m: float = 0.6,
     floor_merge_m: float = 0.3,
-    max_points: int = 3_000_000,
+    max_points: int = 1_000_000,
 ) -> list[Level]:
     """Floor and ceiling heights of every storey, lowest first.
 
@@ -500,7 +500,7 @@ def _levels_from_voxels(
 
 def level_scan(
     points: np.ndarray, *, level_tilt: bool = True, voxel_m: float = 0.05,
-    max_points: int = 3_000_000,
+    max_points: int = 1_000_000,
 ) -> tuple[np.ndarray, np.ndarray, list[Level]]:
     """``correct_tilt`` then ``estimate_levels`` with one voxelisation: ``(levelled, rotation,
     levels)`` with the defaults of both.

@@ -246,15 +246,18 @@ MAP_SEGMENTERS = ("maskrcnn", "hybrid", "geometric", "gt")
 class MapConfig:
     """``questmaps map``: which segmenter (its checkpoint: ``models/segmenter-<profile>-<mode>.pt``
     of the segmenter section; the labeler's: ``models/labeler-<profile>-<variant>.pt``), the
-    bundle's stored cloud, the tagger of synthetic scenes, the demo house."""
+    bundle's stored cloud, the tagger of synthetic scenes, the demo house, and where the networks
+    run (``runtime``: ``auto`` | ``onnx`` | ``torch``, see ``questmaps.runtime``)."""
 
     segmenter: str = "maskrcnn"
     voxel_m: float = 0.05
     tagger_seed: int = 0
     demo_seed: int = 7
+    runtime: str = "auto"
 
     def __post_init__(self) -> None:
         _choice("map.segmenter", self.segmenter, MAP_SEGMENTERS)
+        _choice("map.runtime", self.runtime, ("auto", "onnx", "torch"))
 
 
 # --------------------------------------------------------------------------- dataset

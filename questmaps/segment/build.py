@@ -78,7 +78,7 @@ def build_segmenter(
 
     network = load_segmenter(
         path, score_threshold=settings.score_threshold if score_threshold is None else score_threshold,
-        max_cell_m=settings.max_cell_m, stitch=settings.stitch_tiles,
+        max_cell_m=settings.max_cell_m, stitch=settings.stitch_tiles, runtime=config.map.runtime,
     )
     seg: Segmenter = network
     if settings.tta.enabled if tta is None else tta:

@@ -22,12 +22,9 @@ from questmaps.segment.maskrcnn.model import (
     build_maskrcnn,
     load_state_dict_strict,
 )
+from questmaps.segment.maskrcnn.spec import TRAIN_HINT  # noqa: F401  (re-exported)
 
 CHECKPOINT_SCHEMA_VERSION = "1.0"
-TRAIN_HINT = (
-    "train one with `questmaps train-segmenter --scenes data/scenes --out {path}` "
-    "(or `dvc repro train_segmenter@multi`), or copy a trained checkpoint to {path}"
-)
 
 
 def save_checkpoint(model: MaskRCNN, meta: dict[str, Any], path: Path) -> Path:

@@ -33,10 +33,14 @@ from shapely.geometry import Polygon, box
 from questmaps.errors import InputError
 from questmaps.raster.grid import GridSpec, Raster, fit_grid, load_raster, rasterize, save_raster
 from questmaps.scene import Scene
-from questmaps.segment.maskrcnn.model import ROOM_CLASS, TRANSITION_CLASS
+from questmaps.segment.maskrcnn.spec import (
+    MODES,
+    ROOM_CLASS,
+    TRANSITION_CLASS,
+    base_scale,
+    resize_channels,
+)
 from questmaps.segment.polygons import polygon_to_mask
-
-MODES = {"multi": 3, "single": 1}
 
 
 @dataclass
@@ -80,24 +84,6 @@ class Augment:
     def none(cls) -> Augment:
         return cls(flip=0.0, rot90=False, rotate_deg=0.0, rotate_p=0.0, scale=(1.0, 1.0), gamma=(1.0, 1.0),
                    contrast=(1.0, 1.0), speckle_drop=0.0, speckle_add=0.0, erase_p=0.0)
-
-
-def base_scale(shape: tuple[int, int], *, cell: float, image_size: int, max_cell_m: float) -> float:
-    """Raster -> model scale factor (<= 1): fit ``image_size``, but keep model cells <= ``max_cell_m``."""
-    fit = image_size / max(shape)
-    if fit >= 1.0:
-        return 1.0
-    return max(fit, min(1.0, cell / max_cell_m))
-
-
-def resize_channels(channels: np.ndarray, scale: float) -> tuple[np.ndarray, float, float]:
-    """float32 (C, H, W) -> (C, h, w) by area averaging; returns the exact per-axis scales (sx, sy)."""
-    _, h, w = channels.shape
-    if scale >= 1.0:
-        return channels.astype(np.float32, copy=False), 1.0, 1.0
-    nw, nh = max(1, round(w * scale)), max(1, round(h * scale))
-    out = np.stack([cv2.resize(ch, (nw, nh), interpolation=cv2.INTER_AREA) for ch in channels])
-    return out.astype(np.float32), nw / w, nh / h
 
 
 def _speckle(channels: np.ndarray, rng: np.random.Generator, aug: Augment, mode: str) -> np.ndarray:

@@ -45,10 +45,7 @@ from torchvision.models.resnet import BasicBlock
 from torchvision.ops import FeaturePyramidNetwork, MultiScaleRoIAlign
 
 from questmaps.errors import CheckpointError
-
-CLASSES = ("background", "room", "transition")
-ROOM_CLASS = 1
-TRANSITION_CLASS = 2
+from questmaps.segment.maskrcnn.spec import CLASSES, ROOM_CLASS, TRANSITION_CLASS  # noqa: F401  (re-exported)
 
 
 @dataclass(frozen=True)

@@ -10,21 +10,26 @@ the two rooms it joins. ``Segmentation.notes`` says whether the raster went in a
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 
 from questmaps.errors import CheckpointError, InputError
 from questmaps.raster.grid import GridSpec, Raster
-from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint
-from questmaps.segment.maskrcnn.dataset import MODES, base_scale, resize_channels
-from questmaps.segment.maskrcnn.model import ROOM_CLASS, TRANSITION_CLASS, MaskRCNN
+from questmaps.segment.maskrcnn.spec import (
+    MODES,
+    ROOM_CLASS,
+    TRAIN_HINT,
+    TRANSITION_CLASS,
+    base_scale,
+    resize_channels,
+)
 from questmaps.segment.polygons import (
     largest_component,
     link_transition,
@@ -59,12 +64,12 @@ class _Plan:
     small_shape: tuple[int, int]
     scale: tuple[float, float]
     windows: list[tuple[int, int]]
-    images: list[torch.Tensor]
+    images: list[np.ndarray]
     tiled: bool
     note: str
 
 
-def paste_mask(prob: torch.Tensor, box: np.ndarray, shape: tuple[int, int], scale: tuple[float, float],
+def paste_mask(prob: np.ndarray, box: np.ndarray, shape: tuple[int, int], scale: tuple[float, float],
                offset: tuple[float, float], *, out: np.ndarray | None = None) -> np.ndarray:
     """Resample one M x M mask probability map at raster cell centres.
 
@@ -82,10 +87,24 @@ def paste_mask(prob: torch.Tensor, box: np.ndarray, shape: tuple[int, int], scal
     return out
 
 
-def paste_window(prob: torch.Tensor, box: np.ndarray, shape: tuple[int, int], scale: tuple[float, float],
+def _bilinear_axis(coord: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample positions ``coord`` in [-1, 1] on an axis of ``size`` px as ``grid_sample`` reads
+    them (``align_corners=False``, border padding): (lower index, upper index, upper weight)."""
+    x = np.clip(((coord + 1.0) * size - 1.0) / 2.0, 0.0, size - 1.0)
+    lo = np.floor(x).astype(np.int64)
+    hi = np.minimum(lo + 1, size - 1)
+    return lo, hi, (x - lo).astype(np.float32)
+
+
+def paste_window(prob: np.ndarray, box: np.ndarray, shape: tuple[int, int], scale: tuple[float, float],
                  offset: tuple[float, float]) -> tuple[int, int, int, int, np.ndarray] | None:
     """:func:`paste_mask` as (r0, r1, c0, c1, float32 values of those raster rows and columns); the
-    mask is zero elsewhere. None when the box covers no cell."""
+    mask is zero elsewhere. None when the box covers no cell.
+
+    Bilinear resampling with border padding, as ``torch.nn.functional.grid_sample(mode="bilinear",
+    padding_mode="border", align_corners=False)``, done per axis (the sample grid is separable).
+    """
+    prob = np.asarray(prob, np.float32)
     h, w = shape
     sx, sy = scale
     ox, oy = offset
@@ -98,15 +117,16 @@ def paste_window(prob: torch.Tensor, box: np.ndarray, shape: tuple[int, int], sc
         return None
     xs = (np.arange(c0, c1) + 0.5) * sx - ox - 0.5
     ys = (np.arange(r0, r1) + 0.5) * sy - oy - 0.5
-    u = 2 * (xs - x0) / max(x1 - x0, 1e-6) - 1
-    v = 2 * (ys - y0) / max(y1 - y0, 1e-6) - 1
-    gy, gx = np.meshgrid(v, u, indexing="ij")
-    grid = torch.from_numpy(np.stack([gx, gy], -1)[None].astype(np.float32))
+    u = (2 * (xs - x0) / max(x1 - x0, 1e-6) - 1).astype(np.float32)
+    v = (2 * (ys - y0) / max(y1 - y0, 1e-6) - 1).astype(np.float32)
+    mh, mw = prob.shape
+    xl, xh, wx = _bilinear_axis(u, mw)
+    yl, yh, wy = _bilinear_axis(v, mh)
+    top = prob[yl] * (1 - wy)[:, None] + prob[yh] * wy[:, None]  # (rows, M)
+    val = top[:, xl] * (1 - wx)[None, :] + top[:, xh] * wx[None, :]
     # Only cells whose (shifted) centre lies in the box: the mask says nothing outside it.
     inside = ((ys >= y0) & (ys < y1))[:, None] & ((xs >= x0) & (xs < x1))[None, :]
-    val = F.grid_sample(prob[None, None].float(), grid, mode="bilinear", padding_mode="border",
-                        align_corners=False)[0, 0]
-    return r0, r1, c0, c1, np.where(inside, val.numpy(), 0.0).astype(np.float32, copy=False)
+    return r0, r1, c0, c1, np.where(inside, val, 0.0).astype(np.float32, copy=False)
 
 
 def _windows(length: int, size: int, overlap: float) -> list[int]:
@@ -115,6 +135,87 @@ def _windows(length: int, size: int, overlap: float) -> list[int]:
     step = max(1, int(size * (1 - overlap)))
     starts = list(range(0, length - size, step)) + [length - size]
     return sorted(set(starts))
+
+
+class TorchNetwork:
+    """The torch Mask R-CNN behind :class:`MaskRCNNSegmenter` (training, GPUs, ``runtime: torch``).
+
+    Channels-last convolutions take about 40 % less CPU here (the same detections; scores move in
+    the sixth decimal). ``model`` itself is converted.
+    """
+
+    runtime = "torch"
+
+    def __init__(self, model: Any) -> None:
+        import torch
+
+        self.model = model.eval().to(memory_format=torch.channels_last)
+
+    @property
+    def score_floor(self) -> float:
+        return float(self.model.roi_heads.score_thresh)
+
+    def run(self, images: list[np.ndarray], *, min_score: float | None = None, max_batch: int = 8
+            ) -> list[dict[str, np.ndarray]]:
+        """The network's detections of each (C, S, S) image: boxes (N, 4) in model px, labels (N,),
+        scores (N,), masks (N, 1, 28, 28), in batches of ``max_batch``.
+
+        min_score: the callers keep only scores >= min_score, so the box head drops the rest
+        before the mask head (whose work grows with the detections): the same detections come
+        out as without it (NMS never lets a lower score suppress a higher one).
+        """
+        import torch
+
+        m = self.model
+        dev = next(m.parameters()).device
+        heads = m.roi_heads
+        floor = heads.score_thresh
+        if min_score is not None:  # the head keeps scores > its threshold: the float32 just below
+            heads.score_thresh = max(floor, float(np.nextafter(np.float32(min_score), np.float32(-1))))
+        out = []
+        try:
+            with torch.no_grad():
+                for k in range(0, len(images), max_batch):
+                    batch, _ = m.transform([torch.from_numpy(im).to(dev) for im in images[k:k + max_batch]])
+                    feats = m.backbone(batch.tensors.contiguous(memory_format=torch.channels_last))
+                    proposals, _ = m.rpn(batch, feats)
+                    dets, _ = m.roi_heads(feats, proposals, batch.image_sizes)
+                    # boxes in model px (the transform does not rescale), masks (N, 1, 28, 28)
+                    out += [{key: v.cpu().numpy() for key, v in d.items()} for d in dets]
+        finally:
+            heads.score_thresh = floor
+        return out
+
+
+class OnnxNetwork:
+    """The same Mask R-CNN exported to ONNX (``questmaps.segment.maskrcnn.export``), run by ONNX
+    Runtime on the CPU without importing torch. The box head's score threshold is an input of
+    the graph, so ``min_score`` works as with :class:`TorchNetwork`."""
+
+    runtime = "onnx"
+
+    def __init__(self, session: Any, *, score_floor: float) -> None:
+        self.session = session
+        self._floor = float(score_floor)
+
+    @property
+    def score_floor(self) -> float:
+        return self._floor
+
+    def run(self, images: list[np.ndarray], *, min_score: float | None = None, max_batch: int = 8
+            ) -> list[dict[str, np.ndarray]]:
+        """As :meth:`TorchNetwork.run` (one image per call: the graph takes one)."""
+        thr = self._floor
+        if min_score is not None:
+            thr = max(thr, float(np.nextafter(np.float32(min_score), np.float32(-1))))
+        feed_thr = np.asarray(thr, np.float32)
+        out = []
+        for im in images:
+            boxes, labels, scores, masks = self.session.run(
+                None, {"image": np.ascontiguousarray(im, np.float32), "score_thresh": feed_thr})
+            out.append({"boxes": boxes, "labels": labels.astype(np.int64, copy=False), "scores": scores,
+                        "masks": masks})
+        return out
 
 
 class MaskRCNNSegmenter:
@@ -129,12 +230,11 @@ class MaskRCNNSegmenter:
     an array with the wrong channel count is an InputError.
     """
 
-    def __init__(self, model: MaskRCNN, *, meta: dict, score_threshold: float = 0.5, mask_threshold: float = 0.5,
+    def __init__(self, model: Any, *, meta: dict, score_threshold: float = 0.5, mask_threshold: float = 0.5,
                  min_room_m2: float = 0.4, min_transition_m2: float = 0.01, tile_overlap: float = 0.5,
                  max_cell_m: float | None = None, stitch: bool = False):
-        # Channels-last convolutions take about 40 % less CPU here (the same detections; scores
-        # move in the sixth decimal). ``model`` itself is converted.
-        self.model = model.eval().to(memory_format=torch.channels_last)
+        # ``model``: a torch MaskRCNN (wrapped in a TorchNetwork) or a ready network object.
+        self.network = model if hasattr(model, "run") and hasattr(model, "score_floor") else TorchNetwork(model)
         self.meta = meta
         self.mode = str(meta["mode"])
         self.in_channels = int(meta["in_channels"])
@@ -161,32 +261,19 @@ class MaskRCNNSegmenter:
     #: Most model inputs (windows of all the arrays of one ``detect_many`` call) in one forward.
     max_batch = 8
 
-    @torch.no_grad()
-    def _run(self, images: list[torch.Tensor], *, min_score: float | None = None) -> list[dict[str, torch.Tensor]]:
-        """The network's detections of each image, in batches of ``max_batch``.
+    @property
+    def model(self) -> Any:
+        """The torch MaskRCNN (``runtime`` torch); AttributeError under ONNX Runtime."""
+        return self.network.model
 
-        min_score: the callers keep only scores >= min_score, so the box head drops the rest
-        before the mask head (whose work grows with the detections): the same detections come
-        out as without it (NMS never lets a lower score suppress a higher one).
-        """
-        m = self.model
-        dev = next(m.parameters()).device
-        heads = m.roi_heads
-        floor = heads.score_thresh
-        if min_score is not None:  # the head keeps scores > its threshold: the float32 just below
-            heads.score_thresh = max(floor, float(np.nextafter(np.float32(min_score), np.float32(-1))))
-        out = []
-        try:
-            for k in range(0, len(images), self.max_batch):
-                batch, _ = m.transform([im.to(dev) for im in images[k:k + self.max_batch]])
-                feats = m.backbone(batch.tensors.contiguous(memory_format=torch.channels_last))
-                proposals, _ = m.rpn(batch, feats)
-                dets, _ = m.roi_heads(feats, proposals, batch.image_sizes)
-                # boxes in model px (the transform does not rescale), masks (N, 1, 28, 28)
-                out += [{key: v.cpu() for key, v in d.items()} for d in dets]
-        finally:
-            heads.score_thresh = floor
-        return out
+    @property
+    def runtime(self) -> str:
+        return self.network.runtime
+
+    def _run(self, images: list[np.ndarray], *, min_score: float | None = None) -> list[dict[str, np.ndarray]]:
+        """The network's detections of each image, in batches of ``max_batch`` (see
+        :meth:`TorchNetwork.run`)."""
+        return self.network.run(images, min_score=min_score, max_batch=self.max_batch)
 
     def detect(self, channels: np.ndarray, *, cell: float) -> tuple[Detections, str]:
         """Raw detections of float32 (C, H, W) channels in [0, 1] with cells of ``cell`` m.
@@ -234,17 +321,16 @@ class MaskRCNNSegmenter:
             img = np.zeros((c, size, size), np.float32)
             crop = small[:, y:y + size, x:x + size]
             img[:, :crop.shape[1], :crop.shape[2]] = crop
-            images.append(torch.from_numpy(img))
+            images.append(img)
         return _Plan((h, w), (sh, sw), (sx, sy), windows, images, tiled, note)
 
-    def _collect(self, plan: _Plan, dets: list[dict[str, torch.Tensor]], score_threshold: float
+    def _collect(self, plan: _Plan, dets: list[dict[str, np.ndarray]], score_threshold: float
                  ) -> tuple[Detections, str]:
         """One array's detections from the network's output on its windows."""
         (h, w), (sh, sw), (sx, sy), size = plan.shape, plan.small_shape, plan.scale, self.image_size
         whole, cut = [], []  # (x, y, box, label, score, 28 x 28 mask) of each kept detection
         for (x, y), det in zip(plan.windows, dets):
-            for b, lab, sc, pm in zip(det["boxes"].numpy(), det["labels"].numpy(), det["scores"].numpy(),
-                                      det["masks"]):
+            for b, lab, sc, pm in zip(det["boxes"], det["labels"], det["scores"], det["masks"]):
                 if sc < score_threshold:
                     continue  # pasting is the costly part: skip what post-processing drops anyway
                 # An instance cut by an inner tile edge is whole in an overlapping neighbour, or,
@@ -446,17 +532,27 @@ def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, not
 
 
 def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold: float = 0.5,
-                   device: str = "cpu", **kwargs) -> MaskRCNNSegmenter:
+                   device: str = "cpu", runtime: str = "torch", **kwargs) -> MaskRCNNSegmenter:
     """A :class:`MaskRCNNSegmenter` from a checkpoint file.
 
     mode: the channel mode the caller wants ("multi" | "single"); a checkpoint trained for the other
     mode raises CheckpointError (None accepts the checkpoint's own). device: where the model runs.
-    kwargs go to the segmenter.
+    runtime: ``torch``, or ``onnx`` / ``auto`` (ONNX Runtime on the CPU from the checkpoint's cached
+    ONNX export, see ``questmaps.runtime``; ``auto`` falls back to torch without onnxruntime or
+    on another device). kwargs go to the segmenter.
     """
+    from questmaps.runtime import use_onnx
+
     path = Path(path)
     if mode is not None and mode not in MODES:
         raise InputError(f"unknown channel mode {mode!r} (multi|single)")
-    model, meta = model_from_checkpoint(path)
+    if device == "cpu" and use_onnx(runtime):
+        network, meta = _onnx_network(path)
+    else:
+        from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint
+
+        model, meta = model_from_checkpoint(path)
+        network = TorchNetwork(model.to(device))
     if int(meta["in_channels"]) != MODES.get(meta["mode"], -1):
         raise CheckpointError(f"checkpoint mode {meta['mode']!r} disagrees with in_channels {meta['in_channels']}",
                               path)
@@ -465,4 +561,29 @@ def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold
             f"checkpoint is a {meta['mode']}-channel model but {mode}-channel input was asked for; "
             f"train one with `questmaps train-segmenter --mode {mode} ...`", path)
     meta = {**meta, "source": path.name}
-    return MaskRCNNSegmenter(model.to(device), meta=meta, score_threshold=score_threshold, **kwargs)
+    return MaskRCNNSegmenter(network, meta=meta, score_threshold=score_threshold, **kwargs)
+
+
+def _onnx_network(path: Path) -> tuple[OnnxNetwork, dict]:
+    """The ONNX Runtime network of checkpoint ``path`` and the checkpoint's meta (both from the
+    cached export; the first call for a checkpoint exports it, importing torch that once)."""
+    from questmaps.runtime import cached_export, session
+
+    if not path.is_file():
+        raise CheckpointError("no segmenter checkpoint here: " + TRAIN_HINT.format(path=path), path)
+
+    def export(tmp: Path) -> None:
+        from questmaps.segment.maskrcnn.export import export_onnx
+
+        export_onnx(path, tmp)
+
+    onnx_path = cached_export("segmenter", path, export)
+    sess = session(onnx_path)
+    props = sess.get_modelmeta().custom_metadata_map
+    try:
+        meta = json.loads(props["questmaps_meta"])
+        floor = float(props["score_floor"])
+    except (KeyError, ValueError):
+        raise CheckpointError("cached ONNX file without questmaps meta; delete it to export again",
+                              onnx_path) from None
+    return OnnxNetwork(sess, score_floor=floor), meta

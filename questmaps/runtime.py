@@ -1,0 +1,111 @@
+"""Where the networks run at map and query time: ONNX Runtime (default on CPU) or torch.
+
+Training, evaluation on a GPU and every checkpoint stay torch. At map time, importing torch and
+torchvision costs 5-6 s of CPU on every start of ``questmaps map`` / ``query``, more than the
+mapping of a 10-room house itself; ONNX Runtime imports in a fraction of a second and runs the
+same networks on the CPU as fast. So each checkpoint a map needs is exported to ONNX once (that
+one run imports torch), the file is kept in the cache below under the SHA-256 of the checkpoint's
+bytes and the exporter's version, and later runs load the ONNX file without importing torch. A
+retrained or replaced checkpoint has another hash and is exported again; nothing is ever stale.
+
+``runtime`` (``map.runtime`` in params.yaml): ``auto`` = ONNX Runtime when ``onnxruntime`` is
+importable, else torch; ``onnx`` = ONNX Runtime or an error; ``torch`` = torch as before.
+
+Cache folder: ``$QUESTMAPS_CACHE`` when set, else ``$XDG_CACHE_HOME/questmaps``, else
+``~/.cache/questmaps``; the ONNX files are under its ``onnx/`` (safe to delete at any time).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import logging
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from questmaps.errors import CheckpointError
+
+log = logging.getLogger(__name__)
+
+RUNTIMES = ("auto", "onnx", "torch")
+#: Bumped whenever an exporter changes what it writes: old cache entries are then not reused.
+EXPORT_VERSION = "1"
+#: ONNX opset of every export.
+OPSET = 17
+
+
+def cache_dir() -> Path:
+    """The questmaps cache folder (see the module docstring)."""
+    env = os.environ.get("QUESTMAPS_CACHE")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "questmaps"
+
+
+def onnx_available() -> bool:
+    """Whether ``onnxruntime`` can be imported (checked without importing it)."""
+    return importlib.util.find_spec("onnxruntime") is not None
+
+
+def use_onnx(runtime: str) -> bool:
+    """Whether ``runtime`` (``auto`` | ``onnx`` | ``torch``) means ONNX Runtime here."""
+    if runtime not in RUNTIMES:
+        raise ValueError(f"unknown runtime {runtime!r} (known: {', '.join(RUNTIMES)})")
+    if runtime == "torch":
+        return False
+    if onnx_available():
+        return True
+    if runtime == "onnx":
+        raise CheckpointError("runtime 'onnx' needs the onnxruntime package (pip install onnxruntime)")
+    return False
+
+
+def file_digest(path: Path) -> str:
+    """The SHA-256 (hex) of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def cached_export(kind: str, source: Path, export: Callable[[Path], None], *, variant: str = "") -> Path:
+    """The cached ONNX file of checkpoint ``source`` for ``kind`` (e.g. ``segmenter``), made by
+    ``export(tmp_path)`` when it is not there yet (written under a temporary name, then renamed).
+
+    variant: anything else the export depends on (e.g. a threshold baked into the graph).
+    """
+    from questmaps.io.atomic import atomic_path
+
+    key = hashlib.sha256(f"{file_digest(Path(source))}|{variant}|{EXPORT_VERSION}|{OPSET}".encode()).hexdigest()
+    path = cache_dir() / "onnx" / f"{kind}-{key[:24]}.onnx"
+    if path.is_file():
+        return path
+    log.info("exporting %s to ONNX (once per checkpoint): %s", source, path)
+    try:
+        with atomic_path(path) as tmp:
+            export(tmp)
+    except OSError as exc:
+        raise CheckpointError(f"cannot write the ONNX cache ({exc.strerror or exc}); set QUESTMAPS_CACHE "
+                              "to a writable folder or use runtime 'torch'", path) from None
+    return path
+
+
+def session(path: Path, *, threads: int | None = None):
+    """An ONNX Runtime CPU session of ``path`` with ``threads`` intra-op threads (default: the
+    ``OMP_NUM_THREADS`` environment variable when set, else ONNX Runtime's own default)."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    n = threads if threads is not None else int(os.environ.get("OMP_NUM_THREADS", "0") or 0)
+    if n > 0:
+        opts.intra_op_num_threads = n
+    opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3
+    try:
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # noqa: BLE001 - a truncated or foreign file in the cache
+        raise CheckpointError(f"unreadable ONNX file ({exc.__class__.__name__}); delete it to export again",
+                              path) from None

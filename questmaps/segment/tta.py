@@ -44,8 +44,8 @@ from questmaps.config import TTAConfig
 from questmaps.errors import InputError
 from questmaps.raster.grid import Raster
 from questmaps.segment.align import mask_boxes, segment_detected
-from questmaps.segment.maskrcnn.spec import ROOM_CLASS, TRANSITION_CLASS
 from questmaps.segment.maskrcnn.predict import Detections, MaskRCNNSegmenter
+from questmaps.segment.maskrcnn.spec import ROOM_CLASS, TRANSITION_CLASS
 from questmaps.segment.types import Segmentation
 
 CLASS_IDS = {"room": ROOM_CLASS, "transition": TRANSITION_CLASS}

@@ -21,7 +21,7 @@ from questmaps.label.room_types import ROOM_LABELS
 @pytest.fixture(scope="module")
 def minilm():
     torch.set_num_threads(1)
-    return build_text_embedder("minilm")
+    return build_text_embedder("minilm", runtime="torch")
 
 
 def test_minilm_shapes_norms_and_cache(minilm):
@@ -115,7 +115,7 @@ def test_minilm_does_not_import_transformers():
     import sys
 
     code = ("import sys; from questmaps.embed import build_text_embedder; "
-            "build_text_embedder('minilm').encode(['a bed']); "
+            "build_text_embedder('minilm', runtime='torch').encode(['a bed']); "
             "assert 'transformers' not in sys.modules and 'sentence_transformers' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
 

@@ -145,6 +145,7 @@ class _SelfAttention(nn.Module):
     def __init__(self, cfg: BertConfig) -> None:
         super().__init__()
         self.heads = cfg.num_attention_heads
+        self.scale = 1.0 / math.sqrt(cfg.hidden_size // cfg.num_attention_heads)
         self.query = _Linear(cfg.hidden_size, cfg.hidden_size)
         self.key = _Linear(cfg.hidden_size, cfg.hidden_size)
         self.value = _Linear(cfg.hidden_size, cfg.hidden_size)
@@ -157,7 +158,7 @@ class _SelfAttention(nn.Module):
             return y.view(n, t, h, d // h).transpose(1, 2)
 
         q, k, v = split(self.query(x)), split(self.key(x)), split(self.value(x))
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=keep, scale=1.0 / math.sqrt(d // h))
+        out = F.scaled_dot_product_attention(q, k, v, attn_mask=keep, scale=self.scale)
         return out.transpose(1, 2).reshape(n, t, d)
 
 
@@ -280,3 +281,41 @@ def load_bert(folder: Path) -> MiniBert:
         first = next((ln.strip() for ln in str(exc).splitlines()[1:] if ln.strip()), str(exc))
         raise CheckpointError(f"the BERT weights do not fit the config: {first[:200]}", folder) from None
     return model.eval()
+
+
+class SentenceEncoder(nn.Module):
+    """``bert`` -> mean over the attention mask -> L2 norm: the sentence-transformers pipeline of
+    a mean-pooled, normalised encoder as one module, for the ONNX export (inputs int64 (n, t);
+    the mask is always applied, so a traced graph has no batch-dependent branch)."""
+
+    def __init__(self, bert: MiniBert) -> None:
+        super().__init__()
+        self.bert = bert
+
+    def forward(
+        self, input_ids: torch.Tensor, token_type_ids: torch.Tensor, attention_mask: torch.Tensor,
+    ) -> torch.Tensor:
+        x = self.bert.embeddings(input_ids, token_type_ids)
+        keep = attention_mask.bool()[:, None, None, :]
+        for layer in self.bert.encoder.layer:
+            x = layer(x, keep)
+        mask = attention_mask.unsqueeze(-1).to(x.dtype)
+        mean = (x * mask).sum(1) / mask.sum(1).clamp(min=1e-9)
+        return F.normalize(mean, dim=1)
+
+
+def export_sentence_encoder(folder: Path, out: Path, *, opset: int) -> None:
+    """Write the mean-pooled, normalised sentence encoder of ``folder`` as an ONNX graph: inputs
+    input_ids, token_type_ids, attention_mask int64 (batch, seq); output embedding float32
+    (batch, hidden_size)."""
+    model = SentenceEncoder(load_bert(folder)).eval()
+    ids = torch.tensor([[101, 2023, 2003, 102], [101, 7592, 102, 0]], dtype=torch.long)
+    args = (ids, torch.zeros_like(ids), (ids != 0).long())
+    axes = {0: "batch", 1: "seq"}
+    with torch.no_grad():
+        torch.onnx.export(
+            model, args, str(out), opset_version=opset, dynamo=False,
+            input_names=["input_ids", "token_type_ids", "attention_mask"], output_names=["embedding"],
+            dynamic_axes={"input_ids": axes, "token_type_ids": axes, "attention_mask": axes,
+                          "embedding": {0: "batch"}},
+        )

@@ -5,6 +5,10 @@ checkpoint is ``models/labeler-<profile>-<variant>.pt`` of ``config.labeler``; w
 file is missing, the training-free ``averaged`` labeler (mean object embedding against the 23
 room phrases, Matterport3D-like label frequencies as the prior of empty rooms) stands in and a
 note says so. An explicitly named checkpoint must exist.
+
+``config.map.runtime`` picks where the labeler's encoder and the text embedder run: ONNX Runtime
+(``auto`` when installed, ``onnx``; the checkpoint is exported once and cached, and no torch is
+imported afterwards, see ``questmaps.runtime``) or torch.
 """
 
 from __future__ import annotations
@@ -37,14 +41,20 @@ def default_labeler_checkpoint(config: Config) -> Path:
 def build_room_labeler(config: Config, *, checkpoint: str | Path | None = None) -> BuiltLabeler:
     """The map's room labeler (see the module docstring). Raises CheckpointError for a named
     checkpoint that is missing, foreign, or of another embedding space than its embedder."""
+    from questmaps import runtime as rt
     from questmaps.embed import build_text_embedder
 
+    runtime = config.map.runtime
+    onnx = rt.use_onnx(runtime)
     path = Path(checkpoint) if checkpoint is not None else default_labeler_checkpoint(config)
     if path.is_file():
-        from questmaps.label.registry import load_labeler
+        if onnx:
+            from questmaps.label.onnx_labeler import load_onnx_labeler as load_labeler
+        else:
+            from questmaps.label.registry import load_labeler
 
         labeler = load_labeler(path)
-        embedder = build_text_embedder(labeler.embedder_name)
+        embedder = build_text_embedder(labeler.embedder_name, runtime=runtime)
         labeler.check_embedder(embedder)
         return BuiltLabeler(labeler, embedder, f"{labeler.variant} ({path.name})")
     if checkpoint is not None:
@@ -53,7 +63,7 @@ def build_room_labeler(config: Config, *, checkpoint: str | Path | None = None) 
     from questmaps.label.labeler import RoomLabeler
     from questmaps.label.room_types import room_types
 
-    embedder = build_text_embedder("minilm")
+    embedder = build_text_embedder("minilm", runtime=runtime)
     prior = np.array([t.frequency for t in room_types()], np.float64)
     labeler = RoomLabeler(
         variant="averaged",

@@ -11,12 +11,14 @@ from __future__ import annotations
 import datetime as _dt
 import json
 from pathlib import Path
-
-import torch
+from typing import TYPE_CHECKING
 
 from questmaps.errors import CheckpointError
 from questmaps.io.atomic import atomic_path
 from questmaps.label.room_types import ROOM_LABELS
+
+if TYPE_CHECKING:
+    import torch
 
 CHECKPOINT_FORMAT = "questmaps-labeler"
 CHECKPOINT_VERSION = "1.0"
@@ -24,6 +26,8 @@ CHECKPOINT_VERSION = "1.0"
 
 def save_checkpoint(path: str | Path, *, meta: dict, state_dict: dict[str, torch.Tensor]) -> Path:
     """Write a checkpoint atomically; adds schema_version, labels and created to ``meta``."""
+    import torch
+
     meta = dict(meta)
     meta.setdefault("schema_version", CHECKPOINT_VERSION)
     meta.setdefault("labels", list(ROOM_LABELS))
@@ -42,6 +46,8 @@ def save_checkpoint(path: str | Path, *, meta: dict, state_dict: dict[str, torch
 def read_checkpoint(path: str | Path) -> tuple[dict, dict[str, torch.Tensor]]:
     """(meta, state_dict) of a checkpoint. ``CheckpointError`` when the file is missing, not a
     labeler checkpoint, of another major schema version, or trained on another label set."""
+    import torch
+
     path = Path(path)
     if not path.is_file():
         raise CheckpointError("labeler checkpoint not found", path)

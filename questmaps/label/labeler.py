@@ -18,20 +18,28 @@ sigma 0.6 in log space), its probability as the score; without the area, the lab
 ``UNKNOWN_LABEL`` with score 0 and the training label prior as ``probs``. The embedding of an
 empty room is a zero row (cosine 0 with every query), the one exception to unit-norm rows.
 
-Rooms with more than ``max_objects`` objects are pooled (``model.pool_objects``: k-means into
+Rooms with more than ``max_objects`` objects are pooled (``pooling.pool_objects``: k-means into
 ``max_objects`` tokens), noted in ``notes``.
+
+The encoder runs in torch (a ``RoomEncoder``) or in ONNX Runtime (``onnx_labeler.OnnxRoomEncoder``,
+built by ``onnx_labeler.load_onnx_labeler``); this module imports torch only on the torch path.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from questmaps.errors import CheckpointError, InputError
-from questmaps.label.model import EncoderConfig, RoomEncoder, collate, pool_objects
+from questmaps.label.pooling import pad_rooms, pool_objects
 from questmaps.label.room_types import ROOM_LABELS, room_types
+
+if TYPE_CHECKING:
+    import torch
+
+    from questmaps.label.model import RoomEncoder
 
 UNKNOWN_LABEL = "unknown"
 EMBEDDING_VARIANTS = ("contrastive", "logits", "averaged")
@@ -144,6 +152,9 @@ class RoomLabeler:
         phrase_wording: str, label_prior: np.ndarray, tau: float = 0.5, max_objects: int = 64,
         encoder: RoomEncoder | None = None, meta: dict | None = None,
     ):
+        """encoder: a torch ``RoomEncoder``, or anything with ``runs_numpy = True`` called as
+        ``encoder(x, valid) -> (unit e_CLS (B, D), softmax probs (B, 23) or None)`` on the numpy
+        arrays of ``pooling.pad_rooms`` (the ONNX encoder)."""
         if variant not in EMBEDDING_VARIANTS:
             raise CheckpointError(f"RoomLabeler variant must be one of {EMBEDDING_VARIANTS}, got {variant!r}")
         if variant != "averaged" and encoder is None:
@@ -158,7 +169,9 @@ class RoomLabeler:
         self.label_prior = np.asarray(label_prior, np.float64)
         self.tau = float(tau)
         self.max_objects = int(max_objects)
-        self.encoder = encoder.eval() if encoder is not None else None
+        if encoder is not None and not getattr(encoder, "runs_numpy", False):
+            encoder = encoder.eval()
+        self.encoder = encoder
         self.meta = dict(meta or {})
 
     def check_embedder(self, embedder) -> None:
@@ -175,18 +188,25 @@ class RoomLabeler:
             emb = np.stack([r.mean(0) for r in rooms])
             emb /= np.maximum(np.linalg.norm(emb, axis=1, keepdims=True), 1e-12)
             return emb.astype(np.float32), softmax(emb @ self.phrase_embeddings.T / self.tau)
+        forward = self.encoder if getattr(self.encoder, "runs_numpy", False) else self._torch_forward
         embs, probs = [], []
-        with torch.no_grad():
-            for i in range(0, len(rooms), batch_size):
-                x, valid = collate(rooms[i : i + batch_size], self.dim)
-                e, logits = self.encoder(x, valid)
-                e = torch.nn.functional.normalize(e, dim=1).numpy()
-                embs.append(e)
-                if self.variant == "logits":
-                    probs.append(torch.softmax(logits, 1).numpy())
-                else:
-                    probs.append(softmax(e @ self.phrase_embeddings.T / self.tau))
+        for i in range(0, len(rooms), batch_size):
+            e, p = forward(*pad_rooms(rooms[i : i + batch_size], self.dim))
+            embs.append(e)
+            if self.variant == "logits":
+                probs.append(p)
+            else:
+                probs.append(softmax(e @ self.phrase_embeddings.T / self.tau))
         return np.concatenate(embs).astype(np.float32), np.concatenate(probs)
+
+    def _torch_forward(self, x: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(unit e_CLS (B, D), softmax of the logits (B, 23) or None) of the torch encoder."""
+        import torch
+
+        with torch.no_grad():
+            e, logits = self.encoder(torch.from_numpy(x), torch.from_numpy(valid))
+            e = torch.nn.functional.normalize(e, dim=1).numpy()
+            return e, (torch.softmax(logits, 1).numpy() if logits is not None else None)
 
     def label_rooms(
         self, object_embeddings: list[np.ndarray], *, areas_m2: list[float | None] | None = None
@@ -230,6 +250,10 @@ class RoomLabeler:
         return self.label_rooms([r.embeddings for r in rooms], areas_m2=[r.area_m2 for r in rooms])
 
     def state_dict(self) -> dict[str, torch.Tensor]:
+        if getattr(self.encoder, "runs_numpy", False):
+            raise CheckpointError("an ONNX labeler has no torch state dict (load the checkpoint with runtime torch)")
+        import torch
+
         sd = {"phrase_embeddings": torch.from_numpy(self.phrase_embeddings),
               "label_prior": torch.from_numpy(self.label_prior)}
         if self.encoder is not None:
@@ -241,12 +265,14 @@ class RoomLabeler:
         meta |= {"variant": self.variant, "embedder": self.embedder_name, "dim": self.dim,
                  "phrase_wording": self.phrase_wording, "tau": self.tau, "max_objects": self.max_objects,
                  "pooling": "k-means into max_objects tokens"}
-        if self.encoder is not None:
+        if self.encoder is not None and hasattr(self.encoder, "cfg"):
             meta["encoder"] = self.encoder.cfg.to_dict()
         return meta
 
     @classmethod
     def from_checkpoint(cls, meta: dict, state_dict: dict[str, torch.Tensor]) -> RoomLabeler:
+        from questmaps.label.model import EncoderConfig, RoomEncoder
+
         try:
             encoder = None
             if meta["variant"] != "averaged":

@@ -35,6 +35,7 @@ stages:
       - questmaps/objects/detections.py
       - questmaps/objects/table.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scaleout.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
@@ -105,6 +106,7 @@ stages:
       - questmaps/objects/detections.py
       - questmaps/objects/table.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scaleout.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
@@ -173,10 +175,10 @@ stages:
       mode: [multi, single]
     cmd: python -m flows.train_segmenter --scenes data/scenes --rasters data/rasters --extra-scenes data/scenes-extra --extra-rasters data/rasters-extra --mode ${item.mode} --threads 1 --out models/segmenter-compact-${item.mode}.pt
     deps:
-      - data/scenes
-      - data/scenes-extra
       - data/rasters
       - data/rasters-extra
+      - data/scenes
+      - data/scenes-extra
       - flows/closure.py
       - flows/common.py
       - flows/train_segmenter.py
@@ -192,14 +194,17 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/maskrcnn/__init__.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/distributed.py
+      - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/maskrcnn/train.py
       - questmaps/segment/maskrcnn/vision.py
@@ -231,12 +236,12 @@ stages:
       mode: [multi, single]
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter ${item.mode} --out metrics/segmenter-${item.mode}.json --plots plots/segmenter-${item.mode}
     deps:
-      - data/scenes
       - data/rasters
-      - models/segmenter-compact-${item.mode}.pt
+      - data/scenes
       - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
+      - models/segmenter-compact-${item.mode}.pt
       - questmaps/__init__.py
       - questmaps/config
       - questmaps/data
@@ -249,6 +254,7 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -261,8 +267,10 @@ stages:
       - questmaps/segment/maskrcnn/__init__.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
@@ -276,6 +284,7 @@ stages:
       - raster
       - segmenter
       - map.segmenter
+      - map.runtime
     metrics:
       - metrics/segmenter-${item.mode}.json:
           cache: false
@@ -285,8 +294,8 @@ stages:
   evaluate_geometric:
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter geometric --out metrics/segmenter-geometric.json --plots plots/segmenter-geometric
     deps:
-      - data/scenes
       - data/rasters
+      - data/scenes
       - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
@@ -302,6 +311,7 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -314,8 +324,10 @@ stages:
       - questmaps/segment/maskrcnn/__init__.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
@@ -329,6 +341,7 @@ stages:
       - raster
       - segmenter
       - map.segmenter
+      - map.runtime
     metrics:
       - metrics/segmenter-geometric.json:
           cache: false
@@ -338,12 +351,12 @@ stages:
   evaluate_hybrid:
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter hybrid --out metrics/segmenter-hybrid.json --plots plots/segmenter-hybrid
     deps:
-      - data/scenes
       - data/rasters
-      - models/segmenter-compact-multi.pt
+      - data/scenes
       - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
+      - models/segmenter-compact-multi.pt
       - questmaps/__init__.py
       - questmaps/config
       - questmaps/data
@@ -356,6 +369,7 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -368,8 +382,10 @@ stages:
       - questmaps/segment/maskrcnn/__init__.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
@@ -383,6 +399,7 @@ stages:
       - raster
       - segmenter
       - map.segmenter
+      - map.runtime
     metrics:
       - metrics/segmenter-hybrid.json:
           cache: false
@@ -392,12 +409,12 @@ stages:
   evaluate_tta:
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter tta --out metrics/segmenter-tta.json --plots plots/segmenter-tta
     deps:
-      - data/scenes
       - data/rasters
-      - models/segmenter-compact-multi.pt
+      - data/scenes
       - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
+      - models/segmenter-compact-multi.pt
       - questmaps/__init__.py
       - questmaps/config
       - questmaps/data
@@ -410,6 +427,7 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -422,8 +440,10 @@ stages:
       - questmaps/segment/maskrcnn/__init__.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
@@ -437,6 +457,7 @@ stages:
       - raster
       - segmenter
       - map.segmenter
+      - map.runtime
     metrics:
       - metrics/segmenter-tta.json:
           cache: false
@@ -447,12 +468,12 @@ stages:
   evaluate_unaligned:
     cmd: python -m flows.evaluate_segmenter --scenes data/scenes --rasters data/rasters --segmenter tta --no-align --out metrics/segmenter-tta-unaligned.json --plots plots/segmenter-tta-unaligned
     deps:
-      - data/scenes
       - data/rasters
-      - models/segmenter-compact-multi.pt
+      - data/scenes
       - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
+      - models/segmenter-compact-multi.pt
       - questmaps/__init__.py
       - questmaps/config
       - questmaps/data
@@ -465,6 +486,7 @@ stages:
       - questmaps/metrics/__init__.py
       - questmaps/metrics/segmentation.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -477,8 +499,10 @@ stages:
       - questmaps/segment/maskrcnn/__init__.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
@@ -492,6 +516,7 @@ stages:
       - raster
       - segmenter
       - map.segmenter
+      - map.runtime
     metrics:
       - metrics/segmenter-tta-unaligned.json:
           cache: false
@@ -527,6 +552,7 @@ stages:
       - questmaps/label/gnn.py
       - questmaps/label/labeler.py
       - questmaps/label/model.py
+      - questmaps/label/pooling.py
       - questmaps/label/registry.py
       - questmaps/label/room_types.py
       - questmaps/label/sentence_mlp.py
@@ -539,6 +565,7 @@ stages:
       - questmaps/objects/detections.py
       - questmaps/objects/table.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/types.py
@@ -556,17 +583,17 @@ stages:
   evaluate_labeler:
     cmd: python -m flows.evaluate_labeler --scenes data/scenes --objects data/objects --models models/trained --out metrics/labeler.json --plots plots/labeler
     deps:
-      - data/scenes
       - data/objects
-      - models/trained/labeler-contrastive.pt
-      - models/trained/labeler-logits.pt
-      - models/trained/labeler-averaged.pt
-      - models/trained/labeler-statistical.pt
-      - models/trained/labeler-embedding.pt
-      - models/trained/labeler-gnn.pt
+      - data/scenes
       - flows/closure.py
       - flows/common.py
       - flows/evaluate_labeler.py
+      - models/trained/labeler-averaged.pt
+      - models/trained/labeler-contrastive.pt
+      - models/trained/labeler-embedding.pt
+      - models/trained/labeler-gnn.pt
+      - models/trained/labeler-logits.pt
+      - models/trained/labeler-statistical.pt
       - questmaps/__init__.py
       - questmaps/config
       - questmaps/data
@@ -588,6 +615,7 @@ stages:
       - questmaps/label/labeler.py
       - questmaps/label/llm.py
       - questmaps/label/model.py
+      - questmaps/label/pooling.py
       - questmaps/label/registry.py
       - questmaps/label/room_types.py
       - questmaps/label/sentence_mlp.py
@@ -601,6 +629,7 @@ stages:
       - questmaps/objects/detections.py
       - questmaps/objects/table.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/types.py
@@ -665,6 +694,7 @@ stages:
       - questmaps/objects/records.py
       - questmaps/objects/table.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scaleout.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
@@ -704,21 +734,21 @@ stages:
   evaluate_end_to_end:
     cmd: python -m flows.evaluate_end_to_end --scenes data/scenes --rasters data/rasters --objects data/objects --models models/trained --out metrics/end_to_end.json --plots plots/end_to_end
     deps:
-      - data/scenes
-      - data/rasters
       - data/objects
-      - models/segmenter-compact-multi.pt
-      - models/segmenter-compact-single.pt
-      - models/trained/labeler-contrastive.pt
-      - models/trained/labeler-logits.pt
-      - models/trained/labeler-averaged.pt
-      - models/trained/labeler-statistical.pt
-      - models/trained/labeler-embedding.pt
-      - models/trained/labeler-gnn.pt
+      - data/rasters
+      - data/scenes
       - flows/closure.py
       - flows/common.py
       - flows/evaluate_end_to_end.py
       - flows/evaluate_labeler.py
+      - models/segmenter-compact-multi.pt
+      - models/segmenter-compact-single.pt
+      - models/trained/labeler-averaged.pt
+      - models/trained/labeler-contrastive.pt
+      - models/trained/labeler-embedding.pt
+      - models/trained/labeler-gnn.pt
+      - models/trained/labeler-logits.pt
+      - models/trained/labeler-statistical.pt
       - questmaps/__init__.py
       - questmaps/config
       - questmaps/data
@@ -735,6 +765,8 @@ stages:
       - questmaps/label/labeler.py
       - questmaps/label/llm.py
       - questmaps/label/model.py
+      - questmaps/label/onnx_labeler.py
+      - questmaps/label/pooling.py
       - questmaps/label/registry.py
       - questmaps/label/room_types.py
       - questmaps/label/sentence_mlp.py
@@ -765,6 +797,7 @@ stages:
       - questmaps/pipeline/progress.py
       - questmaps/pipeline/summary.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
@@ -777,8 +810,10 @@ stages:
       - questmaps/segment/maskrcnn/__init__.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/dataset.py
+      - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
       - questmaps/segment/maskrcnn/predict.py
+      - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
@@ -808,8 +843,8 @@ stages:
       variant: [contrastive, logits, averaged, statistical, embedding, gnn]
     cmd: python -m flows.train_labeler --scenes data/scenes --objects data/objects --variant ${item.variant} --out models/trained-fused/labeler-${item.variant}.pt
     deps:
-      - data/scenes
       - data/objects
+      - data/scenes
       - flows/closure.py
       - flows/common.py
       - flows/train_labeler.py
@@ -833,6 +868,7 @@ stages:
       - questmaps/label/gnn.py
       - questmaps/label/labeler.py
       - questmaps/label/model.py
+      - questmaps/label/pooling.py
       - questmaps/label/registry.py
       - questmaps/label/room_types.py
       - questmaps/label/sentence_mlp.py
@@ -845,6 +881,7 @@ stages:
       - questmaps/objects/detections.py
       - questmaps/objects/table.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/types.py
@@ -862,17 +899,17 @@ stages:
   evaluate_labeler_fused:
     cmd: python -m flows.evaluate_labeler --scenes data/scenes --objects data/objects --models models/trained-fused --out metrics/labeler-fused.json --plots plots/labeler-fused
     deps:
-      - data/scenes
       - data/objects
-      - models/trained-fused/labeler-contrastive.pt
-      - models/trained-fused/labeler-logits.pt
-      - models/trained-fused/labeler-averaged.pt
-      - models/trained-fused/labeler-statistical.pt
-      - models/trained-fused/labeler-embedding.pt
-      - models/trained-fused/labeler-gnn.pt
+      - data/scenes
       - flows/closure.py
       - flows/common.py
       - flows/evaluate_labeler.py
+      - models/trained-fused/labeler-averaged.pt
+      - models/trained-fused/labeler-contrastive.pt
+      - models/trained-fused/labeler-embedding.pt
+      - models/trained-fused/labeler-gnn.pt
+      - models/trained-fused/labeler-logits.pt
+      - models/trained-fused/labeler-statistical.pt
       - questmaps/__init__.py
       - questmaps/config
       - questmaps/data
@@ -894,6 +931,7 @@ stages:
       - questmaps/label/labeler.py
       - questmaps/label/llm.py
       - questmaps/label/model.py
+      - questmaps/label/pooling.py
       - questmaps/label/registry.py
       - questmaps/label/room_types.py
       - questmaps/label/sentence_mlp.py
@@ -907,6 +945,7 @@ stages:
       - questmaps/objects/detections.py
       - questmaps/objects/table.py
       - questmaps/raster
+      - questmaps/runtime.py
       - questmaps/scene.py
       - questmaps/segment/__init__.py
       - questmaps/segment/types.py
@@ -927,17 +966,17 @@ stages:
   ship_models:
     cmd: python -m flows.ship_models
     deps:
-      - models/trained/labeler-contrastive.pt
-      - models/segmenter-compact-multi.pt
-      - models/segmenter-compact-single.pt
-      - metrics/labeler.json
-      - metrics/segmenter-multi.json
-      - metrics/segmenter-single.json
-      - metrics/segmenter-tta.json
-      - metrics/segmenter-tta-unaligned.json
       - flows/closure.py
       - flows/common.py
       - flows/ship_models.py
+      - metrics/labeler.json
+      - metrics/segmenter-multi.json
+      - metrics/segmenter-single.json
+      - metrics/segmenter-tta-unaligned.json
+      - metrics/segmenter-tta.json
+      - models/segmenter-compact-multi.pt
+      - models/segmenter-compact-single.pt
+      - models/trained/labeler-contrastive.pt
       - questmaps/__init__.py
       - questmaps/cards.py
       - questmaps/config
@@ -976,6 +1015,7 @@ stages:
       - questmaps/segment/maskrcnn/card.py
       - questmaps/segment/maskrcnn/checkpoint.py
       - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/types.py
       - questmaps/synth/__init__.py

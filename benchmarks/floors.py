@@ -87,6 +87,16 @@ class MapRun:
                 f"{stages} | rooms {self.counts.get('rooms')} doorways {self.counts.get('transitions')}")
 
 
+def warm_runtime() -> None:
+    """Export the default checkpoints to ONNX once (``questmaps.runtime``'s cache), in a child
+    process, so timed maps measure the steady state; the first map after installing does this
+    export itself (a few seconds, torch imported that once)."""
+    code = ("from questmaps.config import load_config; from questmaps.segment.build import build_segmenter; "
+            "from questmaps.label.build import build_room_labeler; c = load_config(); build_segmenter(c); "
+            "build_room_labeler(c)")
+    subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+
+
 def run_map(input_path: Path, out: Path, *extra: str, threads: int = 2) -> MapRun:
     """``questmaps map input_path --out out [extra]`` in a child process; raises on failure."""
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1", "MPLBACKEND": "Agg",
@@ -117,6 +127,7 @@ def main(argv: list[str]) -> None:
     args = ap.parse_args(argv)
     folder = floor_dir(args.floor)
     src = folder / ("scan.ply" if args.input == "ply" else "scene")
+    warm_runtime()
     for _ in range(args.rounds):
         with tempfile.TemporaryDirectory() as tmp:
             print(args.floor, args.input, run_map(src, Path(tmp) / "bundle", *args.extra).row(), flush=True)

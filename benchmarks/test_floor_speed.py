@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from floors import floor_dir, run_map
+from floors import floor_dir, run_map, warm_runtime
 
 TARGETS = {"office34": (10.0, 1536.0), "house10": (5.0, 1536.0)}
 
@@ -35,6 +35,7 @@ def _record(benchmark, name: str, run) -> None:
 @pytest.mark.parametrize("name, source", [("office34", "scan.ply"), ("house10", "scene")])
 def test_map_floor(benchmark, tmp_path, name, source):
     src = floor_dir(name) / source
+    warm_runtime()
     runs = []
 
     def once():

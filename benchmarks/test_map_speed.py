@@ -34,6 +34,9 @@ def house(tmp_path_factory) -> Path:
         threads=2,
     )
     assert 1_500_000 < len(scene.points) < 2_600_000 and len(scene.rooms) == 10
+    from floors import warm_runtime
+
+    warm_runtime()  # the ONNX exports of the checkpoints, made by the first map after installing
     return write_scene(scene, tmp_path_factory.mktemp("house") / "scene")
 
 

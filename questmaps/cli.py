@@ -553,3 +553,34 @@ def main() -> None:  # pragma: no cover - entry point
     except QuestmapsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(exc.exit_code)
+    except SystemExit as done:
+        code = done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+        if done.code is not None and not isinstance(done.code, int):
+            print(done.code, file=sys.stderr)
+        if len(sys.argv) > 1 and sys.argv[1] in FAST_EXIT_COMMANDS:
+            _exit_now(code)
+        raise
+
+
+#: Commands that hold no background work at their end (no MLflow, Prefect or server threads):
+#: their process ends as soon as their output is flushed.
+FAST_EXIT_COMMANDS = ("map", "query", "demo")
+
+
+def _exit_now(code: int) -> None:
+    """End the process with ``code`` once stdout, stderr and logging are flushed, skipping the
+    interpreter's teardown of every imported module, ONNX Runtime's thread pools and
+    matplotlib (about half a second after a map here, for nothing: every output file is already
+    complete and renamed into place). ``QUESTMAPS_FULL_EXIT=1`` keeps the normal teardown."""
+    import logging
+    import os
+
+    if os.environ.get("QUESTMAPS_FULL_EXIT"):
+        sys.exit(code)
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)

@@ -63,12 +63,47 @@ def use_onnx(runtime: str) -> bool:
 
 
 def file_digest(path: Path) -> str:
-    """The SHA-256 (hex) of a file's bytes."""
+    """The SHA-256 (hex) of a file's bytes.
+
+    Remembered in the cache (``digests.json``) under the file's absolute path, size and
+    modification time, so a 90 MB weights file is not read again at every start; any change to
+    the file changes its size or time and it is hashed again.
+    """
+    path = Path(path)
+    st = path.stat()
+    stamp = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
+    book = _digest_book()
+    if stamp in book:
+        return book[stamp]
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
-    return h.hexdigest()
+    book[stamp] = h.hexdigest()
+    _save_digest_book(book)
+    return book[stamp]
+
+
+def _digest_book() -> dict[str, str]:
+    import json
+
+    try:
+        doc = json.loads((cache_dir() / "digests.json").read_text())
+        return doc if isinstance(doc, dict) else {}
+    except (OSError, ValueError):
+        return {}
+
+
+def _save_digest_book(book: dict[str, str]) -> None:
+    import json
+
+    from questmaps.io.atomic import atomic_path
+
+    try:
+        with atomic_path(cache_dir() / "digests.json") as tmp:
+            tmp.write_text(json.dumps(dict(list(book.items())[-256:])))
+    except OSError:  # a read-only cache: hash again next time
+        pass
 
 
 def cached_export(kind: str, source: Path, export: Callable[[Path], None], *, variant: str = "") -> Path:
@@ -104,6 +139,9 @@ def session(path: Path, *, threads: int | None = None):
         opts.intra_op_num_threads = n
     opts.inter_op_num_threads = 1
     opts.log_severity_level = 3
+    # Idle pool threads sleep instead of spinning (as OMP_WAIT_POLICY=PASSIVE does for torch): a
+    # spinning thread holds the core that the map's other work needs on a small machine.
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     except Exception as exc:  # noqa: BLE001 - a truncated or foreign file in the cache

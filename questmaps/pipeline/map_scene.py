@@ -251,6 +251,7 @@ def map_scene(
             advance(len(rasters))
         from_frames = objects is None and input_path.is_dir() and has_frames(input_path)
         has_objects = objects is not None or from_frames or bool(scene.objects)
+        _prefetch_late_imports(pictures)
         with stages.stage("models", 1):
             if segmenter is not None and not isinstance(segmenter, str):
                 seg_model = segmenter
@@ -343,6 +344,40 @@ def _with_levels(scene: Scene) -> Scene:
     if not scene.levels:
         raise InputError("no floor found in the point cloud", scene.meta.get("source"))
     return scene
+
+
+def _prefetch_late_imports(pictures: bool) -> None:
+    """Import, on a background thread while the map is computed, what only its last stages need:
+    matplotlib's pyplot (the overview picture, drawn last) and scipy's KD-tree (objects outside
+    every room, ``assign_objects``).
+
+    Each is a few tenths of a second of pure-Python import work; segmentation and labeling spend
+    most of their time in ONNX Runtime, OpenCV and numpy, which release the GIL, so the imports
+    mostly run on the second core. A stage that needs a module before the thread has it waits for
+    it under Python's import lock, so nothing is imported twice or half.
+    """
+    import sys
+    import threading
+
+    names = (["matplotlib.pyplot"] if pictures else []) + ["scipy.spatial"]
+    names = [n for n in names if n not in sys.modules]
+    if not names:
+        return
+
+    def load() -> None:
+        import importlib
+
+        for name in names:
+            try:
+                if name == "matplotlib.pyplot":
+                    import matplotlib
+
+                    matplotlib.use("Agg")
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001 - the stage's own import reports any problem
+                pass
+
+    threading.Thread(target=load, name="questmaps-prefetch", daemon=True).start()
 
 
 def _figures(bundle: MapBundle, folder: Path) -> None:

@@ -198,7 +198,11 @@ def _check(points: np.ndarray) -> np.ndarray:
 
 
 def _rotation_to_z(normal: np.ndarray) -> np.ndarray:
-    """The smallest rotation (3, 3) that maps unit ``normal`` onto +z."""
+    """The smallest rotation (3, 3) that maps unit ``normal`` onto +z.
+
+    Rodrigues' formula about ``normal x z`` (what ``scipy.spatial.transform.Rotation.from_rotvec``
+    gives, tested): importing ``scipy.spatial`` for it took 0.2-0.9 s of every bare scan's map.
+    """
     n = normal / np.linalg.norm(normal)
     if n[2] < 0:
         n = -n
@@ -206,9 +210,10 @@ def _rotation_to_z(normal: np.ndarray) -> np.ndarray:
     s = np.linalg.norm(axis)
     if s < 1e-12:
         return np.eye(3)
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_rotvec(axis / s * np.arctan2(s, n[2])).as_matrix()
+    k = axis / s
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    c = n[2]  # cos of the angle between normal and z; s is its sine
+    return np.eye(3) + s * kx + (1.0 - c) * (kx @ kx)
 
 
 def _tilt_rotation(vox: np.ndarray, normals: np.ndarray, *, voxel_m: float, max_tilt_deg: float,

@@ -180,3 +180,19 @@ def test_generated_scenes_tilted(seed):
     tilted, _ = tilt(scene.points, float(rng.uniform(2, 5)), axis)
     levelled, _ = correct_tilt(tilted)
     _assert_levels(estimate_levels(levelled), scene.levels, tol=0.05)
+
+
+def test_rotation_to_z_is_scipys_smallest_rotation():
+    from scipy.spatial.transform import Rotation
+
+    from questmaps.levels import _rotation_to_z
+
+    rng = np.random.default_rng(5)
+    for n in [*rng.normal(size=(20, 3)), np.array([0.0, 0.01, 1.0]), np.array([0.3, 0.0, -1.0])]:
+        got = _rotation_to_z(n)
+        u = n / np.linalg.norm(n) * (1 if n[2] >= 0 else -1)
+        axis = np.cross(u, [0.0, 0.0, 1.0])
+        ref = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.arctan2(np.linalg.norm(axis), u[2])).as_matrix()
+        np.testing.assert_allclose(got, ref, atol=1e-12)
+        np.testing.assert_allclose(got @ u, [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_array_equal(_rotation_to_z(np.array([0.0, 0.0, 2.0])), np.eye(3))

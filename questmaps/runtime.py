@@ -111,20 +111,39 @@ def cached_export(kind: str, source: Path, export: Callable[[Path], None], *, va
     ``export(tmp_path)`` when it is not there yet (written under a temporary name, then renamed).
 
     variant: anything else the export depends on (e.g. a threshold baked into the graph).
+    When the cache folder cannot be written (a read-only home), the export goes to a folder in
+    the system's temporary directory instead, with a logged warning.
     """
+    key = hashlib.sha256(f"{file_digest(Path(source))}|{variant}|{EXPORT_VERSION}|{OPSET}".encode()).hexdigest()
+    name = f"{kind}-{key[:24]}.onnx"
+    folders = [cache_dir() / "onnx", _fallback_dir()]
+    for folder in folders:
+        if (folder / name).is_file():
+            return folder / name
+    problem = None
+    for folder in folders:
+        try:
+            return _export_to(folder / name, source, export)
+        except OSError as exc:
+            problem = problem or exc
+            log.warning("cannot write the ONNX cache %s (%s); trying %s", folder, exc, folders[-1])
+    raise CheckpointError(f"cannot write the ONNX cache ({getattr(problem, 'strerror', None) or problem}); set "
+                          "QUESTMAPS_CACHE to a writable folder or use runtime 'torch'", folders[0] / name)
+
+
+def _fallback_dir() -> Path:
+    import tempfile
+
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    return Path(tempfile.gettempdir()) / f"questmaps-cache-{uid}" / "onnx"
+
+
+def _export_to(path: Path, source: Path, export: Callable[[Path], None]) -> Path:
     from questmaps.io.atomic import atomic_path
 
-    key = hashlib.sha256(f"{file_digest(Path(source))}|{variant}|{EXPORT_VERSION}|{OPSET}".encode()).hexdigest()
-    path = cache_dir() / "onnx" / f"{kind}-{key[:24]}.onnx"
-    if path.is_file():
-        return path
     log.info("exporting %s to ONNX (once per checkpoint): %s", source, path)
-    try:
-        with atomic_path(path) as tmp:
-            export(tmp)
-    except OSError as exc:
-        raise CheckpointError(f"cannot write the ONNX cache ({exc.strerror or exc}); set QUESTMAPS_CACHE "
-                              "to a writable folder or use runtime 'torch'", path) from None
+    with atomic_path(path) as tmp:
+        export(tmp)
     return path
 
 

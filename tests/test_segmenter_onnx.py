@@ -154,3 +154,17 @@ def test_map_of_a_scan_does_not_import_torch(cache, tmp_path):
     doc = json.loads(out.stdout.strip().splitlines()[-1])
     assert doc["rooms"] >= 2
     assert doc["torch"] is False
+
+
+def test_unwritable_cache_falls_back_to_the_temporary_folder(tmp_path, monkeypatch):
+    import questmaps.runtime as rt
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    monkeypatch.setenv("QUESTMAPS_CACHE", str(blocker / "cache"))  # under a file: mkdir fails
+    monkeypatch.setattr(rt, "_fallback_dir", lambda: tmp_path / "fallback" / "onnx")
+    seg = load_segmenter(_tiny_checkpoint(tmp_path / "a.pt"), runtime="onnx")
+    assert seg.runtime == "onnx" and len(list((tmp_path / "fallback" / "onnx").glob("segmenter-*.onnx"))) == 1
+    monkeypatch.setattr(rt, "_fallback_dir", lambda: blocker / "fallback")
+    with pytest.raises(CheckpointError, match="QUESTMAPS_CACHE"):
+        load_segmenter(_tiny_checkpoint(tmp_path / "b.pt", seed=2), runtime="onnx")

@@ -212,6 +212,7 @@ object_map:
   icp_max_step_m: 0.08    # ... nor one moving the pose more than this
   icp_max_step_deg: 1.5
   icp_structure: true     # first line each frame's heading up with the wall directions seen so far
+  register_to_scan: true  # with a scene folder's scan: register each frame against the scan instead (no drift)
 
 # Where the DAG's scenes come from (questmaps.datasets.importer.DatasetConfig): generated
 # (source: synth, the synth section) or imported from a licensed dataset you hold.

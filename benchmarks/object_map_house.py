@@ -41,10 +41,12 @@ from questmaps.synth.render import render_house_frames
 
 def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | None = None,
                   frames_settings: dict | None = None, refine_poses: bool | None = None,
+                  register_to_scan: bool | None = None,
                   min_rooms: int = 3, max_rooms: int = 8, work: Path) -> dict:
     house = build_house(seed=seed, min_rooms=min_rooms, max_rooms=max_rooms)
     kw = dict(frames_settings or {}) | ({} if frames_per_room is None else {"frames_per_room": frames_per_room})
-    om = ObjectMapConfig() if refine_poses is None else ObjectMapConfig(refine_poses=refine_poses)
+    om = ObjectMapConfig(**({} if refine_poses is None else {"refine_poses": refine_poses}),
+                         **({} if register_to_scan is None else {"register_to_scan": register_to_scan}))
     cfg = DetectConfig(masks=masks)
     visible: set[int] = set()
 
@@ -57,9 +59,16 @@ def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | Non
     folder = write_frames(work / f"house{seed}" / "frames", frames())
     render_s = time.perf_counter() - t0
     mask_gen, feats = build_detectors(cfg, categories=categories_of_objects(house.objects), embedder=embedder)
+    # The building's scan in the same world frame, as a scene folder holds it (the frames are
+    # registered against it when object_map.register_to_scan is on).
+    scan = None
+    if om.refine_poses and om.register_to_scan:
+        from questmaps.synth.scan import scan_house
+
+        scan, _ = scan_house(house, rng=np.random.default_rng(seed), threads=1)
     t0 = time.perf_counter()
     result = build_object_map(folder, mask_generator=mask_gen, feature_extractor=feats, progress=False,
-                              config=om,
+                              config=om, reference_points=scan,
                               detect_kwargs={"min_mask_px": cfg.min_mask_px, "max_box_frac": cfg.max_box_frac,
                                              "min_confidence": cfg.min_confidence})
     seconds = time.perf_counter() - t0
@@ -97,6 +106,8 @@ def main() -> None:
                     help="frames settings (params.yaml frames keys) other than their defaults")
     ap.add_argument("--refine-poses", choices=["on", "off"], default=None,
                     help="object_map.refine_poses (default: its default)")
+    ap.add_argument("--register-to-scan", choices=["on", "off"], default=None,
+                    help="object_map.register_to_scan (default: its default)")
     args = ap.parse_args()
     embedder = build_text_embedder("minilm")
     rows = []
@@ -105,6 +116,7 @@ def main() -> None:
             row = measure_house(seed, masks=args.masks, embedder=embedder, frames_per_room=args.frames_per_room,
                                 frames_settings={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.set)},
                                 refine_poses=None if args.refine_poses is None else args.refine_poses == "on",
+                                register_to_scan=None if args.register_to_scan is None else args.register_to_scan == "on",
                                 max_rooms=args.max_rooms, work=Path(tmp))
             print(json.dumps(row))
             rows.append(row)
@@ -112,7 +124,7 @@ def main() -> None:
             "gt_association_accuracy", "frames", "render_seconds", "seconds", "frames_per_s")
     print(json.dumps({"mean": {k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in keys},
                       "masks": args.masks, "houses": len(rows), "set": args.set,
-                      "refine_poses": args.refine_poses}))
+                      "refine_poses": args.refine_poses, "register_to_scan": args.register_to_scan}))
 
 
 if __name__ == "__main__":

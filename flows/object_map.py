@@ -86,8 +86,13 @@ def map_one_scene(scene_dir: Path, work: Path, config: Config, *, keep_frames: b
         rendered = True
     if frames.parent != view:
         (view / "frames").symlink_to(frames.resolve(), target_is_directory=True)
+    scan = None  # the scene's cloud, which the frames are registered against
+    if config.object_map.refine_poses and config.object_map.register_to_scan:
+        from questmaps.io.scene_folder import read_scene
+
+        scan = read_scene(scene_dir).points
     res = object_map_for_folder(view, config=config.object_map, detect=config.detections,
-                                out=work / "result" / "objects.parquet", progress=False)
+                                out=work / "result" / "objects.parquet", progress=False, reference_points=scan)
     if rendered and not keep_frames:
         shutil.rmtree(frames)
     shutil.rmtree(view)

@@ -81,3 +81,23 @@ def test_wall_headings_take_out_yaw_drift(frames):
     assert np.allclose(lined_up[0].pose, drifted[0].pose)
     before, icp_only, ours = (_rotation_error_deg(f, frames) for f in (drifted, plain, lined_up))
     assert ours < 0.5 * icp_only and ours < 0.5 * before
+
+
+def test_registering_to_the_scan_takes_out_the_drift(frames):
+    """With the building's scan as the reference every frame is registered against it: the drift
+    cannot accumulate, and even the first frame's error is taken out (frame-to-model ICP keeps it)."""
+    from questmaps.synth.scan import scan_house
+
+    scan, _ = scan_house(two_room_house(), rng=np.random.default_rng(0), points_target=300_000, threads=1)
+    kw = ObjectMapConfig().odometry_kwargs()
+    drifted = _drifted(frames)
+    offset = np.eye(4)
+    offset[:3, 3] = [0.03, -0.02, 0.0]  # the tracker's world off the scan's by 3.6 cm from the start
+    drifted = [dataclasses.replace(f, pose=offset @ f.pose) for f in drifted]
+    to_model = list(refine_poses(drifted, **kw))
+    stats = OdometryStats()
+    to_scan = list(refine_poses(drifted, reference=scan, stats=stats, **kw))
+    assert stats.registered >= len(frames) // 2
+    assert _error(to_scan, frames) < 0.5 * _error(to_model, frames)
+    assert np.linalg.norm(to_scan[0].pose[:3, 3] - frames[0].pose[:3, 3]) < 0.02
+    assert ObjectMapConfig().register_to_scan and "register_to_scan" not in ObjectMapConfig().fuse_kwargs()

@@ -163,6 +163,10 @@ class ObjectMapConfig:
         drift. icp_voxel_m, icp_max_correspondence_m, icp_max_depth_m, icp_min_fitness,
         icp_max_step_m, icp_max_step_deg: its ``refine_poses`` keyword arguments. icp_structure:
         each frame's heading is first lined up with the wall directions seen so far.
+    register_to_scan: where the frames come with the building's registered scan (a scene
+        folder's points), each frame is registered against that scan instead of against the
+        frames before it, so drift cannot accumulate and the objects land in the scan's frame,
+        the frame the rooms are segmented in.
     """
 
     max_depth_m: float | None = None
@@ -188,10 +192,12 @@ class ObjectMapConfig:
     icp_max_step_m: float = 0.08
     icp_max_step_deg: float = 1.5
     icp_structure: bool = True
+    register_to_scan: bool = True
 
     def fuse_kwargs(self) -> dict:
         """The keyword arguments of ``fuse`` (every field but the pose refinement's)."""
-        return {k: v for k, v in asdict(self).items() if k not in ("refine_poses", "depth_median_px") and not k.startswith("icp_")}
+        return {k: v for k, v in asdict(self).items() if k not in ("refine_poses", "depth_median_px", "register_to_scan")
+                and not k.startswith("icp_")}
 
     def odometry_kwargs(self) -> dict:
         """The keyword arguments of ``questmaps.objects.odometry.refine_poses``."""

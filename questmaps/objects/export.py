@@ -78,6 +78,7 @@ def build_object_map(
     levels: Sequence[Level] = (),
     out: str | Path | None = None,
     progress: bool = True,
+    reference_points: np.ndarray | None = None,
 ) -> ObjectMapResult:
     """The object map of a frames folder (or a scene folder with ``frames/``).
 
@@ -86,9 +87,12 @@ def build_object_map(
     ``ObjectMapConfig()``). detect_kwargs: ``detect_frame`` filter arguments (``min_mask_px``,
     ``max_box_frac``, ``min_confidence``). levels: storeys for the objects' ``level`` column.
     out: when given, the objects table is written there and ``object_points.npz`` beside it.
+    reference_points: float (N, 3) the building's registered scan in the frames' world frame;
+        with ``config.register_to_scan`` the pose refinement registers every frame against it.
     Bad frames are skipped and counted (``frames``, ``object_map.stats``), never fatal.
     """
     config = config or ObjectMapConfig()
+    reference = reference_points if config.register_to_scan else None
     folder = resolve_frames_folder(frames_folder)
     index = read_frames_index(folder)
     fstats, dstats, ostats = FrameStats(), DetectStats(), OdometryStats()
@@ -99,7 +103,7 @@ def build_object_map(
             frames = (dataclasses.replace(f, depth_m=median_depth(f.depth_m, config.depth_median_px))
                       for f in frames)
         if config.refine_poses:
-            frames = refine_poses(frames, stats=ostats, **config.odometry_kwargs())
+            frames = refine_poses(frames, stats=ostats, reference=reference, **config.odometry_kwargs())
         for frame in frames:
             yield frame, detect_frame(frame, mask_generator, feature_extractor, stats=dstats,
                                       **(detect_kwargs or {}))
@@ -150,6 +154,7 @@ def object_map_for_folder(
     embedder=None,
     out: str | Path | None = None,
     progress: bool = True,
+    reference_points: np.ndarray | None = None,
 ) -> ObjectMapResult:
     """``build_object_map`` of a scene folder with ``frames/`` or a bare frames folder, detectors
     built from ``detect`` (a ``DetectConfig``; default: its defaults).
@@ -157,19 +162,30 @@ def object_map_for_folder(
     For a scene folder its levels fill the ``level`` column and its objects' categories caption
     the ``render`` / ``caption`` detections of generated frames (instance id = object_id + 1);
     embedder: the caption extractor's text embedder (default: the bundled sentence encoder).
+    reference_points: the scan to register the frames against (``build_object_map``); for a
+    scene folder, when not given and the config registers to the scan, the folder's own points.
     """
+    from questmaps.errors import InputError
     from questmaps.io.scene_folder import is_scene_folder, read_scene
     from questmaps.objects.detect_config import DetectConfig, build_detectors
     from questmaps.objects.features import categories_of_objects
 
     detect = detect or DetectConfig()
     levels, categories = (), {}
+    config = config or ObjectMapConfig()
     if is_scene_folder(folder):
-        scene = read_scene(folder, load_points=False)
+        wants_scan = reference_points is None and config.refine_poses and config.register_to_scan
+        try:
+            scene = read_scene(folder, load_points=wants_scan)
+        except InputError:  # a scene description without its cloud: no scan to register to
+            scene, wants_scan = read_scene(folder, load_points=False), False
         levels, categories = scene.levels, categories_of_objects(scene.objects)
+        if wants_scan and scene.points is not None and len(scene.points):
+            reference_points = scene.points
     masks, feats = build_detectors(detect, categories=categories, embedder=embedder)
     return build_object_map(
         folder, mask_generator=masks, feature_extractor=feats, config=config, levels=levels, out=out,
+        reference_points=reference_points,
         detect_kwargs={"min_mask_px": detect.min_mask_px, "max_box_frac": detect.max_box_frac,
                        "min_confidence": detect.min_confidence},
         progress=progress,

@@ -39,6 +39,7 @@ from questmaps.io.frames import Frame, pose_problem
 from questmaps.o3d import o3d
 
 _MIN_POINTS = 200  # a frame or model crop with fewer points is not registered
+_MAX_BUDGET = 4  # registering to a scan: the step allowed grows to 5x after unregistered frames
 _CROP_PAD_M = 0.3  # model points this far beyond the frame's bounds are kept for ICP
 _STRIDE = 4  # every this many pixels' depth (each way) is registered
 _DAMPING = 0.5  # share of each registration's step taken: random errors cancel, drift does not
@@ -183,6 +184,7 @@ def refine_poses(
     max_step_m: float,
     max_step_deg: float,
     structure: bool = True,
+    reference: np.ndarray | None = None,
     stats: OdometryStats | None = None,
 ) -> Iterator[Frame]:
     """The frames again, each with its pose refined against the model fused from those before.
@@ -194,6 +196,9 @@ def refine_poses(
     change of the pose it may make over the reported pose with the correction so far.
     structure: first turn each frame's heading onto the wall directions seen so far (the module
     docstring).
+    reference: float (N, 3) world points of the building already registered (the scene folder's
+        scan): every frame is registered against it instead of against the frames before, so
+        drift cannot accumulate (the model stays the reference; ``structure`` is not needed).
     Frames with a bad pose or too little depth pass unchanged (counted in ``stats``).
     """
     stats = stats if stats is not None else OdometryStats()
@@ -203,7 +208,14 @@ def refine_poses(
     normals = o3d.geometry.KDTreeSearchParamHybrid(radius=3.0 * voxel_m, max_nn=20)
     correction = np.eye(4)  # world <- the tracker's world, as far as found
     model: o3d.geometry.PointCloud | None = None
+    fixed = reference is not None and len(reference) >= _MIN_POINTS
+    if fixed:
+        model = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(reference, np.float64)))
+        model = model.voxel_down_sample(voxel_m)
+        model.estimate_normals(normals)
+        structure = False
     shape = _Structure()
+    since = 0  # frames since the last registered one
     for frame in frames:
         cam = _camera_points(frame, stride=_STRIDE, max_depth_m=max_depth_m)
         if pose_problem(frame.pose) is not None or len(cam) < _MIN_POINTS:
@@ -229,8 +241,13 @@ def refine_poses(
                 est = _well_posed_step(src, target, pose, est, max_correspondence_m, _DAMPING) @ pose
                 after = reg.evaluate_registration(src, target, max_correspondence_m, est)
                 step = est @ np.linalg.inv(pose)
-                taken = (after.fitness >= min_fitness and np.linalg.norm(step[:3, 3]) <= max_step_m
-                         and _rotation_deg(step[:3, :3]) <= max_step_deg)
+                # Against the scan the drift since the last registered frame must be allowed for:
+                # it grows with each frame that could not be registered (against the frames' own
+                # model it does not, since the model drifted with them).
+                budget = 1.0 + min(since, _MAX_BUDGET) if fixed else 1.0
+                taken = (after.fitness >= min_fitness and np.linalg.norm(step[:3, 3]) <= budget * max_step_m
+                         and _rotation_deg(step[:3, :3]) <= budget * max_step_deg)
+                since = 0 if taken else since + 1
                 if taken:
                     pose = est
                     correction = pose @ np.linalg.inv(frame.pose)
@@ -243,6 +260,7 @@ def refine_poses(
                 stats.rejected += 1
         else:
             stats.registered += 1
-        src.transform(pose)
-        model = src if model is None else (model + src).voxel_down_sample(voxel_m)
+        if not fixed:
+            src.transform(pose)
+            model = src if model is None else (model + src).voxel_down_sample(voxel_m)
         yield dataclasses.replace(frame, pose=pose)

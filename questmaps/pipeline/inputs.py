@@ -133,15 +133,17 @@ def scene_objects(scene: Scene, *, embedder, seed: int) -> ObjectsTable:
     return ObjectsTable(frame, cents.reshape(-1, 3), emb, embedder.name)
 
 
-def frames_objects(folder: Path, *, config, embedder, progress: bool = True) -> tuple[ObjectsTable, str]:
+def frames_objects(folder: Path, *, config, embedder, progress: bool = True,
+                   points: np.ndarray | None = None) -> tuple[ObjectsTable, str]:
     """The 3D object map fused from a scene folder's posed RGB-D ``frames/``
     (``questmaps.objects.export.object_map_for_folder`` with the config's ``object_map`` and
     ``detections`` sections), as an objects table in ``embedder``'s space, and a note saying what
-    was read and skipped."""
+    was read and skipped. points: the scene's scan (already read), which the frames are
+    registered against (``object_map.register_to_scan``)."""
     from questmaps.objects.export import object_map_for_folder
 
     res = object_map_for_folder(folder, config=config.object_map, detect=config.detections, embedder=embedder,
-                                progress=progress)
+                                progress=progress, reference_points=points)
     r = res.records
     n = len(r)
     frame = pd.DataFrame(

@@ -270,7 +270,8 @@ def map_scene(
                 table = load_objects(Path(objects), labeler=labeler, embedder=embedder)
                 objects_source = Path(objects).name
             elif from_frames:
-                table, note = frames_objects(input_path, config=config, embedder=embedder, progress=progress)
+                table, note = frames_objects(input_path, config=config, embedder=embedder, progress=progress,
+                                             points=scene.points)
                 objects_source, object_notes = "3D object map from the posed RGB-D frames", [note]
             elif scene.objects:
                 table = scene_objects(scene, embedder=embedder, seed=config.map.tagger_seed)

@@ -39,6 +39,7 @@ from questmaps.io.frames import Frame, pose_problem
 from questmaps.o3d import o3d
 
 _MIN_POINTS = 200  # a frame or model crop with fewer points is not registered
+_MAX_REFERENCE_POINTS = 4_000_000  # a larger scan is strided first (then voxelised anyway)
 _MAX_BUDGET = 4  # registering to a scan: the step allowed grows to 5x after unregistered frames
 _CROP_PAD_M = 0.3  # model points this far beyond the frame's bounds are kept for ICP
 _STRIDE = 4  # every this many pixels' depth (each way) is registered
@@ -210,7 +211,10 @@ def refine_poses(
     model: o3d.geometry.PointCloud | None = None
     fixed = reference is not None and len(reference) >= _MIN_POINTS
     if fixed:
-        model = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(reference, np.float64)))
+        ref = np.asarray(reference)
+        if len(ref) > _MAX_REFERENCE_POINTS:  # bounded memory (open3d copies to float64)
+            ref = ref[:: int(np.ceil(len(ref) / _MAX_REFERENCE_POINTS))]
+        model = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(ref, np.float64)))
         model = model.voxel_down_sample(voxel_m)
         model.estimate_normals(normals)
         structure = False

@@ -28,9 +28,12 @@ DEFAULT_DIFFICULTY: dict[str, object] = {
     "ceiling_holes": [1, 4],  # how many, when there are holes
     "ceiling_hole_radius": [0.3, 1.2],  # m, radius range of a hole (passed as a range)
     "scanners_per_room": [1, 2],  # stations per room (passed as a range; +1 in big rooms)
+    "station_coverage": 0.0,  # stations added until this share of each room's floor is in sight (0: none) ...
+    "station_sight_m": 6.0,  # ... within this distance (m) of a station (and the scanner's range)
 }
 _PASSED_AS_RANGE = ("ceiling_hole_radius", "scanners_per_room")
 _PROBABILITIES = ("unscanned_room_share", "ceiling_hole_share")
+_SHARES = _PROBABILITIES + ("station_coverage",)  # knobs in [0, 1]
 
 
 def _is_pair(v: object) -> bool:
@@ -52,8 +55,8 @@ def resolve_difficulty(difficulty: dict | None) -> dict:
         lo, hi = (value, value) if not _is_pair(value) else value
         if lo > hi or lo < 0:
             raise InputError(f"difficulty knob {key!r} needs 0 <= lo <= hi, got {value!r}")
-        if key in _PROBABILITIES and hi > 1:
-            raise InputError(f"difficulty knob {key!r} is a probability, got {value!r}")
+        if key in _SHARES and hi > 1:
+            raise InputError(f"difficulty knob {key!r} is a share in [0, 1], got {value!r}")
         out[key] = list(value) if _is_pair(value) else value
     return out
 

@@ -151,7 +151,9 @@ def generate_scene(
     )
     rng = np.random.default_rng([seed, _STREAM_DIFFICULTY])
     draws = draw_difficulty(difficulty, rng=rng)
-    house = place_scanners(house, rng=rng, per_room=tuple(draws["scanners_per_room"]))
+    house = place_scanners(house, rng=rng, per_room=tuple(draws["scanners_per_room"]),
+                           coverage=float(draws["station_coverage"]),
+                           max_range=min(float(draws["max_range"]), float(draws["station_sight_m"])))
     unscanned = _pick_unscanned_room(house, rng) if draws["unscanned_room"] else ()
     discs = draw_ceiling_holes(
         house,

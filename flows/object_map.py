@@ -92,7 +92,8 @@ def map_one_scene(scene_dir: Path, work: Path, config: Config, *, keep_frames: b
 
         scan = read_scene(scene_dir).points
     res = object_map_for_folder(view, config=config.object_map, detect=config.detections,
-                                out=work / "result" / "objects.parquet", progress=False, reference_points=scan)
+                                out=work / "result" / "objects.parquet", progress=False, reference_points=scan,
+                                runtime=config.map.runtime)
     if rendered and not keep_frames:
         shutil.rmtree(frames)
     shutil.rmtree(view)

@@ -112,7 +112,8 @@ def objects(
                       provided=replace(det.provided, folder=str(masks_folder) if masks_folder else det.provided.folder),
                       sam=replace(det.sam, checkpoint=str(sam_checkpoint) if sam_checkpoint else det.sam.checkpoint),
                       clip=replace(det.clip, weights=str(clip_weights) if clip_weights else det.clip.weights))
-        res = object_map_for_folder(path, config=config.object_map, detect=det, out=out, progress=progress)
+        res = object_map_for_folder(path, config=config.object_map, detect=det, out=out, progress=progress,
+                                    runtime=config.map.runtime)
         fr, dt = res.frames, res.detect
         skipped = ", ".join(f"{k} {v}" for k, v in fr.skipped.items()) or "none"
         dropped = ", ".join(f"{k} {v}" for k, v in dt.dropped.items()) or "none"
@@ -143,12 +144,13 @@ def objects_import(
 
     try:
         _quiet_model_loading()
+        runtime = _config(None).map.runtime
         if kind == "conceptgraphs":
-            emb = build_text_embedder("minilm") if reembed else None
+            emb = build_text_embedder("minilm", runtime=runtime) if reembed else None
             records = read_conceptgraphs_map(source, text_embedder=emb)
             name = emb.name if emb is not None else "open_clip:ViT-H-14"
         elif kind in ("scannet", "boxes"):
-            emb = build_text_embedder("minilm")
+            emb = build_text_embedder("minilm", runtime=runtime)
             if kind == "scannet":
                 if not scene:
                     raise InputError("scannet needs --scene SCENE_ID", source)
@@ -407,7 +409,7 @@ def query(
 
     try:
         _quiet_model_loading()
-        tm = TopoMap.load(bundle)
+        tm = TopoMap.load(bundle, runtime=_config(None).map.runtime)
         result = answer(tm, text, top_k=top_k, from_room=from_room)
         if heatmap is not None or ply is not None:
             scores = tm.room_scores(text)
@@ -459,8 +461,10 @@ def serve(
 
     try:
         _quiet_model_loading()
-        cfg = _config(params).serve
-        serve_map(bundle, host=host or cfg.host, port=cfg.port if port is None else port, params=cfg)
+        config = _config(params)
+        cfg = config.serve
+        serve_map(bundle, host=host or cfg.host, port=cfg.port if port is None else port, params=cfg,
+                  runtime=config.map.runtime)
     except QuestmapsError as exc:
         _fail(exc)
 

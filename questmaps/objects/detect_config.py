@@ -15,14 +15,15 @@ from questmaps.config import (  # noqa: F401 - re-exported under their historica
 
 
 def build_detectors(config: DetectConfig, *, categories: dict[int, str] | None = None,
-                    embedder=None):
+                    embedder=None, runtime: str = "auto"):
     """(mask generator, feature extractor) of ``config``; ``categories`` (instance id ->
-    category) and ``embedder`` go to the ``caption`` extractor."""
+    category), ``embedder`` and ``runtime`` (where the sentence encoder runs when no embedder is
+    given) go to the ``caption`` extractor."""
     from questmaps.objects.features import build_feature_extractor
     from questmaps.objects.masks import build_mask_generator
 
     masks = build_mask_generator(config.masks, **config.mask_kwargs())
     fkw = config.feature_kwargs()
     if config.features == "caption":
-        fkw |= {"categories": categories or {}, "embedder": embedder}
+        fkw |= {"categories": categories or {}, "embedder": embedder, "runtime": runtime}
     return masks, build_feature_extractor(config.features, **fkw)

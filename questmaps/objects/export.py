@@ -155,13 +155,15 @@ def object_map_for_folder(
     out: str | Path | None = None,
     progress: bool = True,
     reference_points: np.ndarray | None = None,
+    runtime: str = "auto",
 ) -> ObjectMapResult:
     """``build_object_map`` of a scene folder with ``frames/`` or a bare frames folder, detectors
     built from ``detect`` (a ``DetectConfig``; default: its defaults).
 
     For a scene folder its levels fill the ``level`` column and its objects' categories caption
     the ``render`` / ``caption`` detections of generated frames (instance id = object_id + 1);
-    embedder: the caption extractor's text embedder (default: the bundled sentence encoder).
+    embedder: the caption extractor's text embedder (default: the bundled sentence encoder, run
+    where ``runtime`` says: ``auto`` | ``onnx`` | ``torch``).
     reference_points: the scan to register the frames against (``build_object_map``); for a
     scene folder, when not given and the config registers to the scan, the folder's own points.
     """
@@ -182,7 +184,7 @@ def object_map_for_folder(
         levels, categories = scene.levels, categories_of_objects(scene.objects)
         if wants_scan and scene.points is not None and len(scene.points):
             reference_points = scene.points
-    masks, feats = build_detectors(detect, categories=categories, embedder=embedder)
+    masks, feats = build_detectors(detect, categories=categories, embedder=embedder, runtime=runtime)
     return build_object_map(
         folder, mask_generator=masks, feature_extractor=feats, config=config, levels=levels, out=out,
         reference_points=reference_points,

@@ -74,12 +74,13 @@ class CaptionFeatureExtractor:
     attribute_rate: float = _C.attribute_rate
     unknown_caption: str = "object"
     n_unknown: int = 0
+    runtime: str = "auto"  # where the sentence encoder runs when none is given (questmaps.runtime)
 
     def __post_init__(self) -> None:
         if self.embedder is None:
             from questmaps.embed import build_text_embedder
 
-            self.embedder = build_text_embedder("minilm")
+            self.embedder = build_text_embedder("minilm", runtime=self.runtime)
         self.name = self.embedder.name
         self.dim = int(self.embedder.dim)
         self.categories = {int(k): str(v) for k, v in self.categories.items()}
@@ -149,7 +150,7 @@ FEATURE_EXTRACTORS = ("caption", "clip")
 def build_feature_extractor(name: str, **kwargs) -> FeatureExtractor:
     """The feature extractor called ``name`` (``FEATURE_EXTRACTORS``) with its keyword arguments:
     caption (categories, embedder, seed, wrong_rate, near_miss_rate, attribute_rate,
-    unknown_caption), clip (weights, model_name, pad_px, batch_size, vocabulary)."""
+    unknown_caption, runtime), clip (weights, model_name, pad_px, batch_size, vocabulary)."""
     try:
         if name == "caption":
             return CaptionFeatureExtractor(**kwargs)

@@ -83,6 +83,7 @@ def create_app(
     params: ServeParams | None = None,
     embedder=None,
     allowed_hosts: list[str] | None = None,
+    runtime: str = "auto",
 ) -> FastAPI:
     """The app serving the bundle (or folder of bundles) at ``path``.
 
@@ -90,10 +91,10 @@ def create_app(
     no readable map. params: limits (default ``ServeParams()``); embedder: a text embedder for all
     maps (tests), default each bundle's own. allowed_hosts: the Host headers answered (others get
     400, so a web page elsewhere cannot reach a loopback server through DNS rebinding); None:
-    any.
+    any. runtime: where the bundles' text encoders run (``auto`` | ``onnx`` | ``torch``).
     """
     p = params or ServeParams()
-    catalog = build_catalog(path, embedder=embedder)
+    catalog = build_catalog(path, embedder=embedder, runtime=runtime)
     csp = _csp()
     app = FastAPI(
         title="questmaps viewer",

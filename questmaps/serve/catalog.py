@@ -62,10 +62,10 @@ def _slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-.") or "map"
 
 
-def _load(path: Path, embedder, shared: dict) -> TopoMap:
+def _load(path: Path, embedder, shared: dict, runtime: str = "auto") -> TopoMap:
     """The TopoMap of ``path`` with its text embedder built now (a first query must not wait for
     a model to load; a model that cannot load stops the start), one per embedder name."""
-    tm = TopoMap.load(path, embedder=embedder)
+    tm = TopoMap.load(path, embedder=embedder, runtime=runtime)
     name = tm.bundle.embedder
     if embedder is None and name:
         if name not in shared:
@@ -92,12 +92,13 @@ def find_bundles(path: str | Path) -> list[Path]:
     return found
 
 
-def build_catalog(path: str | Path, *, embedder=None) -> dict[str, MapEntry]:
+def build_catalog(path: str | Path, *, embedder=None, runtime: str = "auto") -> dict[str, MapEntry]:
     """Read every bundle under ``path`` (see ``find_bundles``), keyed by map id.
 
     A single bundle that cannot be read raises its BundleError. In a folder of several, broken
     bundles stay in the catalog with their error (the page lists them), unless all are broken.
-    embedder: a text embedder for every map (tests); default: each bundle's own, built on first use.
+    embedder: a text embedder for every map (tests); default: each bundle's own, built on first use,
+    run where ``runtime`` says (``auto`` | ``onnx`` | ``torch``).
     """
     paths = find_bundles(path)
     single = len(paths) == 1 and Path(path) == paths[0]
@@ -108,11 +109,11 @@ def build_catalog(path: str | Path, *, embedder=None) -> dict[str, MapEntry]:
         while map_id in entries:
             map_id += "_"
         if single:
-            entries[map_id] = MapEntry(map_id, p, _load(p, embedder, shared))
+            entries[map_id] = MapEntry(map_id, p, _load(p, embedder, shared, runtime))
             continue
         try:
             read_bundle_meta(p)
-            entries[map_id] = MapEntry(map_id, p, _load(p, embedder, shared))
+            entries[map_id] = MapEntry(map_id, p, _load(p, embedder, shared, runtime))
         except QuestmapsError as exc:  # named relative to the folder served: no absolute paths
             entries[map_id] = MapEntry(map_id, p, None, str(exc).replace(f"{Path(path)}/", ""))
     if not any(e.ok for e in entries.values()):

@@ -42,11 +42,13 @@ def serve(
     *,
     params: ServeParams | None = None,
     console=None,
+    runtime: str = "auto",
 ) -> None:
     """Serve the bundle (or folder of bundles) at ``path`` until interrupted.
 
     Raises BundleError / InputError before listening when no map can be read or the port is
-    taken, so the caller can print one line and exit non-zero.
+    taken, so the caller can print one line and exit non-zero. runtime: where the text encoders
+    run (``auto`` | ``onnx`` | ``torch``, the config's ``map.runtime``).
     """
     import uvicorn
     from rich.console import Console
@@ -56,7 +58,7 @@ def serve(
     console = console or Console()
     hosts = ["127.0.0.1", "localhost", "[::1]", "::1"] if is_loopback(host) else None
     with console.status(f"reading {path} ..."):
-        app = create_app(path, params=params, allowed_hosts=hosts)
+        app = create_app(path, params=params, allowed_hosts=hosts, runtime=runtime)
     check_port(host, port)
     maps = app.state.catalog
     broken = [e for e in maps.values() if not e.ok]

@@ -60,10 +60,14 @@ class TopoMap:
     embedder: a ``questmaps.embed.TextEmbedder`` in the bundle's embedding space; when None it is
     built from the bundle's recorded embedder name on the first query and kept.
     path: the bundle folder, named in error messages.
+    runtime: where that built embedder runs (``auto`` | ``onnx`` | ``torch``; the map config's
+        ``map.runtime``, see ``questmaps.runtime``).
     """
 
-    def __init__(self, bundle: MapBundle, *, embedder=None, path: str | Path | None = None) -> None:
+    def __init__(self, bundle: MapBundle, *, embedder=None, path: str | Path | None = None,
+                 runtime: str = "auto") -> None:
         self.bundle = bundle
+        self.runtime = runtime
         self.path = None if path is None else Path(path)  # named in error messages
         self.graph = build_graph(bundle)
         self._embedder = embedder
@@ -84,9 +88,9 @@ class TopoMap:
             self._objects_by_room[room_id] = np.flatnonzero(rid == room_id)
 
     @classmethod
-    def load(cls, path: str | Path, *, embedder=None) -> TopoMap:
+    def load(cls, path: str | Path, *, embedder=None, runtime: str = "auto") -> TopoMap:
         """Read the bundle at ``path`` (``BundleError`` when missing or of another schema)."""
-        return cls(read_bundle(path), embedder=embedder, path=path)
+        return cls(read_bundle(path), embedder=embedder, path=path, runtime=runtime)
 
     # -- embedding ---------------------------------------------------------------------------
     def _check_embedder(self, embedder) -> None:
@@ -107,7 +111,7 @@ class TopoMap:
                 raise BundleError(self._no_embedding_message(), self.path)
             from questmaps.embed import build_text_embedder
 
-            emb = build_text_embedder(self.bundle.embedder)
+            emb = build_text_embedder(self.bundle.embedder, runtime=self.runtime)
             self._check_embedder(emb)
             self._embedder = emb
         return self._embedder

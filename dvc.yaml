@@ -728,6 +728,7 @@ stages:
       - frames
       - detections
       - object_map
+      - map.runtime
     outs:
       - data/objects
 

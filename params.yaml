@@ -140,6 +140,9 @@ segmenter:
     window_m: 1.5             # ... read this far beside it
     max_lintel_share: 0.5     # at most this share of the gap with a lintel in the ceiling slice: doors
                               # with a lintel are the network's; gaps open floor to ceiling are not
+    lone_rooms: true          # a room no doorway joins gets the network's best doorway candidate to a neighbour ...
+    lone_min_score: 0.2       # ... scoring at least this (the network keeps candidates down to it) ...
+    lone_score: 0.55          # ... and kept with this score
 
 labeler:
   variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)

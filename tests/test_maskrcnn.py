@@ -347,7 +347,8 @@ def test_builder(tmp_path):
     assert isinstance(plain, MaskRCNNSegmenter)
     assert plain.describe() == "maskrcnn (m.pt)"
     assert build_segmenter(cfg, name="maskrcnn", checkpoint=p).describe() == (
-        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, doorways from wall gaps)")
+        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, doorways from wall gaps, "
+        "doorways of lone rooms)")
     assert build_segmenter(cfg, name="maskrcnn", checkpoint=p, doorways=False).describe() == (
         "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes)")
     with pytest.raises(CheckpointError, match="not found"):

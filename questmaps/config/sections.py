@@ -162,6 +162,9 @@ class DoorwaysConfig:
     chance: float = 0.01
     window_m: float = 1.5
     max_lintel_share: float = 0.5
+    lone_rooms: bool = True
+    lone_min_score: float = 0.2
+    lone_score: float = 0.55
 
 
 @dataclass(frozen=True)

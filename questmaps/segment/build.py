@@ -71,14 +71,18 @@ def build_segmenter(
     if name not in ("maskrcnn", "hybrid"):
         raise InputError(f"unknown segmenter {name!r} (known: {', '.join(SEGMENTERS)})")
     path = Path(checkpoint) if checkpoint is not None else default_segmenter_checkpoint(config)
+    doorways = settings.doorways.enabled if doorways is None else doorways
+    floor, keep_above = settings.score_threshold if score_threshold is None else score_threshold, None
+    if doorways and settings.doorways.lone_rooms and settings.doorways.lone_min_score < floor:
+        # candidates for the doorways of lone rooms; the operating threshold comes back after them
+        floor, keep_above = settings.doorways.lone_min_score, floor
     if not path.is_file():
         hint = "" if checkpoint is not None else " (train one, or map with --segmenter geometric)"
         raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
     from questmaps.segment.maskrcnn.predict import load_segmenter
 
     network = load_segmenter(
-        path, score_threshold=settings.score_threshold if score_threshold is None else score_threshold,
-        max_cell_m=settings.max_cell_m, stitch=settings.stitch_tiles, runtime=config.map.runtime,
+        path, score_threshold=floor, max_cell_m=settings.max_cell_m, stitch=settings.stitch_tiles, runtime=config.map.runtime,
     )
     seg: Segmenter = network
     if settings.tta.enabled if tta is None else tta:
@@ -89,10 +93,10 @@ def build_segmenter(
         from questmaps.segment.align import AlignedSegmenter
 
         seg = AlignedSegmenter.from_config(seg, settings.align)
-    if settings.doorways.enabled if doorways is None else doorways:
+    if doorways:
         from questmaps.segment.doorways import GapDoorwaySegmenter
 
-        seg = GapDoorwaySegmenter(seg, asdict(settings.doorways))
+        seg = GapDoorwaySegmenter(seg, asdict(settings.doorways), keep_above=keep_above)
     if name == "hybrid":
         from questmaps.segment.geometric import GeometricSegmenter
         from questmaps.segment.hybrid import HybridSegmenter

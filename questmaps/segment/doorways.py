@@ -16,6 +16,12 @@ line that have no floor-slice wall within ``wall_pad_m`` are gaps. A gap is a do
   gaps kept are the openings from floor to ceiling, the network's blind spot (openings without a
   lintel were found 64 % of the time on the test houses).
 
+Every room of a building has a way in. A room that no doorway (scoring at least ``room_score``) joins
+to another room after that, a *lone* room, gets the network's best doorway candidate below the
+operating threshold that joins it to a neighbouring room (``lone_rooms``; at least
+``lone_min_score``, promoted to ``lone_score``). Closed doors are where this matters: the leaf
+reads as wall in both slices, and the network finds them less surely than open ones.
+
 A predicted transition overlapping such a gap is *confirmed*: it is linked to exactly the two
 rooms the gap joins and scores at least ``confirm_score`` (so a doorway the network saw faintly is
 kept). A gap no predicted transition overlaps is *added*, scored ``add_score``: its mask is the gap
@@ -35,7 +41,7 @@ floor to ceiling; that loss is the price of the route through the open doorways 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -199,7 +205,8 @@ def _runs(zone, line, wall, observed, da, db, *, lo_bins, hi_bins, flank, min_fl
 def add_geometric_doorways(
     seg: Segmentation, raster: Raster, *, room_score: float = 0.5, add_score: float = 0.6,
     confirm_score: float = 0.7, add: bool = True, confirm: bool = True, confirm_iou: float = 0.3,
-    one_per_pair: bool = True, **gap_kwargs,
+    one_per_pair: bool = True, lone_rooms: bool = False, lone_min_score: float = 0.2,
+    lone_score: float = 0.55, **gap_kwargs,
 ) -> Segmentation:
     """``seg`` with its doorways confirmed or added from the wall gaps between its rooms (a new
     Segmentation; ``seg`` is unchanged). ``gap_kwargs`` go to :func:`find_gaps`.
@@ -209,7 +216,9 @@ def add_geometric_doorways(
     missing link between two rooms, it does not put a second door into a wall that has one.
 
     confirm_iou: a predicted doorway is confirmed only when its mask and the gap's overlap this
-    much (IoU); a stray low-score detection that merely touches a gap is left as it is."""
+    much (IoU); a stray low-score detection that merely touches a gap is left as it is.
+
+    lone_rooms, lone_min_score, lone_score: see :func:`link_lone_rooms` (run last)."""
     rooms = [r for r in seg.rooms if r.score >= room_score]
     gaps = find_gaps(raster, [r.mask for r in rooms], [r.room_id for r in rooms], **gap_kwargs)
     transitions = list(seg.transitions)
@@ -247,7 +256,58 @@ def add_geometric_doorways(
                        method=seg.method + "+gaps", notes=notes)
     if added and rooms:
         _relink_unlinked(out, rooms)
+    if lone_rooms:
+        out = link_lone_rooms(out, room_score=room_score, min_score=lone_min_score, score=lone_score)
     return out
+
+
+def link_lone_rooms(seg: Segmentation, *, room_score: float = 0.5, min_score: float = 0.2,
+                    score: float = 0.55) -> Segmentation:
+    """``seg`` with a doorway for each room that no doorway joins to another room (a new
+    Segmentation; ``seg`` is unchanged).
+
+    Rooms and joining doorways count when they score at least ``room_score`` (the operating
+    threshold). For each lone room, the highest-scoring transition in [``min_score``,
+    ``room_score``) that the network put on its border (its ``room_a`` / ``room_b``, else the
+    rooms its mask touches) is kept and scored ``score``. It is linked to the lone room and to
+    the room on its other side when that room is kept too; otherwise (the neighbour itself is
+    one of the network's faint detections, as a corridor it could not make out) it touches the
+    lone room only. A room with no candidate stays lone (an unscanned neighbour, a doorway the
+    network did not see at all)."""
+    rooms = [r for r in seg.rooms if r.score >= room_score]
+    if len(rooms) < 2:
+        return seg
+    masks, ids = [r.mask for r in rooms], [r.room_id for r in rooms]
+    kept = set(ids)
+    transitions = list(seg.transitions)
+    pairs = []
+    linked: set[int] = set()
+    for t in transitions:
+        a, b = (t.room_a, t.room_b) if t.room_b is not None else link_transition(t.mask, masks, ids)
+        pairs.append({x for x in (a, b) if x is not None})
+        if t.score >= room_score and len(pairs[-1] & kept) == 2:
+            linked.update(pairs[-1])
+    promoted = 0
+    for r in rooms:
+        if r.room_id in linked:
+            continue
+        candidates = [k for k, t in enumerate(transitions)
+                      if r.room_id in pairs[k] and min_score <= t.score < room_score]
+        if not candidates:
+            continue
+        k = max(candidates, key=lambda k: transitions[k].score)
+        t = transitions[k]
+        other = [x for x in pairs[k] - {r.room_id} if x in kept]
+        a, b = (min(r.room_id, other[0]), max(r.room_id, other[0])) if other else (r.room_id, None)
+        transitions[k] = TransitionInstance(transition_id=t.transition_id, level=t.level, mask=t.mask,
+                                            polygon=t.polygon, score=score, room_a=a, room_b=b)
+        linked.update(x for x in (a, b) if x is not None)
+        promoted += 1
+    if not promoted:
+        return seg
+    notes = [*seg.notes, f"doorways of lone rooms: {promoted} kept from the network's candidates"]
+    return Segmentation(grid=seg.grid, level=seg.level, rooms=list(seg.rooms), transitions=transitions,
+                        method=seg.method, notes=notes)
 
 
 def _linked_pairs(transitions, rooms, *, min_score: float) -> set[frozenset]:
@@ -276,10 +336,14 @@ class GapDoorwaySegmenter:
     """A segmenter whose doorways are confirmed / added from wall gaps (``add_geometric_doorways``).
 
     inner: the segmenter that finds the rooms (and doorways); settings: ``DoorwaysConfig`` fields.
+    keep_above: when set, rooms and doorways scoring under it are dropped after the doorways are
+    made: ``build_segmenter`` lowers the network's floor to ``lone_min_score`` so that lone rooms
+    have candidates, and this restores the operating threshold.
     """
 
     inner: object
     settings: dict
+    keep_above: float | None = None
 
     @property
     def name(self) -> str:
@@ -288,7 +352,8 @@ class GapDoorwaySegmenter:
     def describe_parts(self) -> list[str]:
         inner = getattr(self.inner, "describe_parts", None)
         parts = inner() if callable(inner) else [getattr(self.inner, "name", "segmenter")]
-        return [*parts, "doorways from wall gaps"]
+        lone = ["doorways of lone rooms"] if self.settings.get("lone_rooms") else []
+        return [*parts, "doorways from wall gaps", *lone]
 
     def describe(self) -> str:
         return f"maskrcnn ({', '.join(self.describe_parts())})"
@@ -301,4 +366,8 @@ class GapDoorwaySegmenter:
         seg = self.inner.segment(raster)
         s = dict(self.settings)
         s.pop("enabled", None)
-        return add_geometric_doorways(seg, raster, **s)
+        out = add_geometric_doorways(seg, raster, **s)
+        if self.keep_above is not None:
+            out = replace(out, rooms=[r for r in out.rooms if r.score >= self.keep_above],
+                          transitions=[t for t in out.transitions if t.score >= self.keep_above])
+        return out

@@ -37,6 +37,12 @@ without gap doorways 0.834 / 0.821, 0.849 / 0.869 and 0.618 / 0.564; with gaps b
 rule 0.836 / 0.835, 0.812 / 0.840 and 0.561 / 0.321; with the rule (the default) 0.856 / 0.847,
 0.846 / 0.872 and 0.608 / 0.500. On the ring floors, glass partitions look like openings from
 floor to ceiling; that loss is the price of the route through the open doorways of houses.
+
+The doorways of lone rooms were chosen on the 12 houses (doorway F1 0.856 -> 0.881) and checked on
+the 24 (0.846 -> 0.856, room-graph F1 0.872 -> 0.887), on the benchmark's test houses (doorway
+recall 0.825 -> 0.853, precision 0.947 -> 0.915, room-graph F1 0.874 -> 0.898) and on the ring
+floors (recall 0.487 -> 0.568, precision 0.809 -> 0.680), ``questmaps evaluate-segmenter`` with
+and without ``segmenter.doorways.lone_rooms``.
 """
 
 from __future__ import annotations

@@ -143,6 +143,13 @@ segmenter:
     lone_rooms: true          # a room no doorway joins gets the network's best doorway candidate to a neighbour ...
     lone_min_score: 0.2       # ... scoring at least this (the network keeps candidates down to it) ...
     lone_score: 0.55          # ... and kept with this score
+  # Corridors the network saw in pieces (questmaps.segment.corridors): touching elongated room
+  # detections, at least one of each two faint, joined into one room with its best piece's score.
+  corridors:
+    enabled: true
+    min_score: 0.1            # pieces read down to this score (the network keeps them)
+    contact_m: 1.0            # two pieces touch over at least this, with no wall between
+    min_elongation: 3.0       # both at least this long for their width (area / widest inscribed diameter^2)
 
 labeler:
   variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)

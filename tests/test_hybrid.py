@@ -112,4 +112,5 @@ def test_map_builds_segmenters_from_the_params_section(tmp_path):
     assert seg.describe().startswith("hybrid") and seg.min_room_m2 == 5.0
     # the map keeps what scores 0.7; the network's floor is lowered to the lone rooms' candidates
     assert seg.network.keep_above == 0.7 and seg.geometric.settings.door_margin_m == 0.1
-    assert seg.network.network.score_threshold == cfg.segmenter.doorways.lone_min_score
+    assert seg.network.network.score_threshold == min(cfg.segmenter.doorways.lone_min_score,
+                                                      cfg.segmenter.corridors.min_score)

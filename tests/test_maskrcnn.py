@@ -343,13 +343,14 @@ def test_builder(tmp_path):
         build_segmenter(cfg, name="magic")
     m = build_maskrcnn(profile="compact", in_channels=3, image_size=64)
     p = save_checkpoint(m, _meta(), tmp_path / "m.pt")
-    plain = build_segmenter(cfg, name="maskrcnn", checkpoint=p, tta=False, align=False, doorways=False)
+    plain = build_segmenter(cfg, name="maskrcnn", checkpoint=p, tta=False, align=False, doorways=False,
+                            corridors=False)
     assert isinstance(plain, MaskRCNNSegmenter)
     assert plain.describe() == "maskrcnn (m.pt)"
     assert build_segmenter(cfg, name="maskrcnn", checkpoint=p).describe() == (
-        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, doorways from wall gaps, "
-        "doorways of lone rooms)")
+        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, corridor pieces joined, "
+        "doorways from wall gaps, doorways of lone rooms)")
     assert build_segmenter(cfg, name="maskrcnn", checkpoint=p, doorways=False).describe() == (
-        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes)")
+        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, corridor pieces joined)")
     with pytest.raises(CheckpointError, match="not found"):
         build_segmenter(cfg, name="maskrcnn", checkpoint=Path(tmp_path / "nope.pt"))

@@ -168,6 +168,16 @@ class DoorwaysConfig:
 
 
 @dataclass(frozen=True)
+class CorridorsConfig:
+    """Corridor pieces joined into one room (``questmaps.segment.corridors``)."""
+
+    enabled: bool = True
+    min_score: float = 0.1
+    contact_m: float = 1.0
+    min_elongation: float = 3.0
+
+
+@dataclass(frozen=True)
 class SegmenterConfig:
     """Mask R-CNN architecture profile, training and inference settings, and the training-free
     segmenters' settings. ``profiles``: architecture overrides per profile (checked against
@@ -192,6 +202,7 @@ class SegmenterConfig:
     geometric: GeometricConfig = field(default_factory=GeometricConfig)
     hybrid: HybridConfig = field(default_factory=HybridConfig)
     doorways: DoorwaysConfig = field(default_factory=DoorwaysConfig)
+    corridors: CorridorsConfig = field(default_factory=CorridorsConfig)
 
     def __post_init__(self) -> None:
         _choice("segmenter.mode", self.mode, ("multi", "single"))

@@ -6,8 +6,9 @@ config builds the same system everywhere. Segmenters by name:
 
 - ``maskrcnn``: the checkpoint (default ``models/segmenter-<profile>-<mode>.pt``), wrapped in
   test-time augmentation when ``segmenter.tta.enabled`` and turned onto the walls' axes when
-  ``segmenter.align.enabled`` (``tta=`` / ``align=`` override those two switches), its doorways
-  confirmed / added from wall gaps when ``segmenter.doorways.enabled``;
+  ``segmenter.align.enabled`` (``tta=`` / ``align=`` override those two switches), its corridor
+  pieces joined when ``segmenter.corridors.enabled``, its doorways confirmed / added from wall
+  gaps when ``segmenter.doorways.enabled``;
 - ``hybrid``: the same with geometric fill-in (``segmenter.hybrid``);
 - ``geometric``: training-free (``segmenter.geometric``);
 - ``gt``: a scene's ground-truth rooms (needs ``scene=``).
@@ -45,14 +46,15 @@ def build_segmenter(
     tta: bool | None = None,
     align: bool | None = None,
     doorways: bool | None = None,
+    corridors: bool | None = None,
 ) -> Segmenter:
     """The segmenter ``name`` (default ``config.map.segmenter``) as ``config`` sets it up.
 
     checkpoint: a Mask R-CNN checkpoint (maskrcnn, hybrid); default from the config.
     score_threshold: the Mask R-CNN's kept-detection floor (default ``segmenter.score_threshold``;
         evaluations pass a low floor so AP ranks every detection).
-    tta, align, doorways: force test-time augmentation / alignment / doorways from wall gaps on or
-        off (default: the config's).
+    tta, align, doorways, corridors: force test-time augmentation / alignment / doorways from wall
+        gaps / joining corridor pieces on or off (default: the config's).
     Raises InputError (unknown name, gt without GT rooms) or CheckpointError (missing file).
     """
     name = name or config.map.segmenter
@@ -72,10 +74,14 @@ def build_segmenter(
         raise InputError(f"unknown segmenter {name!r} (known: {', '.join(SEGMENTERS)})")
     path = Path(checkpoint) if checkpoint is not None else default_segmenter_checkpoint(config)
     doorways = settings.doorways.enabled if doorways is None else doorways
+    corridors = settings.corridors.enabled if corridors is None else corridors
     floor, keep_above = settings.score_threshold if score_threshold is None else score_threshold, None
-    if doorways and settings.doorways.lone_rooms and settings.doorways.lone_min_score < floor:
-        # candidates for the doorways of lone rooms; the operating threshold comes back after them
-        floor, keep_above = settings.doorways.lone_min_score, floor
+    # The faint detections the doorways of lone rooms and the corridor pieces read: the network
+    # keeps them, and the operating threshold comes back after those two steps.
+    wanted = [settings.doorways.lone_min_score] if doorways and settings.doorways.lone_rooms else []
+    wanted += [settings.corridors.min_score] if corridors else []
+    if wanted and min(wanted) < floor:
+        floor, keep_above = min(wanted), floor
     if not path.is_file():
         hint = "" if checkpoint is not None else " (train one, or map with --segmenter geometric)"
         raise CheckpointError(f"segmenter checkpoint not found{hint}", path)
@@ -93,10 +99,13 @@ def build_segmenter(
         from questmaps.segment.align import AlignedSegmenter
 
         seg = AlignedSegmenter.from_config(seg, settings.align)
-    if doorways:
+    if doorways or corridors:
         from questmaps.segment.doorways import GapDoorwaySegmenter
 
-        seg = GapDoorwaySegmenter(seg, asdict(settings.doorways), keep_above=keep_above)
+        door_settings = asdict(settings.doorways) if doorways else {
+            **asdict(settings.doorways), "add": False, "confirm": False, "lone_rooms": False}
+        seg = GapDoorwaySegmenter(seg, door_settings, keep_above=keep_above, doorways=doorways,
+                                  corridors=asdict(settings.corridors) if corridors else None)
     if name == "hybrid":
         from questmaps.segment.geometric import GeometricSegmenter
         from questmaps.segment.hybrid import HybridSegmenter

@@ -345,11 +345,16 @@ class GapDoorwaySegmenter:
     keep_above: when set, rooms and doorways scoring under it are dropped after the doorways are
     made: ``build_segmenter`` lowers the network's floor to ``lone_min_score`` so that lone rooms
     have candidates, and this restores the operating threshold.
+    doorways: whether the doorway steps run (False: only the corridor pieces are joined).
+    corridors: ``CorridorsConfig`` fields; when given (and enabled), corridor pieces are joined
+    first (``questmaps.segment.corridors``).
     """
 
     inner: object
     settings: dict
     keep_above: float | None = None
+    doorways: bool = True
+    corridors: dict | None = None
 
     @property
     def name(self) -> str:
@@ -358,8 +363,11 @@ class GapDoorwaySegmenter:
     def describe_parts(self) -> list[str]:
         inner = getattr(self.inner, "describe_parts", None)
         parts = inner() if callable(inner) else [getattr(self.inner, "name", "segmenter")]
+        joined = ["corridor pieces joined"] if self.corridors and self.corridors.get("enabled", True) else []
+        if not self.doorways:
+            return [*parts, *joined]
         lone = ["doorways of lone rooms"] if self.settings.get("lone_rooms") else []
-        return [*parts, "doorways from wall gaps", *lone]
+        return [*parts, *joined, "doorways from wall gaps", *lone]
 
     def describe(self) -> str:
         return f"maskrcnn ({', '.join(self.describe_parts())})"
@@ -370,9 +378,14 @@ class GapDoorwaySegmenter:
 
     def segment(self, raster: Raster) -> Segmentation:
         seg = self.inner.segment(raster)
+        if self.corridors and self.corridors.get("enabled", True):
+            from questmaps.segment.corridors import join_corridor_pieces
+
+            c = {k: v for k, v in self.corridors.items() if k != "enabled"}
+            seg = join_corridor_pieces(seg, room_score=float(self.settings.get("room_score", 0.5)), **c)
         s = dict(self.settings)
         s.pop("enabled", None)
-        out = add_geometric_doorways(seg, raster, **s)
+        out = add_geometric_doorways(seg, raster, **s) if self.doorways else seg
         if self.keep_above is not None:
             out = replace(out, rooms=[r for r in out.rooms if r.score >= self.keep_above],
                           transitions=[t for t in out.transitions if t.score >= self.keep_above])

@@ -259,6 +259,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
@@ -316,6 +317,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
@@ -374,6 +376,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
@@ -432,6 +435,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
@@ -491,6 +495,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric
@@ -803,6 +808,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
       - questmaps/segment/geometric

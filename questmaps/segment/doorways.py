@@ -358,7 +358,8 @@ class GapDoorwaySegmenter:
 
     @property
     def name(self) -> str:
-        return f"{getattr(self.inner, 'name', 'segmenter')}+gaps"
+        inner = getattr(self.inner, "name", "segmenter")
+        return f"{inner}+gaps" if self.doorways else f"{inner}+corridors"
 
     def describe_parts(self) -> list[str]:
         inner = getattr(self.inner, "describe_parts", None)

@@ -41,12 +41,13 @@ from questmaps.synth.render import render_house_frames
 
 def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | None = None,
                   frames_settings: dict | None = None, refine_poses: bool | None = None,
-                  register_to_scan: bool | None = None,
+                  register_to_scan: bool | None = None, object_map: dict | None = None,
                   min_rooms: int = 3, max_rooms: int = 8, work: Path) -> dict:
     house = build_house(seed=seed, min_rooms=min_rooms, max_rooms=max_rooms)
     kw = dict(frames_settings or {}) | ({} if frames_per_room is None else {"frames_per_room": frames_per_room})
-    om = ObjectMapConfig(**({} if refine_poses is None else {"refine_poses": refine_poses}),
-                         **({} if register_to_scan is None else {"register_to_scan": register_to_scan}))
+    om = ObjectMapConfig(**(dict(object_map or {})
+                            | ({} if refine_poses is None else {"refine_poses": refine_poses})
+                            | ({} if register_to_scan is None else {"register_to_scan": register_to_scan})))
     cfg = DetectConfig(masks=masks)
     visible: set[int] = set()
 
@@ -108,6 +109,8 @@ def main() -> None:
                     help="object_map.refine_poses (default: its default)")
     ap.add_argument("--register-to-scan", choices=["on", "off"], default=None,
                     help="object_map.register_to_scan (default: its default)")
+    ap.add_argument("--object-map", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="object_map settings (params.yaml object_map keys) other than their defaults")
     args = ap.parse_args()
     embedder = build_text_embedder("minilm")
     rows = []
@@ -117,13 +120,14 @@ def main() -> None:
                                 frames_settings={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.set)},
                                 refine_poses=None if args.refine_poses is None else args.refine_poses == "on",
                                 register_to_scan=None if args.register_to_scan is None else args.register_to_scan == "on",
+                                object_map={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.object_map)},
                                 max_rooms=args.max_rooms, work=Path(tmp))
             print(json.dumps(row))
             rows.append(row)
     keys = ("precision", "recall", "recall_visible", "f1", "mean_iou", "caption_accuracy", "association_accuracy",
             "gt_association_accuracy", "frames", "render_seconds", "seconds", "frames_per_s")
     print(json.dumps({"mean": {k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in keys},
-                      "masks": args.masks, "houses": len(rows), "set": args.set,
+                      "masks": args.masks, "houses": len(rows), "set": args.set, "object_map": args.object_map,
                       "refine_poses": args.refine_poses, "register_to_scan": args.register_to_scan}))
 
 

@@ -23,7 +23,7 @@ from questmaps.errors import InputError
 from questmaps.io.frames import Frame, intrinsics_matrix
 from questmaps.objects.boxes import OrientedBox, box_from_corners, box_iou_matrix, fit_gravity_box
 from questmaps.objects.detections import Detection2D
-from questmaps.objects.fusion import _Obj, _post_merge, fuse
+from questmaps.objects.fusion import _Obj, _post_merge, fuse, object_box
 from questmaps.objects.lift import (
     backproject,
     dbscan_labels,
@@ -69,6 +69,13 @@ def test_voxel_downsample_averages_each_voxel():
     assert len(out) == 2
     assert np.allclose(sorted(out[:, 0]), [0.015, 0.5])
     assert voxel_downsample(np.zeros((0, 3), np.float32), 0.025).shape == (0, 3)
+    # a further column (the range a point was seen from) is averaged, not used to place the point
+    with_range = np.c_[pts, [1.0, 3.0, 7.0]].astype(np.float32)
+    out = voxel_downsample(with_range, 0.025)
+    assert out.shape == (2, 4)
+    assert np.allclose(out[np.argsort(out[:, 0]), 3], [2.0, 7.0])
+    assert voxel_downsample(np.zeros((0, 4), np.float32), 0.025).shape == (0, 4)
+    assert dbscan_labels(with_range, eps=0.1, min_points=1).tolist() == dbscan_labels(pts, eps=0.1, min_points=1).tolist()
 
 
 @pytest.mark.parametrize("size", [5, 7])
@@ -277,3 +284,76 @@ def test_box_overlap_post_merge_joins_two_sides_of_one_object():
     assert _post_merge(objs(), **kw)[1] == 0  # no shared points: ConceptGraphs' rule keeps both
     merged, n = _post_merge(objs(), box_overlap=0.5, **kw)
     assert n == 1 and len(merged) == 1 and merged[0].n_det == 6
+
+
+# --- the box of an object -------------------------------------------------------------------
+
+def _plate(rng, n, depth_sigma, rng_m):
+    """A 1 x 0.6 m picture in the plane y = 0, its points smeared along y by depth noise."""
+    pts = np.c_[rng.uniform(0, 1, n), rng.normal(0, depth_sigma, n), rng.uniform(1.0, 1.6, n)]
+    return np.c_[pts, np.full(n, rng_m)].astype(np.float32)
+
+
+def test_box_comes_from_the_near_views_of_an_object():
+    rng = np.random.default_rng(0)
+    # seen from 1 m (noise 5 mm) and from 4 m (16 times the noise)
+    pts = np.concatenate([_plate(rng, 600, 0.005, 1.0), _plate(rng, 600, 0.08, 4.0)])
+    near = object_box(pts, range_ratio=2.0, outlier_std=0)
+    every = object_box(pts, range_ratio=0, outlier_std=0)
+    assert near.extent[1] < 0.05 < 0.2 < every.extent[1]
+    assert np.allclose(near.extent[[0, 2]], [1.0, 0.6], atol=0.03)  # its face as large as before
+    # every point seen from about the same range: the filter keeps them all
+    alike = np.concatenate([_plate(rng, 600, 0.08, 4.0), _plate(rng, 600, 0.08, 5.0)])
+    assert np.allclose(object_box(alike, range_ratio=2.0, outlier_std=0).extent,
+                       object_box(alike, range_ratio=0, outlier_std=0).extent)
+    # points without ranges (n, 3): the range filter is skipped
+    assert np.allclose(object_box(pts[:, :3], range_ratio=2.0, outlier_std=0).extent, every.extent)
+
+
+def test_box_leaves_stray_points_out():
+    rng = np.random.default_rng(1)
+    plate = _plate(rng, 1500, 0.003, 1.5)
+    stray = np.array([[0.5, 0.4, 1.3, 1.5], [0.2, -0.3, 1.2, 1.5], [0.8, 0.0, 2.1, 1.5]], np.float32)
+    pts = np.concatenate([plate, stray])
+    kept = object_box(pts, range_ratio=0, outlier_std=2.0, outlier_neighbors=20)
+    assert kept.extent[1] < 0.03 and kept.z_range()[1] < 1.61
+    assert object_box(pts, range_ratio=0, outlier_std=0).extent[1] > 0.6
+    assert len(fit_gravity_box(pts[:, :3]).extent) == 3
+    # too few points for the filters: the box of every point
+    few = pts[:5]
+    assert np.allclose(object_box(few).extent, fit_gravity_box(few[:, :3]).extent)
+
+
+def test_box_settings_are_checked():
+    with pytest.raises(InputError, match="box_range_ratio"):
+        ObjectMapConfig(box_range_ratio=0.5)
+    with pytest.raises(InputError, match="box_outlier"):
+        ObjectMapConfig(box_outlier_std=-1)
+    assert ObjectMapConfig(box_range_ratio=0, box_outlier_std=0).box_range_ratio == 0
+
+
+def _unit(v):
+    v = np.asarray(v, np.float32)
+    return v / np.linalg.norm(v)
+
+
+def test_objects_on_the_same_points_merge_unless_their_features_disagree():
+    rng = np.random.default_rng(2)
+    patch = voxel_downsample(rng.uniform(0, 0.5, (3000, 3)).astype(np.float32), 0.025)
+    cushion = _unit([1, 0, 0, 0])
+    synonym = _unit([0.45, 0.89, 0, 0])  # cosine 0.45, as "throw pillow" / "cushion"
+    unlike = _unit([0.2, 0, 0.98, 0])  # cosine 0.2
+
+    def pair(feat):
+        return [_Obj(patch.copy(), cushion, 5, Counter(["cushion"]), Counter([1])),
+                _Obj(patch[patch[:, 0] < 0.3].copy(), feat, 3, Counter(["throw pillow"]), Counter([1]))]
+
+    kw = dict(radius=0.025, overlap=0.7, cosine=0.7, voxel_m=0.025)
+    assert _post_merge(pair(synonym), **kw)[1] == 0  # ConceptGraphs' 0.7 of both keeps two
+    merged, n = _post_merge(pair(synonym), overlap_cosine=0.3, **kw)
+    assert n == 1 and merged[0].n_det == 8 and merged[0].captions == Counter({"cushion": 1, "throw pillow": 1})
+    assert _post_merge(pair(unlike), overlap_cosine=0.3, **kw)[1] == 0
+    # the box merge keeps its own cosine
+    apart = [_Obj(patch.copy(), cushion, 5, Counter(), Counter()),
+             _Obj(patch.copy() + [0, 0, 0.1], synonym, 3, Counter(), Counter())]
+    assert _post_merge(apart, overlap_cosine=0.3, box_overlap=0.5, **{**kw, "overlap": 0.99})[1] == 0

@@ -150,9 +150,25 @@ class ObjectMapConfig:
     min_detections: objects seen fewer times are dropped at the end.
     min_object_points: objects with fewer points are dropped at the end.
     merge_overlap: final post-merge of two objects whose overlap exceeds this ...
-    merge_cosine: ... and whose features' cosine exceeds this.
-    merge_box_overlap: then also alike pairs whose boxes overlap by more than this share of the
+    merge_overlap_cosine: ... and whose features' cosine exceeds this. Lower than
+        ``merge_cosine``: two objects whose points lie on one another are one thing unless
+        their features clearly disagree. Captions embedded as text are synonyms more often
+        than not ("range" / "cooker" 0.31, "throw pillow" / "cushion" 0.47 with the bundled
+        encoder), and detections of one object split between such captions grew into two
+        objects on the same points (ConceptGraphs asks 0.7 of both).
+    merge_cosine: the cosine of the box merge (below).
+    merge_box_overlap: then also alike pairs (cosine above ``merge_cosine``) whose boxes overlap by more than this share of the
         smaller box (0: off, ConceptGraphs' rule only).
+    box_range_ratio: an object's box is fitted to the points seen from within this multiple of
+        its near range (the 5th percentile of the ranges its points were seen from; 0: every
+        point). Depth noise grows with the square of the range, so a point seen from twice as
+        far is four times as noisy: a picture filmed from across the room as well as from
+        close up would get the far views' smear as thickness.
+    box_outlier_std, box_outlier_neighbors: then open3d's statistical outlier removal (a point
+        whose mean distance to its ``box_outlier_neighbors`` nearest points exceeds the mean by
+        ``box_outlier_std`` standard deviations leaves the box; 0: off). The box is min/max
+        of its points, so a few stray points set it otherwise. Both only shape the box: the
+        object keeps all its points.
     depth_median_px: each frame's depth goes through a median filter of this window (px, odd;
         0 or 1: off) before anything reads it, as RGB-D mapping front ends smooth raw depth
         (KinectFusion's bilateral filter): the noise of far depth, which smears thin objects
@@ -182,7 +198,11 @@ class ObjectMapConfig:
     min_object_points: int = 0
     merge_overlap: float = 0.7
     merge_cosine: float = 0.7
+    merge_overlap_cosine: float = 0.3
     merge_box_overlap: float = 0.5
+    box_range_ratio: float = 2.0
+    box_outlier_std: float = 2.0
+    box_outlier_neighbors: int = 20
     depth_median_px: int = 5
     refine_poses: bool = True
     icp_voxel_m: float = 0.05
@@ -211,5 +231,10 @@ class ObjectMapConfig:
             raise InputError(f"object_map.depth_median_px must be 0, 1 or an odd window, got {self.depth_median_px}")
         if self.max_depth_m is not None and not self.max_depth_m > 0:
             raise InputError(f"object_map.max_depth_m must be > 0 or null, got {self.max_depth_m}")
+        if self.box_range_ratio != 0 and not self.box_range_ratio >= 1:
+            raise InputError(f"object_map.box_range_ratio must be 0 (off) or >= 1, got {self.box_range_ratio}")
+        if not self.box_outlier_std >= 0 or self.box_outlier_neighbors < 1:
+            raise InputError("object_map.box_outlier_std must be >= 0 and box_outlier_neighbors >= 1, got "
+                             f"{self.box_outlier_std} and {self.box_outlier_neighbors}")
         if not -1.0 <= self.phys_bias <= 1.0:
             raise InputError(f"object_map.phys_bias must be in [-1, 1], got {self.phys_bias}")

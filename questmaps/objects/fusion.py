@@ -15,8 +15,15 @@ concatenated and downsampled, feature = detection-count-weighted mean, re-normal
 starts a new object. Scores are computed against the map as it was before the frame, as in
 ConceptGraphs. Every ``denoise_interval`` frames each object keeps its largest DBSCAN cluster. At
 the end: a last denoise, objects seen fewer than ``min_detections`` times are dropped, and pairs
-whose overlap exceeds ``merge_overlap`` with feature cosine above ``merge_cosine`` are merged.
-Captions are the majority vote of the detections' captions.
+whose overlap exceeds ``merge_overlap`` with feature cosine above ``merge_overlap_cosine`` are
+merged (ConceptGraphs asks 0.7 of the cosine too; text features of synonyms fall below it), then
+alike pairs (``merge_cosine``) whose boxes overlap by ``merge_box_overlap``. Captions are the
+majority vote of the detections' captions.
+
+Every point carries the range it was seen from (a fourth column while the map is built; voxel
+merging averages it). An object's box comes from its points seen within ``box_range_ratio`` times
+its near range, less open3d's statistical outliers (``object_box``): depth noise grows with the
+square of the range, and min/max boxes took the far views' smear and a few stray points as size.
 """
 
 from __future__ import annotations
@@ -115,22 +122,32 @@ class _Obj:
     sources: Counter
     _tree: cKDTree | None = None
     denoised: bool = False  # unchanged since its last denoise: the next one would change nothing
+    xyz: np.ndarray = field(init=False)  # points[:, :3], contiguous
     lo: np.ndarray = field(init=False)
     hi: np.ndarray = field(init=False)
+    _box: tuple | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.set_points(self.points)
 
     def set_points(self, points: np.ndarray) -> None:
-        self.points = points
-        self.lo, self.hi = points.min(axis=0), points.max(axis=0)
+        self.points = points  # (n, 4): x, y, z, range it was seen from
+        self.xyz = np.ascontiguousarray(points[:, :3])
+        self.lo, self.hi = self.xyz.min(axis=0), self.xyz.max(axis=0)
+        self._box = None
         self._tree = None
         self.denoised = False
+
+    def box(self, box_kw: dict) -> OrientedBox:
+        """``object_box`` of its points (kept until they change)."""
+        if self._box is None or self._box[0] != box_kw:
+            self._box = (dict(box_kw), object_box(self.points, **box_kw))
+        return self._box[1]
 
     @property
     def tree(self) -> cKDTree:
         if self._tree is None:
-            self._tree = cKDTree(self.points)
+            self._tree = cKDTree(self.xyz)
         return self._tree
 
 
@@ -225,21 +242,25 @@ def _denoise(objs: list[_Obj], *, voxel_m: float, eps: float, min_points: int) -
 
 
 def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: float, voxel_m: float,
-                box_overlap: float = 0.0) -> tuple[list[_Obj], int]:
-    """Merge pairs with point overlap > ``overlap`` and feature cosine > ``cosine``, most overlap first.
+                overlap_cosine: float | None = None, box_overlap: float = 0.0,
+                box_kw: dict | None = None) -> tuple[list[_Obj], int]:
+    """Merge pairs with point overlap > ``overlap`` and feature cosine > ``overlap_cosine``
+    (``cosine`` when None), most overlap first.
 
     overlap[i, j] = share of j's points within ``radius`` of i's (ConceptGraphs'
     ``compute_overlap_matrix_general``); computed once on the map before merging. With
-    ``box_overlap`` > 0, a second pass also merges alike pairs whose gravity boxes overlap by more
-    than that share of the smaller box (views of different sides of one object share no points).
+    ``box_overlap`` > 0, a second pass also merges pairs with cosine > ``cosine`` whose gravity
+    boxes overlap by more than that share of the smaller box (views of different sides of one
+    object share no points).
     """
+    overlap_cosine = cosine if overlap_cosine is None else overlap_cosine
     n = len(objs)
     if n < 2 or overlap <= 0:
         return objs, 0
-    ov = _spatial_similarity([o.points for o in objs], objs, radius).T  # [i, j]: j's points near i
-    objs, merges = _merge_pairs(objs, ov, overlap=overlap, cosine=cosine, voxel_m=voxel_m)
+    ov = _spatial_similarity([o.xyz for o in objs], objs, radius).T  # [i, j]: j's points near i
+    objs, merges = _merge_pairs(objs, ov, overlap=overlap, cosine=overlap_cosine, voxel_m=voxel_m)
     if box_overlap > 0 and len(objs) > 1:
-        boxes = [fit_gravity_box(o.points) for o in objs]
+        boxes = [o.box(box_kw or {}) for o in objs]
         inter, vol, _ = box_overlap_matrices(boxes, boxes)
         share = inter / np.maximum(np.minimum(vol[:, None], vol[None, :]), 1e-12)
         objs, more = _merge_pairs(objs, share, overlap=box_overlap, cosine=cosine, voxel_m=voxel_m)
@@ -267,20 +288,51 @@ def _merge_pairs(objs: list[_Obj], score: np.ndarray, *, overlap: float, cosine:
     return [o for o, k in zip(objs, kept) if k], merges
 
 
+_NEAR_RANGE_Q = 0.05  # an object's near range: this quantile of its points' ranges
+_MIN_BOX_POINTS = 8  # fewer points left by a filter: the box keeps the points before it
+
+
+def object_box(points: np.ndarray, *, range_ratio: float = _D.box_range_ratio,
+               outlier_std: float = _D.box_outlier_std,
+               outlier_neighbors: int = _D.box_outlier_neighbors) -> OrientedBox:
+    """The gravity box of an object's points (float (n, 4): x, y, z, range seen from, m; (n, 3)
+    points have no ranges, and the range filter is skipped).
+
+    Only the points seen from within ``range_ratio`` times the object's near range shape it
+    (depth noise grows with range squared), then open3d's statistical outlier removal drops
+    stray points (``outlier_std`` standard deviations over ``outlier_neighbors`` neighbours);
+    0 turns either off. A filter that would leave under 8 points is skipped.
+    """
+    pts = np.asarray(points[:, :3], np.float64)
+    if range_ratio > 0 and points.shape[1] > 3 and len(pts) >= _MIN_BOX_POINTS:
+        rng_m = points[:, 3]
+        keep = rng_m <= range_ratio * np.quantile(rng_m, _NEAR_RANGE_Q)
+        if keep.sum() >= _MIN_BOX_POINTS:
+            pts = pts[keep]
+    if outlier_std > 0 and len(pts) > max(outlier_neighbors, _MIN_BOX_POINTS):
+        import open3d as o3d
+
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        _, idx = cloud.remove_statistical_outlier(nb_neighbors=int(outlier_neighbors), std_ratio=float(outlier_std))
+        if len(idx) >= _MIN_BOX_POINTS:
+            pts = pts[np.asarray(idx)]
+    return fit_gravity_box(pts)
+
+
 def _majority(counter: Counter) -> str:
     named = Counter({k: v for k, v in counter.items() if k})
     return named.most_common(1)[0][0] if named else ""
 
 
-def _finish(o: _Obj) -> FusedObject:
-    pts = o.points.astype(np.float32, copy=False)
+def _finish(o: _Obj, box_kw: dict) -> FusedObject:
+    pts = o.xyz.astype(np.float32, copy=False)
     return FusedObject(
         points=pts,
         feature=o.feature.astype(np.float32),
         caption=_majority(o.captions),
         detections=int(o.n_det),
         centroid=pts.mean(axis=0).astype(np.float64),
-        box=fit_gravity_box(pts),
+        box=o.box(box_kw),
         sources={int(k): int(v) for k, v in o.sources.items()},
         captions={str(k): int(v) for k, v in o.captions.items()},
     )
@@ -302,7 +354,11 @@ def fuse(
     min_object_points: int = _D.min_object_points,
     merge_overlap: float = _D.merge_overlap,
     merge_cosine: float = _D.merge_cosine,
+    merge_overlap_cosine: float = _D.merge_overlap_cosine,
     merge_box_overlap: float = _D.merge_box_overlap,
+    box_range_ratio: float = _D.box_range_ratio,
+    box_outlier_std: float = _D.box_outlier_std,
+    box_outlier_neighbors: int = _D.box_outlier_neighbors,
     on_frame: Callable[[int], None] | None = None,
 ) -> ObjectMap:
     """Fuse per-frame 2D detections into 3D objects (see the module docstring; defaults: ConceptGraphs').
@@ -339,6 +395,9 @@ def fuse(
                                     max_depth_m=max_depth_m)
                     if len(pts) < max(min_points, 1):
                         why = "few_points"
+                    else:  # each point keeps the range it was seen from (its depth noise grows with it)
+                        rng_m = np.linalg.norm(pts - np.asarray(frame.pose, np.float32)[:3, 3], axis=1)
+                        pts = np.concatenate([pts, rng_m[:, None]], axis=1)
                 if why:
                     _count(stats, f"detection_skipped_{why}")
                     continue
@@ -353,16 +412,18 @@ def fuse(
             on_frame(stats["frames"])
 
     _denoise(objs, voxel_m=voxel_m, eps=dbscan_eps, min_points=dbscan_min_points)
+    box_kw = {"range_ratio": box_range_ratio, "outlier_std": box_outlier_std, "outlier_neighbors": box_outlier_neighbors}
     stats["objects_before_filter"] = len(objs)
     objs = [o for o in objs if o.n_det >= min_detections and len(o.points) >= min_object_points]
     objs, merges = _post_merge(objs, radius=spatial_radius_m, overlap=merge_overlap,
-                               cosine=merge_cosine, voxel_m=voxel_m, box_overlap=merge_box_overlap)
+                               cosine=merge_cosine, overlap_cosine=merge_overlap_cosine, voxel_m=voxel_m,
+                               box_overlap=merge_box_overlap, box_kw=box_kw)
     stats["post_merges"] = merges
     stats["objects"] = len(objs)
     skipped = {k: v for k, v in stats.items() if "skipped" in k and v}
     if skipped:
         log.warning("object map: skipped %s", ", ".join(f"{v} {k}" for k, v in sorted(skipped.items())))
-    return ObjectMap(objects=[_finish(o) for o in objs], dim=dim or 0, stats=stats)
+    return ObjectMap(objects=[_finish(o, box_kw) for o in objs], dim=dim or 0, stats=stats)
 
 
 def _associate(objs: list[_Obj], new: list[_Obj], *, radius: float, phys_bias: float,
@@ -378,7 +439,7 @@ def _associate(objs: list[_Obj], new: list[_Obj], *, radius: float, phys_bias: f
     # a pair that cannot pass the threshold even with full overlap never decides anything (the
     # best pair either passes, and outscores it, or the detection starts an object): not searched
     reachable = (1 + phys_bias) + (1 - phys_bias) * visual > sim_threshold
-    spatial = _spatial_similarity([d.points for d in new], objs, radius, wanted=reachable)
+    spatial = _spatial_similarity([d.xyz for d in new], objs, radius, wanted=reachable)
     score = (1 + phys_bias) * spatial + (1 - phys_bias) * visual
     best = score.argmax(axis=1)
     ok = score[np.arange(len(new)), best] > sim_threshold

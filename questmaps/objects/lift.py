@@ -65,8 +65,8 @@ def median_depth(depth_m: np.ndarray, size: int) -> np.ndarray:
 def _voxel_groups(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(inverse int64 (n,): the voxel of each point, counts int64 (m,): points per voxel) for the
     occupied voxels of side ``voxel_m``; voxel hashing (integer coordinates packed into one int64
-    key, grouped with ``np.unique``)."""
-    cells = np.floor(points / voxel_m).astype(np.int64)
+    key, grouped with ``np.unique``). Only the first three columns (x, y, z) place a point."""
+    cells = np.floor(points[:, :3] / voxel_m).astype(np.int64)
     cells -= cells.min(axis=0)
     dims = cells.max(axis=0) + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
@@ -75,22 +75,27 @@ def _voxel_groups(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.nd
 
 
 def _group_means(points: np.ndarray, inverse: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """float64 (m, 3): the mean of the points of each group (three weighted bincounts)."""
+    """float64 (m, k): the mean of the rows (n, k) of each group (a weighted bincount per column)."""
     m = len(counts)
-    return np.stack([np.bincount(inverse, weights=points[:, k], minlength=m) for k in range(3)], 1) \
+    return np.stack([np.bincount(inverse, weights=points[:, k], minlength=m) for k in range(points.shape[1])], 1) \
         / counts[:, None]
 
 
 def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    """float32 (m, 3): the mean of the points in each occupied voxel of side ``voxel_m``."""
+    """float32 (m, k): the mean of the points in each occupied voxel of side ``voxel_m``.
+
+    points: float (n, k >= 3); x, y, z place a point in its voxel, and any further columns (a
+    per-point attribute, such as the range it was seen from) are averaged with them.
+    """
     if len(points) == 0 or voxel_m <= 0:
-        return np.asarray(points, np.float32).reshape(-1, 3)
+        pts = np.asarray(points, np.float32)
+        return pts.reshape(-1, pts.shape[1] if pts.ndim == 2 else 3)
     inverse, counts = _voxel_groups(points, voxel_m)
     return _group_means(points, inverse, counts).astype(np.float32)
 
 
 def dbscan_labels(points: np.ndarray, *, eps: float, min_points: int) -> np.ndarray:
-    """int64 (n,) DBSCAN cluster labels of float (n, 3) points, -1 for noise.
+    """int64 (n,) DBSCAN cluster labels of float (n, k >= 3) points (x, y, z first), -1 for noise.
 
     DBSCAN as open3d's ``cluster_dbscan`` defines it (a point is core when ``min_points`` points,
     itself included, lie within ``eps``; core points within ``eps`` share a cluster; other points
@@ -106,7 +111,7 @@ def dbscan_labels(points: np.ndarray, *, eps: float, min_points: int) -> np.ndar
     labels = np.full(n, -1, np.int64)
     if n == 0:
         return labels
-    pts = np.asarray(points, np.float64)
+    pts = np.asarray(points, np.float64)[:, :3]
     inverse, weight = _voxel_groups(pts, eps / 2)
     m = len(weight)
     centre = _group_means(pts, inverse, weight)

@@ -214,7 +214,7 @@ object_map:
   min_object_points: 0
   merge_overlap: 0.7      # final post-merge: point overlap above this ...
   merge_cosine: 0.7       # ... and feature cosine above this (the box merge below)
-  merge_overlap_cosine: 0.3 # the point-overlap merge's cosine (points on one another: one object unless unlike)
+  merge_overlap_cosine: 0.3 # the point-overlap merge's cosine (caption features; with clip features start from 0.7)
   merge_box_overlap: 0.5  # then alike pairs whose boxes overlap more than this share of the smaller (0: off)
   box_range_ratio: 2.0    # boxes from the points seen within this x an object's near range (noise grows with range^2; 0: all)
   box_outlier_std: 2.0    # then open3d statistical outlier removal (std ratio; 0: off) ...

@@ -155,7 +155,9 @@ class ObjectMapConfig:
         their features clearly disagree. Captions embedded as text are synonyms more often
         than not ("range" / "cooker" 0.31, "throw pillow" / "cushion" 0.47 with the bundled
         encoder), and detections of one object split between such captions grew into two
-        objects on the same points (ConceptGraphs asks 0.7 of both).
+        objects on the same points (ConceptGraphs asks 0.7 of both). Chosen with caption
+        features; CLIP image features of unlike objects have higher cosines than text of unlike
+        captions, so with ``detections.features: clip`` ConceptGraphs' 0.7 is the place to start.
     merge_cosine: the cosine of the box merge (below).
     merge_box_overlap: then also alike pairs (cosine above ``merge_cosine``) whose boxes overlap by more than this share of the
         smaller box (0: off, ConceptGraphs' rule only).

@@ -9,6 +9,9 @@ the frames show at all (``questmaps.objects.evaluate.visible_object_ids``). Prin
 per house and the mean::
 
     .venv/bin/python benchmarks/object_map_house.py --seeds 0 1 2 --masks render
+
+``--object-map KEY=VALUE ...`` sets ``object_map`` keys (as in params.yaml) for a before/after run,
+e.g. ``--object-map box_range_ratio=0 box_outlier_std=0 merge_overlap_cosine=0.7``.
 """
 
 from __future__ import annotations

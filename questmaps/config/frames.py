@@ -152,15 +152,15 @@ class ObjectMapConfig:
     merge_overlap: final post-merge of two objects whose overlap exceeds this ...
     merge_overlap_cosine: ... and whose features' cosine exceeds this. Lower than
         ``merge_cosine``: two objects whose points lie on one another are one thing unless
-        their features clearly disagree. Captions embedded as text are synonyms more often
-        than not ("range" / "cooker" 0.31, "throw pillow" / "cushion" 0.47 with the bundled
+        their features clearly disagree. The text embeddings of synonymous captions are often
+        far apart ("range" / "cooker" 0.31, "throw pillow" / "cushion" 0.47 with the bundled
         encoder), and detections of one object split between such captions grew into two
         objects on the same points (ConceptGraphs asks 0.7 of both). Chosen with caption
         features; CLIP image features of unlike objects have higher cosines than text of unlike
         captions, so with ``detections.features: clip`` ConceptGraphs' 0.7 is the place to start.
     merge_cosine: the cosine of the box merge (below).
-    merge_box_overlap: then also alike pairs (cosine above ``merge_cosine``) whose boxes overlap by more than this share of the
-        smaller box (0: off, ConceptGraphs' rule only).
+    merge_box_overlap: then also alike pairs (cosine above ``merge_cosine``) whose boxes overlap
+        by more than this share of the smaller box (0: off, ConceptGraphs' rule only).
     box_range_ratio: an object's box is fitted to the points seen from within this multiple of
         its near range (the 5th percentile of the ranges its points were seen from; 0: every
         point). Depth noise grows with the square of the range, so a point seen from twice as

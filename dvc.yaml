@@ -276,6 +276,7 @@ stages:
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
+      - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
@@ -334,6 +335,7 @@ stages:
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
+      - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
@@ -358,6 +360,7 @@ stages:
       - flows/closure.py
       - flows/common.py
       - flows/evaluate_segmenter.py
+      - models/segmenter-compact-multi-doorways.pt
       - models/segmenter-compact-multi.pt
       - questmaps/__init__.py
       - questmaps/config
@@ -393,6 +396,7 @@ stages:
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
+      - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
@@ -452,6 +456,7 @@ stages:
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
+      - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
@@ -512,6 +517,7 @@ stages:
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
+      - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
@@ -747,6 +753,7 @@ stages:
       - flows/common.py
       - flows/evaluate_end_to_end.py
       - flows/evaluate_labeler.py
+      - models/segmenter-compact-multi-doorways.pt
       - models/segmenter-compact-multi.pt
       - models/segmenter-compact-single.pt
       - models/trained/labeler-averaged.pt
@@ -825,6 +832,7 @@ stages:
       - questmaps/segment/maskrcnn/vision.py
       - questmaps/segment/polygons.py
       - questmaps/segment/tta.py
+      - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
       - questmaps/synth/__init__.py
       - questmaps/synth/furnish.py

@@ -150,6 +150,15 @@ segmenter:
     min_score: 0.1            # pieces read down to this score (the network keeps them)
     contact_m: 1.0            # two pieces touch over at least this, with no wall between
     min_elongation: 3.0       # both at least this long for their width (area / widest inscribed diameter^2)
+  # Doorways from a second network fine-tuned at the raster's own cell size (questmaps.segment.twoscale):
+  # the rooms stay the room network's. Used when enabled and the checkpoint file exists.
+  doorway_network:
+    enabled: true
+    checkpoint: null          # null: models/segmenter-<profile>-<mode>-doorways.pt
+    max_cell_m: 0.05          # the raster's own cell: large levels go through 256 px tiles, stitched
+    stitch_tiles: true
+    tta: true                 # segmenter.tta's turns, doorways voted: without them doorway precision fell
+                              # 0.896 -> 0.797 on the test houses, 0.872 -> 0.750 on 24 fresh houses
 
 labeler:
   variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)

@@ -154,7 +154,7 @@ def test_the_shipped_network_turned_and_voted_on_a_turned_house():
     ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
     cfg = default_config()
     cfg = cfg.replace(segmenter=replace(cfg.segmenter, tta=TTAConfig(transforms=("flip",))))
-    seg = build_segmenter(cfg, name="maskrcnn", checkpoint=ckpt, doorways=False, corridors=False)
+    seg = build_segmenter(cfg, name="maskrcnn", checkpoint=ckpt, doorways=False, corridors=False, doorway_network=False)
     assert isinstance(seg, AlignedSegmenter) and isinstance(seg.detector, TTASegmenter)
     assert seg.describe() == f"maskrcnn ({ckpt.name}, test-time augmentation x2, turned onto the walls' axes)"
     raster, _ = turned_house(33.0)
@@ -166,7 +166,8 @@ def test_the_shipped_network_turned_and_voted_on_a_turned_house():
         assert inst.mask.shape == raster.grid.shape and 0.5 <= inst.score <= 1.0
         covered += inst.mask
     assert covered.max() <= 1
-    plain = build_segmenter(cfg, name="maskrcnn", checkpoint=ckpt, tta=False, align=False, doorways=False, corridors=False)
+    plain = build_segmenter(cfg, name="maskrcnn", checkpoint=ckpt, tta=False, align=False, doorways=False, corridors=False,
+                            doorway_network=False)
     assert plain.describe() == f"maskrcnn ({ckpt.name})"
 
 

@@ -344,13 +344,14 @@ def test_builder(tmp_path):
     m = build_maskrcnn(profile="compact", in_channels=3, image_size=64)
     p = save_checkpoint(m, _meta(), tmp_path / "m.pt")
     plain = build_segmenter(cfg, name="maskrcnn", checkpoint=p, tta=False, align=False, doorways=False,
-                            corridors=False)
+                            corridors=False, doorway_network=False)
     assert isinstance(plain, MaskRCNNSegmenter)
     assert plain.describe() == "maskrcnn (m.pt)"
     assert build_segmenter(cfg, name="maskrcnn", checkpoint=p).describe() == (
-        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, corridor pieces joined, "
-        "doorways from wall gaps, doorways of lone rooms)")
-    assert build_segmenter(cfg, name="maskrcnn", checkpoint=p, doorways=False).describe() == (
+        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, doorways from "
+        "segmenter-compact-multi-doorways.pt at the raster's cell size, corridor pieces joined, doorways from wall gaps, "
+        "doorways of lone rooms)")
+    assert build_segmenter(cfg, name="maskrcnn", checkpoint=p, doorways=False, doorway_network=False).describe() == (
         "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, corridor pieces joined)")
     with pytest.raises(CheckpointError, match="not found"):
         build_segmenter(cfg, name="maskrcnn", checkpoint=Path(tmp_path / "nope.pt"))

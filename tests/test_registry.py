@@ -183,7 +183,7 @@ def test_registered_segmenter_predicts_as_the_library_does(store, tiny_segmenter
     config = load_config()
     from dataclasses import asdict
 
-    seg = build_segmenter(config, name="maskrcnn", checkpoint=ck, tta=False, align=False)
+    seg = build_segmenter(config, name="maskrcnn", checkpoint=ck, tta=False, align=False, doorway_network=False)
     want = segment_scene(seg, scene, raster=asdict(config.raster))
     assert got.to_dict("records") == pd.DataFrame(want, columns=got.columns).to_dict("records")
 

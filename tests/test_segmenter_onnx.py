@@ -145,6 +145,9 @@ def test_map_of_a_scan_does_not_import_torch(cache, tmp_path):
                            difficulty={"points_target": 150_000}, threads=1)
     scan = write_points(tmp_path / "scan.ply", scene.points, scene.colors)
     load_segmenter(SHIPPED, runtime="onnx")  # warm the cache (this process imports torch)
+    doorways = SHIPPED.with_name("segmenter-compact-multi-doorways.pt")
+    if doorways.is_file():  # the map's second network
+        load_segmenter(doorways, runtime="onnx")
     code = ("import sys, json; from questmaps.pipeline.map_scene import map_scene; "
             f"s = map_scene({str(scan)!r}, out={str(tmp_path / 'b')!r}, progress=False); "
             "print(json.dumps({'torch': 'torch' in sys.modules, 'rooms': s.rooms}))")

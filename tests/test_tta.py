@@ -185,11 +185,11 @@ def test_builder_wraps_the_network_only_when_enabled():
     from questmaps.segment.maskrcnn.predict import MaskRCNNSegmenter
 
     ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
-    off = build_segmenter(_config(enabled=False, classes=("room",)), name="maskrcnn", checkpoint=ckpt, align=False, doorways=False, corridors=False)
+    off = build_segmenter(_config(enabled=False, classes=("room",)), name="maskrcnn", checkpoint=ckpt, align=False, doorways=False, corridors=False, doorway_network=False)
     assert isinstance(off, MaskRCNNSegmenter)
-    on = build_segmenter(_config(transforms=("flip",)), name="maskrcnn", checkpoint=ckpt, align=False, doorways=False, corridors=False)
+    on = build_segmenter(_config(transforms=("flip",)), name="maskrcnn", checkpoint=ckpt, align=False, doorways=False, corridors=False, doorway_network=False)
     assert isinstance(on, TTASegmenter) and on.name == "maskrcnn:compact:multi+tta2"
-    hybrid = build_segmenter(_config(), name="hybrid", checkpoint=ckpt, align=False, doorways=False, corridors=False)
+    hybrid = build_segmenter(_config(), name="hybrid", checkpoint=ckpt, align=False, doorways=False, corridors=False, doorway_network=False)
     assert isinstance(hybrid.network, TTASegmenter)
 
 
@@ -220,9 +220,9 @@ def test_a_map_says_how_many_passes_it_runs():
     from questmaps.segment.build import build_segmenter
 
     ckpt = Path(__file__).resolve().parent.parent / "models" / "segmenter-compact-multi.pt"
-    plain = build_segmenter(_config(enabled=False), name="maskrcnn", checkpoint=ckpt, align=False, doorways=False, corridors=False)
+    plain = build_segmenter(_config(enabled=False), name="maskrcnn", checkpoint=ckpt, align=False, doorways=False, corridors=False, doorway_network=False)
     assert plain.describe() == f"maskrcnn ({ckpt.name})"
-    default = build_segmenter(_config(), name="maskrcnn", checkpoint=ckpt, align=False, doorways=False, corridors=False)
+    default = build_segmenter(_config(), name="maskrcnn", checkpoint=ckpt, align=False, doorways=False, corridors=False, doorway_network=False)
     assert default.describe().endswith("test-time augmentation x4)")  # the config's four quarter turns
-    two = build_segmenter(_config(transforms=("flip",)), name="hybrid", checkpoint=ckpt, align=False, doorways=False, corridors=False)
+    two = build_segmenter(_config(transforms=("flip",)), name="hybrid", checkpoint=ckpt, align=False, doorways=False, corridors=False, doorway_network=False)
     assert "test-time augmentation x2 + geometric fill-in" in two.describe()  # identity is always run

@@ -178,6 +178,25 @@ class CorridorsConfig:
 
 
 @dataclass(frozen=True)
+class DoorwayNetworkConfig:
+    """A second Mask R-CNN, fine-tuned at the raster's own cell size, whose doorways replace the
+    room network's (``questmaps.segment.twoscale``). Used when enabled and its checkpoint file
+    exists; ``checkpoint`` None means ``models/segmenter-<profile>-<mode>-doorways.pt``, and a
+    checkpoint named here that is missing is an error. ``tta``: the doorway network gets the room
+    network's test-time augmentation too (``segmenter.tta``, when that is on)."""
+
+    enabled: bool = True
+    checkpoint: str | None = None
+    max_cell_m: float = 0.05
+    stitch_tiles: bool = True
+    tta: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.max_cell_m > 0:
+            raise InputError(f"segmenter.doorway_network.max_cell_m must be > 0, got {self.max_cell_m}")
+
+
+@dataclass(frozen=True)
 class SegmenterConfig:
     """Mask R-CNN architecture profile, training and inference settings, and the training-free
     segmenters' settings. ``profiles``: architecture overrides per profile (checked against
@@ -203,6 +222,7 @@ class SegmenterConfig:
     hybrid: HybridConfig = field(default_factory=HybridConfig)
     doorways: DoorwaysConfig = field(default_factory=DoorwaysConfig)
     corridors: CorridorsConfig = field(default_factory=CorridorsConfig)
+    doorway_network: DoorwayNetworkConfig = field(default_factory=DoorwayNetworkConfig)
 
     def __post_init__(self) -> None:
         _choice("segmenter.mode", self.mode, ("multi", "single"))

@@ -85,8 +85,10 @@ class CheckpointModel(mlflow.pyfunc.PythonModel):
         else:
             from questmaps.segment.build import build_segmenter
 
+            # a registered segmenter is its own checkpoint: its doorways, not the shipped doorway network's
             self.segmenter = build_segmenter(config, name="maskrcnn", checkpoint=checkpoint,
-                                             tta=settings.get("tta"), align=settings.get("align"))
+                                             tta=settings.get("tta"), align=settings.get("align"),
+                                             doorway_network=False)
             self.raster = asdict(config.raster)
 
     def predict(self, context, model_input: pd.DataFrame, params=None) -> pd.DataFrame:

@@ -47,6 +47,7 @@ def build_segmenter(
     align: bool | None = None,
     doorways: bool | None = None,
     corridors: bool | None = None,
+    doorway_network: bool | None = None,
 ) -> Segmenter:
     """The segmenter ``name`` (default ``config.map.segmenter``) as ``config`` sets it up.
 
@@ -55,6 +56,8 @@ def build_segmenter(
         evaluations pass a low floor so AP ranks every detection).
     tta, align, doorways, corridors: force test-time augmentation / alignment / doorways from wall
         gaps / joining corridor pieces on or off (default: the config's).
+    doorway_network: force the second, native-resolution doorway network on or off (default: the
+        config's, when its checkpoint file exists; forced on, a missing file is an error).
     Raises InputError (unknown name, gt without GT rooms) or CheckpointError (missing file).
     """
     name = name or config.map.segmenter
@@ -90,15 +93,27 @@ def build_segmenter(
     network = load_segmenter(
         path, score_threshold=floor, max_cell_m=settings.max_cell_m, stitch=settings.stitch_tiles, runtime=config.map.runtime,
     )
-    seg: Segmenter = network
-    if settings.tta.enabled if tta is None else tta:
-        from questmaps.segment.tta import TTASegmenter
+    seg = _wrapped(network, settings, tta=tta, align=align)
+    door_path = doorway_checkpoint(config) if (doorway_network is None or doorway_network) else None
+    if door_path is not None and doorway_network is None and not settings.doorway_network.enabled:
+        door_path = None
+    if door_path is not None and not door_path.is_file():
+        if doorway_network or settings.doorway_network.checkpoint is not None:
+            raise CheckpointError("doorway network checkpoint not found", door_path)
+        door_path = None
+    if door_path is not None:
+        from questmaps.segment.twoscale import TwoScaleSegmenter
 
-        seg = TTASegmenter.from_config(network, settings.tta)
-    if settings.align.enabled if align is None else align:
-        from questmaps.segment.align import AlignedSegmenter
+        dn = settings.doorway_network
+        door_net = load_segmenter(door_path, score_threshold=floor, max_cell_m=dn.max_cell_m,
+                                  stitch=dn.stitch_tiles, runtime=config.map.runtime)
+        from questmaps.segment.maskrcnn.spec import TRANSITION_CLASS
 
-        seg = AlignedSegmenter.from_config(seg, settings.align)
+        door_net.labels = (TRANSITION_CLASS,)  # its rooms are not used: not pasted, stitched or voted
+        door_tta = tta if dn.tta else False
+        # only its doorways are kept: its rooms are not voted
+        seg = TwoScaleSegmenter(seg, _wrapped(door_net, settings, tta=door_tta, align=align, classes=("transition",)),
+                                door_path.name)
     if doorways or corridors:
         from questmaps.segment.doorways import GapDoorwaySegmenter
 
@@ -116,6 +131,31 @@ def build_segmenter(
 
 #: The segmenters the evaluation stages score, by stage name: (segmenter, channel mode, tta).
 #: ``tta=None`` follows ``segmenter.tta.enabled``.
+def doorway_checkpoint(config: Config) -> Path:
+    """The doorway network's checkpoint: ``segmenter.doorway_network.checkpoint``, else
+    ``models/segmenter-<profile>-<mode>-doorways.pt``."""
+    seg = config.segmenter
+    return checkpoint_path(seg.doorway_network.checkpoint or f"segmenter-{seg.profile}-{seg.mode}-doorways.pt")
+
+
+def _wrapped(network, settings, *, tta: bool | None, align: bool | None, classes: tuple[str, ...] | None = None) -> Segmenter:
+    """``network`` with test-time augmentation and alignment as the config (or the overrides) say;
+    ``classes``: the classes voted (default the config's)."""
+    seg: Segmenter = network
+    if settings.tta.enabled if tta is None else tta:
+        from dataclasses import replace
+
+        from questmaps.segment.tta import TTASegmenter
+
+        tta_config = settings.tta if classes is None else replace(settings.tta, classes=classes)
+        seg = TTASegmenter.from_config(network, tta_config)
+    if settings.align.enabled if align is None else align:
+        from questmaps.segment.align import AlignedSegmenter
+
+        seg = AlignedSegmenter.from_config(seg, settings.align)
+    return seg
+
+
 EVALUATED = {
     "multi": ("maskrcnn", "multi", False),
     "single": ("maskrcnn", "single", False),
@@ -132,7 +172,9 @@ def build_evaluated_segmenter(
     """(segmenter, operating threshold) scored by ``evaluate_segmenter`` as ``name`` (a key of
     ``EVALUATED``): Mask R-CNN ones keep every detection down to the AP floor (AP ranks them all,
     as COCO) and P/R/F1 apply the config's ``score_threshold``; the others return only what they
-    keep (threshold None). ``align=False``: levels as scanned (the alignment ablation)."""
+    keep (threshold None). ``align=False``: levels as scanned (the alignment ablation). The
+    network ablations (``multi``, ``single``, ``tta``) measure the room network's own doorways;
+    ``maskrcnn`` and ``hybrid`` add the doorway network as ``questmaps map`` does."""
     from questmaps.segment.evaluate import AP_FLOOR
 
     if name not in EVALUATED:
@@ -146,7 +188,8 @@ def build_evaluated_segmenter(
         seg = build_segmenter(config, name="hybrid", checkpoint=checkpoint, align=None if align else False)
         return seg, None
     seg = build_segmenter(config, name="maskrcnn", checkpoint=checkpoint, score_threshold=AP_FLOOR,
-                          tta=tta, align=None if align else False)
+                          tta=tta, align=None if align else False,
+                          doorway_network=None if mode is None else False)
     return seg, config.segmenter.score_threshold
 
 

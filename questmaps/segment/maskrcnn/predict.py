@@ -246,6 +246,7 @@ class MaskRCNNSegmenter:
         self.min_transition_m2 = min_transition_m2
         self.tile_overlap = tile_overlap
         self.stitch = stitch
+        self.labels: tuple[int, ...] | None = None  # the classes kept (None: all); a doorway-only pass
 
     @property
     def name(self) -> str:
@@ -331,7 +332,7 @@ class MaskRCNNSegmenter:
         whole, cut = [], []  # (x, y, box, label, score, 28 x 28 mask) of each kept detection
         for (x, y), det in zip(plan.windows, dets):
             for b, lab, sc, pm in zip(det["boxes"], det["labels"], det["scores"], det["masks"]):
-                if sc < score_threshold:
+                if sc < score_threshold or (self.labels is not None and int(lab) not in self.labels):
                     continue  # pasting is the costly part: skip what post-processing drops anyway
                 # An instance cut by an inner tile edge is whole in an overlapping neighbour, or,
                 # when longer than a tile, stitched from its pieces (``stitch``) when ``stitch``.

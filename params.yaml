@@ -155,10 +155,12 @@ segmenter:
   doorway_network:
     enabled: true
     checkpoint: null          # null: models/segmenter-<profile>-<mode>-doorways.pt
-    max_cell_m: 0.05          # the raster's own cell: large levels go through 256 px tiles, stitched
-    stitch_tiles: true
+    max_cell_m: 0.05          # the raster's own cell: large levels go through 256 px tiles
+    tile_overlap: 0.5         # share of a tile its neighbour shares; 0.25 lost ring-floor doorway recall 0.692 -> 0.659
+    stitch_tiles: false       # a doorway (<= 2.5 m, 50 px) is whole in some tile: stitching changed no figure, cost time
     tta: true                 # segmenter.tta's turns, doorways voted: without them doorway precision fell
                               # 0.896 -> 0.797 on the test houses, 0.872 -> 0.750 on 24 fresh houses
+    transforms: null          # null: segmenter.tta.transforms; [identity, rot180] cost 4-5 points of doorway precision
 
 labeler:
   variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)

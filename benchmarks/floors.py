@@ -124,7 +124,8 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--input", choices=("ply", "scene"), default="ply")
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("extra", nargs="*", help="more `questmaps map` options")
-    args = ap.parse_args(argv)
+    args, more = ap.parse_known_args(argv)  # options such as --params go to `questmaps map` too
+    args.extra = [*args.extra, *more]
     folder = floor_dir(args.floor)
     src = folder / ("scan.ply" if args.input == "ply" else "scene")
     warm_runtime()

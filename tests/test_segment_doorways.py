@@ -96,6 +96,19 @@ def test_add_and_confirm():
     assert seg.transitions[0].score == pytest.approx(0.55)
 
 
+def test_a_faint_stray_touching_a_gap_does_not_hide_it():
+    r, masks = _raster(0.9)
+    m = np.zeros((80, 120), bool)
+    m[43:50, 50:66] = True  # overlaps the gap's lower edge only: IoU well below confirm_iou
+    stray = TransitionInstance(transition_id=0, level=0, mask=m, polygon=box(0, 0, 1, 1), score=0.3)
+    out = add_geometric_doorways(_seg(masks, [stray]), r)
+    assert [t.score for t in out.transitions] == [pytest.approx(0.3), pytest.approx(0.6)]
+    assert (out.transitions[1].room_a, out.transitions[1].room_b) == (0, 1)
+    # a doorway kept at the operating score there is the network's: no second door beside it
+    kept = TransitionInstance(transition_id=0, level=0, mask=m, polygon=box(0, 0, 1, 1), score=0.8)
+    assert len(add_geometric_doorways(_seg(masks, [kept]), r).transitions) == 1
+
+
 def test_stitch_joins_a_corridor_cut_by_tiles_and_drops_cut_copies():
     h, w = 20, 100
     corridor = np.zeros((h, w), np.float32)

@@ -47,7 +47,7 @@ def test_rooms_of_the_first_network_and_doorways_of_the_second():
     coarse_door = TransitionInstance(0, 0, _mask(grid.shape, slice(0, 4), slice(12, 18)), None, 0.6, 0, 1)
     fine_room = RoomInstance(0, 0, _mask(grid.shape, slice(0, 10), slice(0, 30)), None, 0.95)
     fine_doors = [TransitionInstance(5, 0, _mask(grid.shape, slice(8, 12), slice(13, 17)), None, 0.7, 3, 4),
-                  TransitionInstance(9, 0, _mask(grid.shape, slice(15, 18), slice(13, 17)), None, 0.3)]
+                  TransitionInstance(9, 0, _mask(grid.shape, slice(15, 18), slice(2, 6)), None, 0.3)]
     rooms_net = _Fixed(_seg(grid, [room_a, room_b], [coarse_door], "rooms"), "room net")
     doors_net = _Fixed(_seg(grid, [fine_room], fine_doors, "doors"), "door net")
     two = TwoScaleSegmenter(rooms_net, doors_net, "doors.pt")
@@ -56,9 +56,20 @@ def test_rooms_of_the_first_network_and_doorways_of_the_second():
     assert len(out.transitions) == 2
     for k, (t, src) in enumerate(zip(out.transitions, fine_doors)):
         assert t.transition_id == k and t.score == src.score and np.array_equal(t.mask, src.mask)
-        assert t.room_a is None and t.room_b is None  # relinked by the doorway steps after it
-    assert out.method == "rooms+doorway-net" and "2 from the doorway network" in out.notes[-1]
+    # linked to the room network's rooms they touch, not to the doorway network's own (3, 4)
+    assert (out.transitions[0].room_a, out.transitions[0].room_b) == (0, 1)
+    assert (out.transitions[1].room_a, out.transitions[1].room_b) == (0, None)
+    assert out.method == "rooms+doorway-net"
+    assert out.notes[-1] == "doorways: 2 from the doorway network, 1 touching fewer than two rooms"
     assert two.describe() == "maskrcnn (room net, doorways from doors.pt at the raster's cell size)"
+    # only the rooms the map keeps are linked: a doorway to a room below the operating score
+    # would join nothing once that room is dropped
+    # (room 1 scores 0.8), and candidates below the operating score stay unlinked
+    sure = [replace(fine_doors[0], score=0.95), replace(fine_doors[1], score=0.6)]
+    strict = TwoScaleSegmenter(rooms_net, _Fixed(_seg(grid, [fine_room], sure, "doors"), "door net"), "doors.pt",
+                               link_score=0.85).segment(None)
+    assert [(t.room_a, t.room_b) for t in strict.transitions] == [(0, None), (None, None)]
+    assert strict.notes[-1] == "doorways: 2 from the doorway network, 1 touching fewer than two rooms"
 
 
 def test_the_default_doorway_checkpoint_and_its_switches(tmp_path):
@@ -93,9 +104,25 @@ def test_a_missing_default_doorway_network_leaves_the_room_networks_doorways(tmp
                               tta=False, align=False, doorway_network=True)
 
 
-def test_the_doorway_network_cell_must_be_positive():
+def test_the_doorway_network_settings_are_checked():
     with pytest.raises(InputError, match="doorway_network.max_cell_m"):
         DoorwayNetworkConfig(max_cell_m=0.0)
+    with pytest.raises(InputError, match="doorway_network.tile_overlap"):
+        DoorwayNetworkConfig(tile_overlap=1.0)
+
+
+def test_the_doorway_network_gets_its_own_overlap_and_turns():
+    cfg = default_config()
+    if not doorway_checkpoint(cfg).is_file():
+        pytest.skip("no shipped doorway network")
+    dn = replace(cfg.segmenter.doorway_network, tile_overlap=0.25, transforms=("identity", "rot180"))
+    seg = build_segmenter(cfg.replace(segmenter=replace(cfg.segmenter, doorway_network=dn)), name="maskrcnn",
+                          checkpoint=MODELS / "segmenter-compact-multi.pt", align=False, doorways=False,
+                          corridors=False)
+    door_tta = seg.doorways
+    assert door_tta.transforms == ("identity", "rot180") and door_tta.base.tile_overlap == 0.25
+    assert seg.rooms.transforms == tuple(cfg.segmenter.tta.transforms)  # the room network keeps its own
+    assert seg.rooms.base.tile_overlap == 0.5
 
 
 def test_the_shipped_doorway_network_segments_a_raster():

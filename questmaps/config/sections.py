@@ -183,17 +183,24 @@ class DoorwayNetworkConfig:
     room network's (``questmaps.segment.twoscale``). Used when enabled and its checkpoint file
     exists; ``checkpoint`` None means ``models/segmenter-<profile>-<mode>-doorways.pt``, and a
     checkpoint named here that is missing is an error. ``tta``: the doorway network gets the room
-    network's test-time augmentation too (``segmenter.tta``, when that is on)."""
+    network's test-time augmentation too (``segmenter.tta``, when that is on), with ``transforms``
+    (None: ``segmenter.tta.transforms``). ``tile_overlap``: the share of a 256 px tile its neighbour
+    shares. ``stitch_tiles`` is off: a doorway (at most 2.5 m, 50 px) is whole in some tile, and
+    stitching changed no figure on houses and ring floors while costing time (params.yaml)."""
 
     enabled: bool = True
     checkpoint: str | None = None
     max_cell_m: float = 0.05
-    stitch_tiles: bool = True
+    tile_overlap: float = 0.5
+    stitch_tiles: bool = False
     tta: bool = True
+    transforms: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if not self.max_cell_m > 0:
             raise InputError(f"segmenter.doorway_network.max_cell_m must be > 0, got {self.max_cell_m}")
+        if not 0 <= self.tile_overlap < 1:
+            raise InputError(f"segmenter.doorway_network.tile_overlap must be in [0, 1), got {self.tile_overlap}")
 
 
 @dataclass(frozen=True)

@@ -106,14 +106,15 @@ def build_segmenter(
 
         dn = settings.doorway_network
         door_net = load_segmenter(door_path, score_threshold=floor, max_cell_m=dn.max_cell_m,
-                                  stitch=dn.stitch_tiles, runtime=config.map.runtime)
+                                  stitch=dn.stitch_tiles, tile_overlap=dn.tile_overlap, runtime=config.map.runtime)
         from questmaps.segment.maskrcnn.spec import TRANSITION_CLASS
 
         door_net.labels = (TRANSITION_CLASS,)  # its rooms are not used: not pasted, stitched or voted
         door_tta = tta if dn.tta else False
         # only its doorways are kept: its rooms are not voted
-        seg = TwoScaleSegmenter(seg, _wrapped(door_net, settings, tta=door_tta, align=align, classes=("transition",)),
-                                door_path.name)
+        seg = TwoScaleSegmenter(seg, _wrapped(door_net, settings, tta=door_tta, align=align, classes=("transition",),
+                                              transforms=dn.transforms), door_path.name,
+                                link_score=settings.doorways.room_score)  # the rooms the doorway steps keep
     if doorways or corridors:
         from questmaps.segment.doorways import GapDoorwaySegmenter
 
@@ -138,9 +139,10 @@ def doorway_checkpoint(config: Config) -> Path:
     return checkpoint_path(seg.doorway_network.checkpoint or f"segmenter-{seg.profile}-{seg.mode}-doorways.pt")
 
 
-def _wrapped(network, settings, *, tta: bool | None, align: bool | None, classes: tuple[str, ...] | None = None) -> Segmenter:
+def _wrapped(network, settings, *, tta: bool | None, align: bool | None, classes: tuple[str, ...] | None = None,
+             transforms: tuple[str, ...] | None = None) -> Segmenter:
     """``network`` with test-time augmentation and alignment as the config (or the overrides) say;
-    ``classes``: the classes voted (default the config's)."""
+    ``classes`` / ``transforms``: the classes voted and the transforms (default the config's)."""
     seg: Segmenter = network
     if settings.tta.enabled if tta is None else tta:
         from dataclasses import replace
@@ -148,6 +150,7 @@ def _wrapped(network, settings, *, tta: bool | None, align: bool | None, classes
         from questmaps.segment.tta import TTASegmenter
 
         tta_config = settings.tta if classes is None else replace(settings.tta, classes=classes)
+        tta_config = tta_config if transforms is None else replace(tta_config, transforms=tuple(transforms))
         seg = TTASegmenter.from_config(network, tta_config)
     if settings.align.enabled if align is None else align:
         from questmaps.segment.align import AlignedSegmenter

@@ -222,7 +222,9 @@ def add_geometric_doorways(
     missing link between two rooms, it does not put a second door into a wall that has one.
 
     confirm_iou: a predicted doorway is confirmed only when its mask and the gap's overlap this
-    much (IoU); a stray low-score detection that merely touches a gap is left as it is.
+    much (IoU); a stray detection that merely touches a gap is left as it is. When every detection
+    touching the gap scores below ``room_score`` (the operating score: they are dropped later), the
+    gap is judged as one no doorway overlaps, so a faint stray does not hide a door.
 
     lone_rooms, lone_min_score, lone_score: see :func:`link_lone_rooms` (run last)."""
     rooms = [r for r in seg.rooms if r.score >= room_score]
@@ -238,7 +240,10 @@ def add_geometric_doorways(
             inter = np.count_nonzero(transitions[k].mask & g.mask)
             iou = inter / max(np.count_nonzero(transitions[k].mask | g.mask), 1)
             if not confirm or iou < confirm_iou:
-                continue
+                if transitions[k].score >= room_score:
+                    continue
+                hits = []  # only faint strays touch it: added below like an untouched gap
+        if hits:
             t = transitions[k]
             if k not in used:
                 transitions[k] = TransitionInstance(

@@ -6,13 +6,17 @@ two. The doorway network (``segmenter.doorway_network``) is the same architectur
 256 px crops at the raster's 0.05 m cells (12.8 m windows, tiled and stitched at inference). It
 finds doorways better and rooms worse (rooms larger than a window come out in pieces), so each
 network gives what it is good at: :class:`TwoScaleSegmenter` keeps the rooms of the first and the
-transitions of the second. The transitions' room links are recomputed by what runs after it (the
-corridor joins, the wall-gap doorways and the lone rooms of ``questmaps.segment.doorways``).
+transitions of the second. Each transition scoring at least ``link_score`` (the operating score) is
+linked to the two rooms it touches most among those scoring at least as much
+(``questmaps.segment.polygons.link_transition``): a doorway linked to a faint room that is dropped
+later would join nothing, and the wall-gap step would take its pair for unlinked and add a second
+door. Fainter candidates stay unlinked; the steps after it (the corridor joins, the wall-gap
+doorways and the lone rooms of ``questmaps.segment.doorways``) link what they raise.
 
 Measured with ``questmaps evaluate-segmenter DIR --segmenter maskrcnn``, without -> with (README,
-"Doorways come from a second network"): doorway AP on 24 fresh houses 0.863 -> 0.904, on 4 ring
-office floors of a plan kept out of training 0.588 -> 0.673 (recall 0.580 -> 0.692, precision
-0.703 -> 0.663), on the test houses 0.896 either way (F1 0.883 -> 0.887); rooms unchanged.
+"Doorways come from a second network"): doorway AP on 24 fresh houses 0.877 -> 0.912, on 4 ring
+office floors of a plan kept out of training 0.586 -> 0.699 (recall 0.562 -> 0.692, precision
+0.679 -> 0.658), on the test houses 0.895 -> 0.896 (F1 0.877 -> 0.887); rooms unchanged.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from questmaps.raster.grid import Raster
+from questmaps.segment.polygons import link_transition
 from questmaps.segment.types import Segmentation
 
 
@@ -30,6 +35,7 @@ class TwoScaleSegmenter:
     rooms: object
     doorways: object
     doorway_checkpoint: str = ""
+    link_score: float = 0.0  # doorways scoring at least this link to rooms scoring at least this
 
     @property
     def name(self) -> str:
@@ -50,7 +56,17 @@ class TwoScaleSegmenter:
     def segment(self, raster: Raster) -> Segmentation:
         rooms = self.rooms.segment(raster)
         doors = self.doorways.segment(raster)
-        transitions = [replace(t, transition_id=k, room_a=None, room_b=None) for k, t in enumerate(doors.transitions)]
-        notes = [*rooms.notes, f"doorways: {len(transitions)} from the doorway network"]
+        kept = [r for r in rooms.rooms if r.score >= self.link_score]
+        masks, ids = [r.mask for r in kept], [r.room_id for r in kept]
+        transitions = []
+        for k, t in enumerate(doors.transitions):
+            # faint candidates (below link_score) stay unlinked: the map drops them unless a later
+            # step raises them, and that step links what it raises
+            a, b = link_transition(t.mask, masks, ids) if t.score >= self.link_score else (None, None)
+            transitions.append(replace(t, transition_id=k, room_a=a, room_b=b))
+        unlinked = sum(t.room_b is None and t.score >= self.link_score for t in transitions)
+        notes = [n for n in rooms.notes if "touch fewer than two predicted rooms" not in n]
+        notes.append(f"doorways: {len(transitions)} from the doorway network"
+                     + (f", {unlinked} touching fewer than two rooms" if unlinked else ""))
         return Segmentation(grid=rooms.grid, level=rooms.level, rooms=list(rooms.rooms), transitions=transitions,
                             method=rooms.method + "+doorway-net", notes=notes)

@@ -3,7 +3,7 @@
 The room network sees a large level shrunk to ``segmenter.max_cell_m`` (0.1 m) so that a corridor or
 an open-plan office fits its 256 px window whole; a 0.9 m door is then 9 px wide and its wall one or
 two. The doorway network (``segmenter.doorway_network``) is the same architecture fine-tuned on
-256 px crops at the raster's 0.05 m cells (12.8 m windows, tiled and stitched at inference). It
+256 px crops at the raster's 0.05 m cells (12.8 m windows, in overlapping tiles at inference). It
 finds doorways better and rooms worse (rooms larger than a window come out in pieces), so each
 network gives what it is good at: :class:`TwoScaleSegmenter` keeps the rooms of the first and the
 transitions of the second. Each transition scoring at least ``link_score`` (the operating score) is

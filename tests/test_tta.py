@@ -226,3 +226,26 @@ def test_a_map_says_how_many_passes_it_runs():
     assert default.describe().endswith("test-time augmentation x4)")  # the config's four quarter turns
     two = build_segmenter(_config(transforms=("flip",)), name="hybrid", checkpoint=ckpt, align=False, doorways=False, corridors=False, doorway_network=False)
     assert "test-time augmentation x2 + geometric fill-in" in two.describe()  # identity is always run
+
+
+class DoorsOnlyBase(FakeBase):
+    """A network restricted to doorways (its ``labels``), as the doorway network of the map."""
+
+    labels = (TRANSITION_CLASS,)
+
+    def detect(self, channels, *, cell):
+        det, note = super().detect(channels, cell=cell)
+        keep = det.labels == TRANSITION_CLASS
+        return Detections(det.labels[keep], det.scores[keep], det.probs[keep], det.boxes[keep]), note
+
+
+def test_a_class_the_network_does_not_return_is_not_kept_from_the_identity_pass():
+    # Voting doorways only on a doorway-only network: no class is left to keep unvoted, so the
+    # identity pass is not read down to the evaluation floor (its faint doorways went nowhere).
+    raster = _raster((2, 6, 3, 9), door=(6, 7, 5, 7))
+    base = DoorsOnlyBase()
+    base.score_threshold = 0.05
+    seg = TTASegmenter(base, transforms=("identity", "rot180"), classes=("transition",)).segment(raster)
+    assert base.thresholds_seen == [0.3, 0.3] and base.score_threshold == 0.05
+    assert seg.rooms == [] and len(seg.transitions) == 1 and seg.transitions[0].score == pytest.approx(0.8)
+    assert "2 transforms, transition voted" in seg.notes[0]

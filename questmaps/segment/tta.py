@@ -213,7 +213,10 @@ class TTASegmenter:
         # time and memory) only those; the identity pass goes down to the final threshold where
         # that is lower and some class is not voted, since those classes keep its low-score
         # detections (AP ranks them).
-        unvoted = len(self.classes) < len(CLASS_IDS)
+        # A class the network does not return (its ``labels``) is neither voted nor kept unvoted.
+        labels = getattr(base, "labels", None)
+        present = [n for n, c in CLASS_IDS.items() if labels is None or c in labels]
+        unvoted = any(n not in self.classes for n in present)
         thresholds = {t: self.candidate_score for t in self.transforms}
         if unvoted:
             thresholds["identity"] = min(keep, self.candidate_score)

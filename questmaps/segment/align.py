@@ -50,6 +50,7 @@ from questmaps.config import AlignConfig
 from questmaps.errors import InputError
 from questmaps.raster.grid import Raster
 from questmaps.segment.geometric.channels import cells, observed_mask
+from questmaps.segment.maskrcnn.crops import CroppedProbs, as_cropped, mask_boxes
 from questmaps.segment.maskrcnn.predict import Detections, postprocess
 from questmaps.segment.types import Segmentation
 
@@ -226,15 +227,29 @@ class Turn:
                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT,
                               borderValue=0)
 
-
-def mask_boxes(probs: np.ndarray, thr: float) -> np.ndarray:
-    """float32 (N, 4) x1 y1 x2 y2 (cells) of each probability map's cells above ``thr`` (zeros if none)."""
-    out = np.zeros((len(probs), 4), np.float32)
-    for i, p in enumerate(probs):
-        rows, cols = np.nonzero(p > thr)
-        if rows.size:
-            out[i] = (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1)
-    return out
+    def backward_window(self, values: np.ndarray, window: tuple[int, int, int, int],
+                        shape: tuple[int, int]) -> tuple[tuple[int, int], np.ndarray]:
+        """:meth:`backward` of a canvas image that is zero outside ``window`` (r0, r1, c0, c1) and
+        ``values`` inside it: the level-grid window that can be non-zero, as (origin, values).
+        Only that window is resampled."""
+        r0, r1, c0, c1 = window
+        if r1 <= r0 or c1 <= c0:
+            return (0, 0), np.zeros((0, 0), np.float32)
+        # level cells whose sample point falls within a cell of the window (bilinear reach: one more)
+        lin, t = self.matrix[:, :2], self.matrix[:, 2]
+        corners = np.array([[c0 - 1, r0 - 1], [c1, r0 - 1], [c0 - 1, r1], [c1, r1]], np.float64)
+        level = (corners - t) @ np.linalg.inv(lin).T
+        x0, y0 = np.floor(level.min(0)).astype(int) - 1
+        x1, y1 = np.ceil(level.max(0)).astype(int) + 2
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, shape[1]), min(y1, shape[0])
+        if x1 <= x0 or y1 <= y0:
+            return (0, 0), np.zeros((0, 0), np.float32)
+        # window-local: canvas (x, y) - (c0, r0) = lin @ ((x', y') + (x0, y0)) + t - (c0, r0)
+        local = np.hstack([lin, (lin @ np.array([x0, y0], np.float64) + t - np.array([c0, r0], np.float64))[:, None]])
+        out = cv2.warpAffine(np.ascontiguousarray(values, np.float32), local, (x1 - x0, y1 - y0),
+                             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT,
+                             borderValue=0)
+        return (y0, x0), out
 
 
 def segment_detected(net, raster: Raster, *, method: str,
@@ -338,8 +353,9 @@ class AlignedSegmenter:
         turn = Turn.onto_axes(seen, angle, margin=cells(self.margin_m, cell))
         turned = np.stack([turn.forward(c) for c in channels])
         det, note = self.detector.detect(turned, cell=cell)
-        probs = np.stack([turn.backward(p, shape) for p in det.probs]) if len(det.labels) else \
-            np.zeros((0, *shape), np.float32)
+        crops = as_cropped(det.probs)
+        back = [turn.backward_window(v, crops.window(i), shape) for i, v in enumerate(crops.values)]
+        probs = CroppedProbs(shape, [o for o, _ in back], [v for _, v in back])
         det = Detections(det.labels, det.scores, probs, mask_boxes(probs, self.network.mask_threshold))
         return det, note, turn.shape
 
@@ -354,20 +370,22 @@ class AlignedSegmenter:
         for k, angle in enumerate(directions):
             det, note, _ = self._turned(raster, channels, cell, angle)
             notes.append(note)
+            crops = as_cropped(det.probs)
             for i in range(len(det.labels)):
-                on = det.probs[i] > thr
+                r0, r1, c0, c1 = crops.window(i)
+                on = crops.values[i] > thr
                 if not on.any():
                     continue
-                if int(np.argmax(np.bincount(regions[on], minlength=len(directions)))) != k:
+                if int(np.argmax(np.bincount(regions[r0:r1, c0:c1][on], minlength=len(directions)))) != k:
                     continue
                 labels.append(det.labels[i])
                 scores.append(det.scores[i])
-                probs.append(det.probs[i])
+                probs.append(crops[[i]])
         if probs:
-            p = np.stack(probs).astype(np.float32)
+            p = CroppedProbs.concatenate(probs, shape)
             det = Detections(np.asarray(labels), np.asarray(scores, np.float32), p, mask_boxes(p, thr))
         else:
-            det = Detections(np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros((0, *shape), np.float32),
+            det = Detections(np.zeros(0, np.int64), np.zeros(0, np.float32), CroppedProbs.empty(shape),
                              np.zeros((0, 4), np.float32))
         share = np.bincount(regions.ravel(), minlength=len(directions)) / regions.size
         parts = ", ".join(f"{-a:+.1f} deg ({100 * sh:.0f} %)" for a, sh in zip(directions, share))

@@ -100,11 +100,20 @@ def resolve_overlaps(masks: list[np.ndarray], scores: list[float]) -> list[np.nd
     """
     if not masks:
         return []
-    stack = np.stack(masks).astype(bool)
-    weight = np.where(stack, np.asarray(scores, np.float32)[:, None, None], -1.0)
-    owner = weight.argmax(0)
-    covered = stack.any(0)
-    return [(owner == k) & covered for k in range(len(masks))]
+    # A cell's owner is the first mask covering it in order of falling (float32) score, ties to the
+    # lower index: claimed in that order, each inside its own box.
+    order = np.argsort(-np.asarray(scores, np.float32), kind="stable")
+    claimed = np.zeros(np.shape(masks[0]), bool)
+    out: list[np.ndarray] = [np.zeros(claimed.shape, bool) for _ in masks]
+    for k in order:
+        m = np.asarray(masks[k], bool)
+        window = _box(m)
+        if window is None:
+            continue
+        mine = m[window] & ~claimed[window]
+        out[k][window] = mine
+        claimed[window] |= mine
+    return out
 
 
 def link_transition(

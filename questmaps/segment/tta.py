@@ -38,12 +38,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pycocotools import mask as mask_utils
 
 from questmaps.config import TTAConfig
 from questmaps.errors import InputError
 from questmaps.raster.grid import Raster
-from questmaps.segment.align import mask_boxes, segment_detected
+from questmaps.segment.align import segment_detected
+from questmaps.segment.maskrcnn.crops import (
+    CroppedProbs,
+    as_cropped,
+    binary_windows,
+    dihedral_box,
+    mask_boxes,
+    pair_iou,
+)
 from questmaps.segment.maskrcnn.predict import Detections, MaskRCNNSegmenter
 from questmaps.segment.maskrcnn.spec import ROOM_CLASS, TRANSITION_CLASS
 from questmaps.segment.types import Segmentation
@@ -77,10 +84,25 @@ def _select(d: Detections, keep: np.ndarray) -> Detections:
 def _concat(parts: list[Detections], shape: tuple[int, int]) -> Detections:
     parts = [p for p in parts if len(p.labels)]
     if not parts:
-        return Detections(np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros((0, *shape), np.float32),
+        return Detections(np.zeros(0, np.int64), np.zeros(0, np.float32), CroppedProbs.empty(shape),
                           np.zeros((0, 4), np.float32))
     return Detections(np.concatenate([p.labels for p in parts]), np.concatenate([p.scores for p in parts]),
-                      np.concatenate([p.probs for p in parts]), np.concatenate([p.boxes for p in parts]))
+                      CroppedProbs.concatenate([p.probs for p in parts], shape),
+                      np.concatenate([p.boxes for p in parts]))
+
+
+def inverse_cropped(probs: CroppedProbs, name: str, shape: tuple[int, int]) -> CroppedProbs:
+    """:func:`inverse` of maps held as windows: each window undone and moved to where it lands on
+    the grid of ``shape`` (the untransformed one)."""
+    k, mirror = DIHEDRAL[name]
+    origins, values = [], []
+    for i, v in enumerate(probs.values):
+        (r0, _, c0, _), got = dihedral_box(probs.window(i), probs.grid_shape, -k, mirror)
+        origins.append((r0, c0))
+        values.append(np.ascontiguousarray(inverse(v, name)))
+    if len(probs) and got != tuple(shape):
+        raise ValueError(f"the transform {name} of a {probs.grid_shape} grid is {got}, not {shape}")
+    return CroppedProbs(shape, origins, values)
 
 
 def vote(passes: list[Detections], *, mask_threshold: float = 0.5, group_iou: float = 0.5) -> Detections:
@@ -96,26 +118,21 @@ def _vote(passes: list[Detections], chosen: list[np.ndarray], *, mask_threshold:
     """:func:`vote` of the detections ``chosen`` (bool (N_k,) per pass), read from the passes
     where they lie: no copy of every pass's full-raster masks is made."""
     n = len(passes)
-    shape = passes[0].probs.shape[1:]
+    shape = tuple(passes[0].probs.shape[1:])
     sel = [np.flatnonzero(c) for c in chosen]
     labels = np.concatenate([p.labels[s] for p, s in zip(passes, sel)]).astype(np.int64)
     scores = np.concatenate([p.scores[s] for p, s in zip(passes, sel)]).astype(np.float32)
-    which = np.concatenate([np.full(len(s), k) for k, s in enumerate(sel)])
-    local = np.concatenate(sel)
     if not len(labels):
-        return Detections(labels, scores, np.zeros((0, *shape), np.float32), np.zeros((0, 4), np.float32))
-    rles = []
-    for p, s in zip(passes, sel):
-        if len(s):
-            rles += mask_utils.encode(np.asfortranarray((p.probs[s] > mask_threshold).transpose(1, 2, 0),
-                                                        dtype=np.uint8))
+        return Detections(labels, scores, CroppedProbs.empty(shape), np.zeros((0, 4), np.float32))
+    # the chosen detections' maps as windows, in pass order; IoUs on their cells above the threshold
+    probs = CroppedProbs.concatenate([as_cropped(p.probs)[s] for p, s in zip(passes, sel)], shape)
+    which = np.concatenate([np.full(len(s), k) for k, s in enumerate(sel)])
+    wins, box, area = binary_windows(probs, mask_threshold)
     groups: list[tuple[int, np.ndarray]] = []
     for cls in np.unique(labels):
         idx = np.where(labels == cls)[0]
         idx = idx[np.argsort(-scores[idx], kind="stable")]
-        cls_rles = [rles[i] for i in idx]
-        iou = mask_utils.iou(cls_rles, cls_rles, [0] * len(idx)) if len(idx) else np.zeros((0, 0))
-        iou = np.asarray(iou).reshape(len(idx), len(idx))
+        iou = pair_iou(wins, box, area, idx)
         taken = np.zeros(len(idx), bool)
         for a in range(len(idx)):
             if taken[a]:
@@ -130,10 +147,22 @@ def _vote(passes: list[Detections], chosen: list[np.ndarray], *, mask_threshold:
                 seen.add(int(which[idx[b]]))
                 taken[b] = True
             groups.append((int(cls), idx[members]))
-    out_p = np.empty((len(groups), *shape), np.float32)
-    for g, (_, rows) in enumerate(groups):
-        # the mean of the members' probabilities, summed in score order as a stacked array
-        out_p[g] = np.stack([passes[which[r]].probs[local[r]] for r in rows]).mean(0)
+    origins, values = [], []
+    for _, rows in groups:
+        # the mean of the members' probabilities, summed in score order as a stacked array, over
+        # the box that holds all of their windows (zero elsewhere)
+        rows = [int(r) for r in rows]
+        wins_of = [probs.window(r) for r in rows]
+        filled = [w for r, w in zip(rows, wins_of) if probs.values[r].size] or [(0, 0, 0, 0)]
+        r0, c0 = min(w[0] for w in filled), min(w[2] for w in filled)
+        r1, c1 = max(w[1] for w in filled), max(w[3] for w in filled)
+        stack = np.zeros((len(rows), r1 - r0, c1 - c0), np.float32)
+        for j, (a0, a1, b0, b1) in enumerate(wins_of):
+            if probs.values[rows[j]].size:
+                stack[j, a0 - r0:a1 - r0, b0 - c0:b1 - c0] = probs.values[rows[j]]
+        origins.append((r0, c0))
+        values.append(stack.mean(0))
+    out_p = CroppedProbs(shape, origins, values)
     out_l = np.asarray([cls for cls, _ in groups], np.int64)
     out_s = np.asarray([float(scores[rows].sum() / n) for _, rows in groups], np.float32)
     return Detections(out_l, out_s, out_p, mask_boxes(out_p, mask_threshold))
@@ -227,8 +256,8 @@ class TTASegmenter:
             results = self._one_by_one(arrays, cell, [thresholds[t] for t in self.transforms])
         for t, (det, n) in zip(self.transforms, results):
             note = note or n
-            probs = np.ascontiguousarray(inverse(det.probs, t)) if len(det.labels) else \
-                np.zeros((0, *shape), np.float32)
+            probs = inverse_cropped(as_cropped(det.probs), t, shape) if len(det.labels) else \
+                CroppedProbs.empty(shape)
             passes.append(Detections(det.labels, det.scores, probs, np.zeros((len(det.labels), 4), np.float32)))
             del det
         if not unvoted:  # one vote over every class: grouped per class, out in class order as below

@@ -22,6 +22,7 @@ import numpy as np
 
 from questmaps.errors import CheckpointError, InputError
 from questmaps.raster.grid import GridSpec, Raster
+from questmaps.segment.maskrcnn.crops import CroppedProbs
 from questmaps.segment.maskrcnn.spec import (
     MODES,
     ROOM_CLASS,
@@ -45,8 +46,10 @@ log = logging.getLogger(__name__)
 class Detections:
     """Raw detections of one raster, before thresholds and overlap resolution.
 
-    labels: int (N,) 1 room / 2 transition; scores: float (N,); probs: float32 (N, H, W) mask
-    probabilities on the raster grid; boxes: float (N, 4) x1 y1 x2 y2 in raster cells.
+    labels: int (N,) 1 room / 2 transition; scores: float (N,); probs: the (N, H, W) mask
+    probabilities on the raster grid, as a float32 array or as the windows that hold them
+    (:class:`questmaps.segment.maskrcnn.crops.CroppedProbs`, what the network's detections come
+    as); boxes: float (N, 4) x1 y1 x2 y2 in raster cells.
     """
 
     labels: np.ndarray
@@ -351,41 +354,42 @@ class MaskRCNNSegmenter:
         def boxes_of(items: list) -> list:
             return [[(b[0] + x) / sx, (b[1] + y) / sy, (b[2] + x) / sx, (b[3] + y) / sy] for x, y, b, *_ in items]
 
-        if plan.tiled and not cut:
-            # Tiles overlap, so most detections are one instance seen in several tiles: they are
-            # de-duplicated on their pasted windows, and only the kept ones become full rasters.
-            windows = [paste_window(m, b, (h, w), (sx, sy), (x, y)) for x, y, b, _, _, m in whole]
-            keep = _unique_windows(windows, np.asarray([e[3] for e in whole], np.int64),
-                                   np.asarray([e[4] for e in whole], np.float32), self.mask_threshold)
-            probs = np.zeros((len(keep), h, w), np.float32)
-            for i, k in enumerate(keep):
-                if windows[k] is not None:
-                    r0, r1, c0, c1, values = windows[k]
-                    probs[i, r0:r1, c0:c1] = values
-            boxes = np.asarray(boxes_of(whole), np.float32).reshape(-1, 4)
-            return Detections(np.asarray([whole[k][3] for k in keep], np.int64),
-                              np.asarray([whole[k][4] for k in keep], np.float32), probs, boxes[keep]), plan.note
-        probs = pasted(whole)
-        labels, scores, boxes = [e[3] for e in whole], [e[4] for e in whole], boxes_of(whole)
-        if cut:
-            from questmaps.segment.maskrcnn.stitch import stitch_pieces
+        def cropped(windows: list) -> CroppedProbs:
+            # each mask as the raster window it was pasted into (paste_window; None: no cell)
+            origins = [(0, 0) if win is None else (win[0], win[2]) for win in windows]
+            values = [np.zeros((0, 0), np.float32) if win is None else win[4] for win in windows]
+            return CroppedProbs((h, w), origins, values)
 
-            windows = [[int(y / sy), int(math.ceil((y + size) / sy)), int(x / sx), int(math.ceil((x + size) / sx))]
-                       for x, y, *_ in cut]
-            sl, ss, sp, sb = stitch_pieces(
-                np.asarray([e[3] for e in cut], np.int64), np.asarray([e[4] for e in cut], np.float32),
-                pasted(cut), np.asarray(boxes_of(cut), np.float32),
-                np.asarray(windows, np.int64), whole_masks=[p > self.mask_threshold for p in probs],
-                whole_labels=np.asarray(labels, np.int64), thr=self.mask_threshold)
-            labels += sl.tolist()
-            scores += ss.tolist()
-            probs = np.concatenate([probs, sp.astype(np.float32, copy=False)])
-            boxes += sb.tolist()
-        d = Detections(np.asarray(labels, np.int64), np.asarray(scores, np.float32), probs,
-                       np.asarray(boxes, np.float32).reshape(-1, 4))
-        if plan.tiled:
-            d = _merge_duplicates(d, self.mask_threshold)
-        return d, plan.note
+        windows = [paste_window(m, b, (h, w), (sx, sy), (x, y)) for x, y, b, _, _, m in whole]
+        labels = np.asarray([e[3] for e in whole], np.int64)
+        scores = np.asarray([e[4] for e in whole], np.float32)
+        boxes = np.asarray(boxes_of(whole), np.float32).reshape(-1, 4)
+        if not cut:
+            if plan.tiled:
+                # Tiles overlap, so most detections are one instance seen in several tiles: they
+                # are de-duplicated on their pasted windows.
+                keep = _unique_windows(windows, labels, scores, self.mask_threshold)
+                windows, labels, scores, boxes = [windows[k] for k in keep], labels[keep], scores[keep], boxes[keep]
+            return Detections(labels, scores, cropped(windows), boxes), plan.note
+        # Pieces cut by inner tile borders, stitched across tiles (``stitch``) on full rasters.
+        from questmaps.segment.maskrcnn.stitch import stitch_pieces
+
+        probs = pasted(whole)
+        labels, scores, boxes = labels.tolist(), scores.tolist(), boxes.tolist()
+        tile_windows = [[int(y / sy), int(math.ceil((y + size) / sy)), int(x / sx), int(math.ceil((x + size) / sx))]
+                        for x, y, *_ in cut]
+        sl, ss, sp, sb = stitch_pieces(
+            np.asarray([e[3] for e in cut], np.int64), np.asarray([e[4] for e in cut], np.float32),
+            pasted(cut), np.asarray(boxes_of(cut), np.float32),
+            np.asarray(tile_windows, np.int64), whole_masks=[p > self.mask_threshold for p in probs],
+            whole_labels=np.asarray(labels, np.int64), thr=self.mask_threshold)
+        labels += sl.tolist()
+        scores += ss.tolist()
+        probs = np.concatenate([probs, sp.astype(np.float32, copy=False)])
+        boxes += sb.tolist()
+        d = _merge_duplicates(Detections(np.asarray(labels, np.int64), np.asarray(scores, np.float32), probs,
+                                         np.asarray(boxes, np.float32).reshape(-1, 4)), self.mask_threshold)
+        return Detections(d.labels, d.scores, CroppedProbs.from_dense(d.probs), d.boxes), plan.note
 
     # -- post-processing -----------------------------------------------------------------------
     def segment(self, raster: Raster) -> Segmentation:
@@ -505,7 +509,8 @@ def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, not
     for cls in (ROOM_CLASS, TRANSITION_CLASS):
         idx = np.where(keep & (det.labels == cls))[0]
         idx = idx[np.argsort(-det.scores[idx])]
-        masks = [det.probs[i] > mask_threshold for i in idx]
+        masks = [det.probs.above(i, mask_threshold) if isinstance(det.probs, CroppedProbs)
+                 else det.probs[i] > mask_threshold for i in idx]
         masks = resolve_overlaps(masks, [float(det.scores[i]) for i in idx])
         by_class[cls] = [(m, float(det.scores[i])) for m, i in zip(masks, idx)]
     rooms: list[RoomInstance] = []

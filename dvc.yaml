@@ -203,6 +203,7 @@ stages:
       - questmaps/segment/maskrcnn/distributed.py
       - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/crops.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
@@ -270,6 +271,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/crops.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
@@ -329,6 +331,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/crops.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
@@ -390,6 +393,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/crops.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
@@ -450,6 +454,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/crops.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
@@ -511,6 +516,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/crops.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py
@@ -826,6 +832,7 @@ stages:
       - questmaps/segment/maskrcnn/dataset.py
       - questmaps/segment/maskrcnn/export.py
       - questmaps/segment/maskrcnn/model.py
+      - questmaps/segment/maskrcnn/crops.py
       - questmaps/segment/maskrcnn/predict.py
       - questmaps/segment/maskrcnn/spec.py
       - questmaps/segment/maskrcnn/stitch.py

@@ -219,3 +219,24 @@ def test_each_wing_is_read_from_the_pass_turned_onto_its_own_walls():
     assert len(det1.shapes) == 1
     with pytest.raises(InputError, match="max_directions"):
         AlignedSegmenter(FreeSpaceDetector(), max_directions=0)
+
+
+def test_the_turned_canvas_is_the_one_every_seen_cell_gives():
+    # onto_axes reads each row's first and last seen cell; the canvas must be the one that the
+    # corners of every seen cell span
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        h, w = (int(v) for v in rng.integers(5, 120, 2))
+        seen = rng.random((h, w)) > rng.uniform(0.3, 0.99)
+        angle, margin = float(rng.uniform(-45, 45)), int(rng.integers(0, 6))
+        turn = Turn.onto_axes(seen, angle, margin=margin)
+        rows, cols = np.nonzero(seen)
+        if not rows.size:
+            rows, cols = np.array([0, h - 1]), np.array([0, w - 1])
+        a = np.radians(-angle)
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        corners = np.concatenate([np.stack([cols + dx, rows + dy], 1) for dx in (0, 1) for dy in (0, 1)])
+        turned = corners @ rot.T
+        lo, hi = np.floor(turned.min(0)) - margin, np.ceil(turned.max(0)) + margin
+        assert turn.shape == (int(hi[1] - lo[1]), int(hi[0] - lo[0]))
+        assert np.allclose(turn.matrix[:, 2], -lo)

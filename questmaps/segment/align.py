@@ -201,9 +201,15 @@ class Turn:
     def onto_axes(cls, seen: np.ndarray, angle_deg: float, *, margin: int = 4) -> Turn:
         """The turn by ``-angle_deg`` with the canvas cropped to the turned ``seen`` cells plus ``margin``."""
         h, w = seen.shape
-        rows, cols = np.nonzero(seen)
+        # A linear map's extremes over a row of cells lie at its first and last cell: those two of
+        # each row give the same canvas as every cell does.
+        rows = np.flatnonzero(seen.any(axis=1))
         if rows.size == 0:
             rows, cols = np.array([0, h - 1]), np.array([0, w - 1])
+        else:
+            first = np.argmax(seen[rows], axis=1)
+            last = w - 1 - np.argmax(seen[rows, ::-1], axis=1)
+            rows, cols = np.concatenate([rows, rows]), np.concatenate([first, last])
         a = np.radians(-angle_deg)
         rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
         # cell corners, so every seen cell lands wholly inside the canvas

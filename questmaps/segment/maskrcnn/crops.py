@@ -153,24 +153,21 @@ def pair_iou(wins: list[np.ndarray], box: np.ndarray, area: np.ndarray, idx: np.
     same values as the IoU of the full masks (0 for an empty mask or boxes that do not overlap)."""
     n = len(idx)
     out = np.zeros((n, n), np.float64)
-    for a in range(n):
-        i = int(idx[a])
-        if not area[i]:
-            continue
-        for b in range(a + 1, n):
-            j = int(idx[b])
-            if not area[j]:
-                continue
-            y0, y1 = max(box[i, 0], box[j, 0]), min(box[i, 1], box[j, 1])
-            x0, x1 = max(box[i, 2], box[j, 2]), min(box[i, 3], box[j, 3])
-            if y1 <= y0 or x1 <= x0:
-                continue
-            inter = np.count_nonzero(wins[i][y0 - box[i, 0]:y1 - box[i, 0], x0 - box[i, 2]:x1 - box[i, 2]]
-                                     & wins[j][y0 - box[j, 0]:y1 - box[j, 0], x0 - box[j, 2]:x1 - box[j, 2]])
-            out[a, b] = out[b, a] = inter / (int(area[i]) + int(area[j]) - inter)
-    for a in range(n):
-        if area[int(idx[a])]:
-            out[a, a] = 1.0
+    if not n:
+        return out
+    idx = np.asarray(idx, np.int64)
+    bx, ar = box[idx], area[idx]
+    # only pairs of non-empty masks whose boxes overlap can have cells in common
+    y0, y1 = np.maximum(bx[:, None, 0], bx[None, :, 0]), np.minimum(bx[:, None, 1], bx[None, :, 1])
+    x0, x1 = np.maximum(bx[:, None, 2], bx[None, :, 2]), np.minimum(bx[:, None, 3], bx[None, :, 3])
+    live = (y1 > y0) & (x1 > x0) & (ar[:, None] > 0) & (ar[None, :] > 0)
+    for a, b in zip(*np.nonzero(np.triu(live, 1))):
+        i, j = int(idx[a]), int(idx[b])
+        ya, yb, xa, xb = int(y0[a, b]), int(y1[a, b]), int(x0[a, b]), int(x1[a, b])
+        inter = np.count_nonzero(wins[i][ya - box[i, 0]:yb - box[i, 0], xa - box[i, 2]:xb - box[i, 2]]
+                                 & wins[j][ya - box[j, 0]:yb - box[j, 0], xa - box[j, 2]:xb - box[j, 2]])
+        out[a, b] = out[b, a] = inter / (int(area[i]) + int(area[j]) - inter)
+    out[np.arange(n), np.arange(n)] = (ar > 0).astype(np.float64)
     return out
 
 

@@ -161,6 +161,8 @@ segmenter:
     tta: true                 # segmenter.tta's turns, doorways voted: without them doorway precision fell
                               # 0.896 -> 0.797 on the test houses, 0.872 -> 0.750 on 24 fresh houses
     transforms: null          # null: segmenter.tta.transforms; [identity, rot180] cost 4-5 points of doorway precision
+    proposals: null           # [before, after] the RPN's NMS per tile; null: the checkpoint's [500, 300]. [500, 150]:
+                              # 12 % less network time, doorway AP 0.896 -> 0.886 (test houses), 0.699 -> 0.696 (rings)
 
 labeler:
   variant: contrastive  # contrastive | logits | averaged | statistical | embedding | gnn (llm: evaluate only)

@@ -147,9 +147,59 @@ def _export_to(path: Path, source: Path, export: Callable[[Path], None]) -> Path
     return path
 
 
-def session(path: Path, *, threads: int | None = None):
+def thread_budget() -> int:
+    """CPU threads a network may use: ``OMP_NUM_THREADS`` when set, else the CPU count."""
+    n = int(os.environ.get("OMP_NUM_THREADS", "0") or 0)
+    return n if n > 0 else (os.cpu_count() or 1)
+
+
+#: Most sessions of one network that :func:`sessions` opens.
+MAX_SESSIONS = 4
+
+
+def sessions(path: Path) -> list:
+    """Sessions of ``path`` that together use :func:`thread_budget` threads: up to
+    :data:`MAX_SESSIONS` of them, the threads shared out. Windows of one raster go through them
+    side by side (``questmaps.segment.maskrcnn.predict.OnnxNetwork``): much of a Mask R-CNN pass
+    (RoIAlign, NMS, the scatter of pooled features) runs on one thread, so two one-thread sessions
+    on two cores got through the 36 doorway-network windows of a 34-room office floor in 1.7-1.9 s
+    against 2.4-2.6 s for one session of two threads, with the same detections."""
+    budget = thread_budget()
+    k = max(1, min(budget, MAX_SESSIONS))
+    if k == 1:
+        return [session(path)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    shared = _shared_arena()
+    # opened side by side: most of a session's start is graph optimisation, which releases the GIL
+    with ThreadPoolExecutor(k, thread_name_prefix="questmaps-onnx-open") as pool:
+        return list(pool.map(lambda _: session(path, threads=max(1, budget // k), shared_arena=shared), range(k)))
+
+
+_ARENA: list[bool] = []
+
+
+def _shared_arena() -> bool:
+    """Register one CPU memory arena for the process (once) that pooled sessions share, so k
+    sessions of a network do not each keep an arena of its peak (about 25 MB a session of the
+    compact Mask R-CNN). False when this ONNX Runtime cannot."""
+    if not _ARENA:
+        import onnxruntime as ort
+
+        try:
+            info = ort.OrtMemoryInfo("Cpu", ort.OrtAllocatorType.ORT_ARENA_ALLOCATOR, 0, ort.OrtMemType.DEFAULT)
+            ort.create_and_register_allocator(info, ort.OrtArenaCfg(0, -1, -1, -1))
+            _ARENA.append(True)
+        except Exception as exc:  # noqa: BLE001 - an older runtime: each session keeps its own arena
+            log.debug("no shared ONNX Runtime arena (%s)", exc)
+            _ARENA.append(False)
+    return _ARENA[0]
+
+
+def session(path: Path, *, threads: int | None = None, shared_arena: bool = False):
     """An ONNX Runtime CPU session of ``path`` with ``threads`` intra-op threads (default: the
-    ``OMP_NUM_THREADS`` environment variable when set, else ONNX Runtime's own default)."""
+    ``OMP_NUM_THREADS`` environment variable when set, else ONNX Runtime's own default);
+    ``shared_arena``: allocate from the process's shared arena (:func:`_shared_arena`)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -161,6 +211,8 @@ def session(path: Path, *, threads: int | None = None):
     # Idle pool threads sleep instead of spinning (as OMP_WAIT_POLICY=PASSIVE does for torch): a
     # spinning thread holds the core that the map's other work needs on a small machine.
     opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    if shared_arena:
+        opts.add_session_config_entry("session.use_env_allocators", "1")
     try:
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     except Exception as exc:  # noqa: BLE001 - a truncated or foreign file in the cache

@@ -16,7 +16,6 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-
 SHA_TAG = "checkpoint_sha256"  # the tag naming the sha256 of the checkpoint a run or model version holds
 
 def tracking_uri() -> str:

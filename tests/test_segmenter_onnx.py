@@ -171,3 +171,42 @@ def test_unwritable_cache_falls_back_to_the_temporary_folder(tmp_path, monkeypat
     monkeypatch.setattr(rt, "_fallback_dir", lambda: blocker / "fallback")
     with pytest.raises(CheckpointError, match="QUESTMAPS_CACHE"):
         load_segmenter(_tiny_checkpoint(tmp_path / "b.pt", seed=2), runtime="onnx")
+
+
+def test_fewer_proposals_are_a_separate_export_and_bound_the_detections(cache, tmp_path):
+    from questmaps.errors import InputError
+
+    ckpt = _tiny_checkpoint(tmp_path / "tiny.pt")
+    default = load_segmenter(ckpt, runtime="onnx", score_threshold=0.0)
+    few = load_segmenter(ckpt, runtime="onnx", score_threshold=0.0, proposals=(4, 1))
+    assert len(list((cache / "onnx").glob("segmenter-*.onnx"))) == 2  # one export per proposal count
+    torch_few = load_segmenter(ckpt, runtime="torch", score_threshold=0.0, proposals=(4, 1))
+    assert torch_few.model.rpn._post_nms_top_n["testing"] == 1 and torch_few.model.rpn._pre_nms_top_n["testing"] == 4
+    image = (np.random.default_rng(0).random((3, 64, 64)) > 0.6).astype(np.float32)
+    many = default.network.run([image], min_score=0.0)[0]
+    one = few.network.run([image], min_score=0.0)[0]
+    # one proposal gives at most one box per class (room, doorway)
+    assert len(one["scores"]) <= 2 <= len(many["scores"])
+    with pytest.raises(InputError, match="two positive counts"):
+        load_segmenter(ckpt, runtime="torch", proposals=(0, 5))
+
+
+def test_sessions_side_by_side_give_each_window_its_own_detections_in_order(cache, tmp_path, monkeypatch):
+    from questmaps.segment.maskrcnn.predict import OnnxNetwork
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    ckpt = _tiny_checkpoint(tmp_path / "tiny.pt", seed=2)
+    net = load_segmenter(ckpt, runtime="onnx", score_threshold=0.0).network
+    assert len(net.sessions) == 3  # one thread each
+    rng = np.random.default_rng(5)
+    images = [(rng.random((3, 64, 64)) > p).astype(np.float32) for p in (0.3, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)]
+    pooled = net.run(images, min_score=0.0)
+    alone = OnnxNetwork(net.sessions[0], score_floor=net.score_floor).run(images, min_score=0.0)
+    assert len(pooled) == len(images)
+    for a, b in zip(pooled, alone):
+        for key in ("boxes", "labels", "scores", "masks"):
+            assert np.array_equal(a[key], b[key]), key
+    # the windows differ, so a mix-up of their order would show
+    assert not all(np.array_equal(a["scores"], pooled[0]["scores"]) for a in pooled[1:])
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert len(load_segmenter(ckpt, runtime="onnx").network.sessions) == 1

@@ -109,6 +109,10 @@ def test_the_doorway_network_settings_are_checked():
         DoorwayNetworkConfig(max_cell_m=0.0)
     with pytest.raises(InputError, match="doorway_network.tile_overlap"):
         DoorwayNetworkConfig(tile_overlap=1.0)
+    with pytest.raises(InputError, match="doorway_network.proposals"):
+        DoorwayNetworkConfig(proposals=(300, 0))
+    with pytest.raises(InputError, match="doorway_network.proposals"):
+        DoorwayNetworkConfig(proposals=(300,))
 
 
 def test_the_doorway_network_gets_its_own_overlap_and_turns():

@@ -186,7 +186,9 @@ class DoorwayNetworkConfig:
     network's test-time augmentation too (``segmenter.tta``, when that is on), with ``transforms``
     (None: ``segmenter.tta.transforms``). ``tile_overlap``: the share of a 256 px tile its neighbour
     shares. ``stitch_tiles`` is off: a doorway (at most 2.5 m, 50 px) is whole in some tile, and
-    stitching changed no figure on houses and ring floors while costing time (params.yaml)."""
+    stitching changed no figure on houses and ring floors while costing time (params.yaml).
+    ``proposals``: region proposals kept per tile before and after the RPN's NMS (None: the
+    checkpoint's own, 500 and 300 for the compact profile)."""
 
     enabled: bool = True
     checkpoint: str | None = None
@@ -195,10 +197,14 @@ class DoorwayNetworkConfig:
     stitch_tiles: bool = False
     tta: bool = True
     transforms: tuple[str, ...] | None = None
+    proposals: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         if not self.max_cell_m > 0:
             raise InputError(f"segmenter.doorway_network.max_cell_m must be > 0, got {self.max_cell_m}")
+        if self.proposals is not None and (len(self.proposals) != 2 or min(self.proposals) < 1):
+            raise InputError("segmenter.doorway_network.proposals must be two positive counts (before and after "
+                             f"the RPN's NMS) or null, got {list(self.proposals)}")
         if not 0 <= self.tile_overlap < 1:
             raise InputError(f"segmenter.doorway_network.tile_overlap must be in [0, 1), got {self.tile_overlap}")
 

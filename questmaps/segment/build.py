@@ -106,7 +106,8 @@ def build_segmenter(
 
         dn = settings.doorway_network
         door_net = load_segmenter(door_path, score_threshold=floor, max_cell_m=dn.max_cell_m,
-                                  stitch=dn.stitch_tiles, tile_overlap=dn.tile_overlap, runtime=config.map.runtime)
+                                  stitch=dn.stitch_tiles, tile_overlap=dn.tile_overlap, runtime=config.map.runtime,
+                                  proposals=dn.proposals)
         from questmaps.segment.maskrcnn.spec import TRANSITION_CLASS
 
         door_net.labels = (TRANSITION_CLASS,)  # its rooms are not used: not pasted, stitched or voted

@@ -44,14 +44,18 @@ class _Window(torch.nn.Module):
         return d["boxes"], d["labels"], d["scores"], d["masks"]
 
 
-def export_onnx(checkpoint: Path, out: Path) -> Path:
+def export_onnx(checkpoint: Path, out: Path, *, proposals: tuple[int, int] | None = None) -> Path:
     """Write the ONNX graph of segmenter checkpoint ``checkpoint`` to ``out`` (see the module doc).
 
+    proposals: region proposals kept before and after the RPN's NMS (None: the checkpoint's).
     Raises CheckpointError (via ``model_from_checkpoint``) for a missing, corrupt or foreign file.
     """
     import onnx
 
+    from questmaps.segment.maskrcnn.predict import set_proposals
+
     model, meta = model_from_checkpoint(Path(checkpoint))
+    set_proposals(model, proposals)
     model.eval()
     floor = float(model.roi_heads.score_thresh)
     size, channels = int(meta["image_size"]), int(meta["in_channels"])

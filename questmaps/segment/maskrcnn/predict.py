@@ -198,8 +198,13 @@ class OnnxNetwork:
     runtime = "onnx"
 
     def __init__(self, session: Any, *, score_floor: float) -> None:
-        self.session = session
+        # one session, or several that run the windows of one call side by side
+        self.sessions = list(session) if isinstance(session, (list, tuple)) else [session]
         self._floor = float(score_floor)
+
+    @property
+    def session(self) -> Any:
+        return self.sessions[0]
 
     @property
     def score_floor(self) -> float:
@@ -207,17 +212,31 @@ class OnnxNetwork:
 
     def run(self, images: list[np.ndarray], *, min_score: float | None = None, max_batch: int = 8
             ) -> list[dict[str, np.ndarray]]:
-        """As :meth:`TorchNetwork.run` (one image per call: the graph takes one)."""
+        """As :meth:`TorchNetwork.run` (one image per call: the graph takes one); with several
+        sessions, image i goes through session i mod k, the k on threads of their own."""
         thr = self._floor
         if min_score is not None:
             thr = max(thr, float(np.nextafter(np.float32(min_score), np.float32(-1))))
         feed_thr = np.asarray(thr, np.float32)
-        out = []
-        for im in images:
-            boxes, labels, scores, masks = self.session.run(
+
+        def one(sess: Any, im: np.ndarray) -> dict[str, np.ndarray]:
+            boxes, labels, scores, masks = sess.run(
                 None, {"image": np.ascontiguousarray(im, np.float32), "score_thresh": feed_thr})
-            out.append({"boxes": boxes, "labels": labels.astype(np.int64, copy=False), "scores": scores,
-                        "masks": masks})
+            return {"boxes": boxes, "labels": labels.astype(np.int64, copy=False), "scores": scores, "masks": masks}
+
+        k = min(len(self.sessions), len(images))
+        if k <= 1:
+            return [one(self.sessions[0], im) for im in images]
+        from concurrent.futures import ThreadPoolExecutor
+
+        def share(j: int) -> list[dict[str, np.ndarray]]:
+            return [one(self.sessions[j], im) for im in images[j::k]]
+
+        with ThreadPoolExecutor(k, thread_name_prefix="questmaps-onnx") as pool:
+            parts = list(pool.map(share, range(k)))
+        out: list = [None] * len(images)
+        for j, part in enumerate(parts):
+            out[j::k] = part
         return out
 
 
@@ -538,26 +557,34 @@ def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, not
 
 
 def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold: float = 0.5,
-                   device: str = "cpu", runtime: str = "torch", **kwargs) -> MaskRCNNSegmenter:
+                   device: str = "cpu", runtime: str = "torch", proposals: tuple[int, int] | None = None,
+                   **kwargs) -> MaskRCNNSegmenter:
     """A :class:`MaskRCNNSegmenter` from a checkpoint file.
 
     mode: the channel mode the caller wants ("multi" | "single"); a checkpoint trained for the other
     mode raises CheckpointError (None accepts the checkpoint's own). device: where the model runs.
     runtime: ``torch``, or ``onnx`` / ``auto`` (ONNX Runtime on the CPU from the checkpoint's cached
     ONNX export, see ``questmaps.runtime``; ``auto`` falls back to torch without onnxruntime or
-    on another device). kwargs go to the segmenter.
+    on another device). proposals: the region proposals kept at inference before and after the
+    RPN's NMS (torchvision's ``rpn_pre_nms_top_n_test`` / ``rpn_post_nms_top_n_test``; None: the
+    checkpoint's own). kwargs go to the segmenter.
     """
     from questmaps.runtime import use_onnx
 
     path = Path(path)
     if mode is not None and mode not in MODES:
         raise InputError(f"unknown channel mode {mode!r} (multi|single)")
+    if proposals is not None:
+        proposals = (int(proposals[0]), int(proposals[1]))
+        if min(proposals) < 1:
+            raise InputError(f"proposals must be two positive counts (before, after the RPN's NMS), got {proposals}")
     if device == "cpu" and use_onnx(runtime):
-        network, meta = _onnx_network(path)
+        network, meta = _onnx_network(path, proposals=proposals)
     else:
         from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint
 
         model, meta = model_from_checkpoint(path)
+        set_proposals(model, proposals)
         network = TorchNetwork(model.to(device))
     if int(meta["in_channels"]) != MODES.get(meta["mode"], -1):
         raise CheckpointError(f"checkpoint mode {meta['mode']!r} disagrees with in_channels {meta['in_channels']}",
@@ -570,10 +597,16 @@ def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold
     return MaskRCNNSegmenter(network, meta=meta, score_threshold=score_threshold, **kwargs)
 
 
-def _onnx_network(path: Path) -> tuple[OnnxNetwork, dict]:
+def set_proposals(model: Any, proposals: tuple[int, int] | None) -> None:
+    """Keep ``proposals`` = (before, after NMS) region proposals at inference (None: unchanged)."""
+    if proposals is not None:
+        model.rpn._pre_nms_top_n["testing"], model.rpn._post_nms_top_n["testing"] = proposals
+
+
+def _onnx_network(path: Path, *, proposals: tuple[int, int] | None = None) -> tuple[OnnxNetwork, dict]:
     """The ONNX Runtime network of checkpoint ``path`` and the checkpoint's meta (both from the
     cached export; the first call for a checkpoint exports it, importing torch that once)."""
-    from questmaps.runtime import cached_export, session
+    from questmaps.runtime import cached_export, sessions
 
     if not path.is_file():
         raise CheckpointError("no segmenter checkpoint here: " + TRAIN_HINT.format(path=path), path)
@@ -581,15 +614,16 @@ def _onnx_network(path: Path) -> tuple[OnnxNetwork, dict]:
     def export(tmp: Path) -> None:
         from questmaps.segment.maskrcnn.export import export_onnx
 
-        export_onnx(path, tmp)
+        export_onnx(path, tmp, proposals=proposals)
 
-    onnx_path = cached_export("segmenter", path, export)
-    sess = session(onnx_path)
-    props = sess.get_modelmeta().custom_metadata_map
+    variant = "" if proposals is None else f"proposals={proposals[0]},{proposals[1]}"
+    onnx_path = cached_export("segmenter", path, export, variant=variant)
+    pool = sessions(onnx_path)
+    props = pool[0].get_modelmeta().custom_metadata_map
     try:
         meta = json.loads(props["questmaps_meta"])
         floor = float(props["score_floor"])
     except (KeyError, ValueError):
         raise CheckpointError("cached ONNX file without questmaps meta; delete it to export again",
                               onnx_path) from None
-    return OnnxNetwork(sess, score_floor=floor), meta
+    return OnnxNetwork(pool, score_floor=floor), meta

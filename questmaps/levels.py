@@ -98,6 +98,26 @@ def group_keys(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     return packed[starts], order[starts], inv, np.diff(np.append(starts, n))
 
 
+def first_indices(key: np.ndarray) -> np.ndarray:
+    """``group_keys(key)[1]`` (the index of each distinct key's first occurrence, in key order)
+    without the rest, and overwriting ``key`` (an int64 array the caller no longer needs): the
+    packed sort is done in place, and no per-key inverse or count is made. On 20 M keys that is
+    three fewer 160 MB arrays than :func:`group_keys` allocates."""
+    n = len(key)
+    bits = max(1, (n - 1).bit_length())
+    if n == 0 or key.dtype != np.int64 or int(key.min()) < 0 or int(key.max()) >= 1 << (62 - bits):
+        return group_keys(key)[1]
+    key <<= bits
+    key |= np.arange(n, dtype=np.int64)
+    key.sort()
+    order = key & ((1 << bits) - 1)
+    key >>= bits
+    start = np.empty(n, bool)
+    start[0] = True
+    np.not_equal(key[1:], key[:-1], out=start[1:])
+    return order[start]
+
+
 def _voxelize(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Voxel centroids float64 (M, 3) m and integer voxel coordinates int64 (M, 3)."""
     pts = np.asarray(points, np.float32)

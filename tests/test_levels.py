@@ -9,7 +9,7 @@ import pytest
 from cloud_fixtures import _rect, add_noise, box_storey, house_points, tilt
 
 from questmaps.errors import InputError
-from questmaps.levels import correct_tilt, estimate_levels, split_levels
+from questmaps.levels import correct_tilt, estimate_levels, first_indices, group_keys, split_levels
 from questmaps.scene import Level
 
 TOL = 0.02  # m
@@ -196,3 +196,14 @@ def test_rotation_to_z_is_scipys_smallest_rotation():
         np.testing.assert_allclose(got, ref, atol=1e-12)
         np.testing.assert_allclose(got @ u, [0.0, 0.0, 1.0], atol=1e-12)
     np.testing.assert_array_equal(_rotation_to_z(np.array([0.0, 0.0, 2.0])), np.eye(3))
+
+
+def test_first_indices_are_the_first_occurrences_group_keys_gives():
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 7, 1000, 100_003):
+        key = rng.integers(0, max(2, n // 4), n).astype(np.int64)
+        assert np.array_equal(first_indices(key.copy()), group_keys(key)[1])
+        assert np.array_equal(group_keys(key)[1], np.unique(key, return_index=True)[1])
+    # keys that cannot be packed (negative, too large) take np.unique's way
+    for key in (np.array([5, -1, 5, 3]), np.array([2**61, 1, 2**61, 7])):
+        assert np.array_equal(first_indices(key.astype(np.int64)), np.unique(key, return_index=True)[1])

@@ -32,9 +32,10 @@ def downsample_cloud(
         v *= mult
         key += v
         mult *= span
-    from questmaps.levels import group_keys, split_levels
+    from questmaps.levels import first_indices, split_levels
 
-    _, keep, _, _ = group_keys(key)
+    keep = first_indices(key)  # the first point of each voxel, in voxel-key order
+    del key
     out = pts[keep]
     cols = scene.colors[keep] if scene.colors is not None else None
     rooms = np.full(len(out), NO_ROOM, np.int32)

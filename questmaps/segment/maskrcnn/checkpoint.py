@@ -71,3 +71,9 @@ def model_from_checkpoint(path: Path) -> tuple[MaskRCNN, dict[str, Any]]:
                            image_size=int(meta["image_size"]), arch=arch)
     load_state_dict_strict(model, state, Path(path))
     return model, meta
+
+
+def set_proposals(model: MaskRCNN, proposals: tuple[int, int] | None) -> None:
+    """Keep ``proposals`` = (before, after NMS) region proposals at inference (None: unchanged)."""
+    if proposals is not None:
+        model.rpn._pre_nms_top_n["testing"], model.rpn._post_nms_top_n["testing"] = proposals

@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from questmaps.runtime import OPSET
-from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint
+from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint, set_proposals
 from questmaps.segment.maskrcnn.model import MaskRCNN
 
 
@@ -51,8 +51,6 @@ def export_onnx(checkpoint: Path, out: Path, *, proposals: tuple[int, int] | Non
     Raises CheckpointError (via ``model_from_checkpoint``) for a missing, corrupt or foreign file.
     """
     import onnx
-
-    from questmaps.segment.maskrcnn.predict import set_proposals
 
     model, meta = model_from_checkpoint(Path(checkpoint))
     set_proposals(model, proposals)

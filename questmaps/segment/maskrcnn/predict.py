@@ -581,7 +581,7 @@ def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold
     if device == "cpu" and use_onnx(runtime):
         network, meta = _onnx_network(path, proposals=proposals)
     else:
-        from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint
+        from questmaps.segment.maskrcnn.checkpoint import model_from_checkpoint, set_proposals
 
         model, meta = model_from_checkpoint(path)
         set_proposals(model, proposals)
@@ -595,12 +595,6 @@ def load_segmenter(path: str | Path, *, mode: str | None = None, score_threshold
             f"train one with `questmaps train-segmenter --mode {mode} ...`", path)
     meta = {**meta, "source": path.name}
     return MaskRCNNSegmenter(network, meta=meta, score_threshold=score_threshold, **kwargs)
-
-
-def set_proposals(model: Any, proposals: tuple[int, int] | None) -> None:
-    """Keep ``proposals`` = (before, after NMS) region proposals at inference (None: unchanged)."""
-    if proposals is not None:
-        model.rpn._pre_nms_top_n["testing"], model.rpn._post_nms_top_n["testing"] = proposals
 
 
 def _onnx_network(path: Path, *, proposals: tuple[int, int] | None = None) -> tuple[OnnxNetwork, dict]:

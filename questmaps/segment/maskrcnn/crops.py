@@ -130,11 +130,17 @@ def mask_boxes(probs, thr: float) -> np.ndarray:
 def binary_windows(probs: CroppedProbs, thr: float) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
     """Each map's cells above ``thr``: (bool window per map cut to those cells, int64 (N, 4) tight
     boxes r0 r1 c0 c1 on the grid, int64 (N,) cell counts); an empty map has a zero box and count."""
-    n = len(probs)
+    return tight_windows(probs.origins, probs.values, thr)
+
+
+def tight_windows(origins, values: list[np.ndarray], thr: float) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """:func:`binary_windows` of windows ``values`` at ``origins`` (row, column each)."""
+    n = len(values)
     wins: list[np.ndarray] = [np.zeros((0, 0), bool)] * n
     box = np.zeros((n, 4), np.int64)
     area = np.zeros(n, np.int64)
-    for i, v in enumerate(probs.values):
+    origins = np.asarray(origins, np.int64).reshape(-1, 2)
+    for i, v in enumerate(values):
         m = v > thr
         rows = np.flatnonzero(m.any(axis=1))
         if not rows.size:
@@ -142,7 +148,7 @@ def binary_windows(probs: CroppedProbs, thr: float) -> tuple[list[np.ndarray], n
         cols = np.flatnonzero(m.any(axis=0))
         a0, a1, b0, b1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
         wins[i] = m[a0:a1, b0:b1]
-        r0, c0 = (int(x) for x in probs.origins[i])
+        r0, c0 = (int(x) for x in origins[i])
         box[i] = (r0 + a0, r0 + a1, c0 + b0, c0 + b1)
         area[i] = int(np.count_nonzero(wins[i]))
     return wins, box, area

@@ -22,7 +22,7 @@ import numpy as np
 
 from questmaps.errors import CheckpointError, InputError
 from questmaps.raster.grid import GridSpec, Raster
-from questmaps.segment.maskrcnn.crops import CroppedProbs
+from questmaps.segment.maskrcnn.crops import CroppedProbs, tight_windows
 from questmaps.segment.maskrcnn.spec import (
     MODES,
     ROOM_CLASS,
@@ -495,26 +495,14 @@ def _unique_windows(windows: list, labels: np.ndarray, scores: np.ndarray, thr: 
     n = len(scores)
     if n == 0:
         return np.zeros(0, np.int64)
-    binm, r0, r1, c0, c1 = [None] * n, np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64), \
-        np.zeros(n, np.int64)
-    area = np.zeros(n, np.int64)
-    origin = np.zeros((n, 2), np.int64)
-    for i, win in enumerate(windows):
-        if win is None:
-            continue
-        wr0, _, wc0, _, values = win
-        m = values > thr
-        rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
-        if not rows.size:
-            continue
-        binm[i], area[i], origin[i] = m, int(np.count_nonzero(m)), (wr0, wc0)
-        r0[i], r1[i] = wr0 + rows[0], wr0 + rows[-1] + 1
-        c0[i], c1[i] = wc0 + cols[0], wc0 + cols[-1] + 1
-    def crop(i, ya, yb, xa, xb):
-        oi, pi = origin[i]
-        return binm[i][ya - oi:yb - oi, xa - pi:xb - pi]
+    # tight boxes r0 r1 c0 c1 of each window's cells above thr, and those cells
+    wins, box, area = tight_windows([(0, 0) if w is None else (w[0], w[2]) for w in windows],
+                                    [np.zeros((0, 0), np.float32) if w is None else w[4] for w in windows], thr)
 
-    return _greedy_unique(scores, labels, area, (r0, r1, c0, c1), crop, iou)
+    def crop(i, ya, yb, xa, xb):
+        return wins[i][ya - box[i, 0]:yb - box[i, 0], xa - box[i, 2]:xb - box[i, 2]]
+
+    return _greedy_unique(scores, labels, area, (box[:, 0], box[:, 1], box[:, 2], box[:, 3]), crop, iou)
 
 
 def postprocess(det: Detections, *, grid: GridSpec, level: int, method: str, notes: list[str] | None = None,

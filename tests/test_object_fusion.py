@@ -233,7 +233,12 @@ def test_unlike_features_do_not_merge_and_captions_are_voted(frames):
     # with a feature orthogonal to the map's, the spatial overlap alone (<= 1) cannot reach 1.2
     odd = [(f, [replace(d, feature=class_feature(2 * fk + k, 64)) for k, d in enumerate(dets)])
            for fk, (f, dets) in enumerate(pairs)]
-    assert len(fuse(odd, min_detections=1)) == 16
+    assert len(fuse(odd, min_detections=1, merge_box_iou=0)) == 16
+    # the last post-merge joins views of one box that fill one space whatever their features,
+    # never views of the two boxes
+    joined = fuse(odd, min_detections=1).objects
+    assert len(joined) < 16 and sum(o.detections for o in joined) == 16
+    assert all(len(o.sources) == 1 for o in joined)
 
 
 def test_post_merge_joins_overlapping_alike_objects_only():
@@ -286,6 +291,25 @@ def test_box_overlap_post_merge_joins_two_sides_of_one_object():
     assert n == 1 and len(merged) == 1 and merged[0].n_det == 6
 
 
+def test_box_iou_post_merge_joins_one_object_under_unlike_captions_only():
+    rng = np.random.default_rng(0)
+    fridge = rng.uniform([0, 0, 0], [0.7, 0.7, 1.8], (3000, 3)).astype(np.float32)
+    sofa = rng.uniform([2, 0, 0], [4, 0.9, 0.8], (3000, 3)).astype(np.float32)
+    cushion = rng.uniform([2.2, 0.1, 0.4], [2.7, 0.3, 0.8], (400, 3)).astype(np.float32)
+
+    def objs():  # "fridge" and "wardrobe" detections of one fridge; a cushion on a sofa
+        return [_Obj(fridge[:1500].copy(), class_feature(0), 5, Counter(["fridge"]), Counter([1])),
+                _Obj(fridge[1500:].copy(), class_feature(3), 4, Counter(["wardrobe"]), Counter([1])),
+                _Obj(sofa.copy(), class_feature(5), 6, Counter(["sofa"]), Counter([2])),
+                _Obj(cushion.copy(), class_feature(7), 3, Counter(["cushion"]), Counter([3]))]
+
+    kw = dict(radius=0.025, overlap=0.7, cosine=0.7, overlap_cosine=0.7, voxel_m=0.025)
+    assert _post_merge(objs(), **kw)[1] == 0  # unlike features: the other rules keep all four
+    merged, n = _post_merge(objs(), box_iou=0.5, **kw)
+    assert n == 1 and len(merged) == 3
+    assert sorted(o.n_det for o in merged) == [3, 6, 9]  # the fridge's two halves are one object
+
+
 # --- the box of an object -------------------------------------------------------------------
 
 def _plate(rng, n, depth_sigma, rng_m):
@@ -324,7 +348,45 @@ def test_box_leaves_stray_points_out():
     assert np.allclose(object_box(few).extent, fit_gravity_box(few[:, :3]).extent)
 
 
+def _rug(rng, n=4000, *, top=0.011, sigma=0.01):
+    """A 1.4 x 1.0 m rug 1.1 cm thick on a floor at z 0, seen from above: its top surface with
+    depth noise, and the feet of a chair standing on it (points up to 5 cm above it)."""
+    xy = rng.uniform([-0.7, -0.5], [0.7, 0.5], (n, 2))
+    z = top + rng.normal(0.0, sigma, n)
+    feet = np.c_[rng.uniform(0.1, 0.15, (120, 2)), rng.uniform(top, top + 0.05, 120)]
+    pts = np.concatenate([np.c_[xy, z], feet])
+    return np.c_[pts, np.full(len(pts), 1.5)].astype(np.float32)
+
+
+def test_a_flat_horizontal_object_gets_its_surface_as_its_top():
+    rng = np.random.default_rng(3)
+    pts = _rug(rng)
+    truth = OrientedBox.from_yaw([0.0, 0.0, 0.0055], [1.4, 1.0, 0.011])
+    flat = object_box(pts, flat_ratio=0.1)
+    extremes = object_box(pts, flat_ratio=0)
+    assert extremes.extent[2] > 0.05  # the noise and the feet as height
+    assert flat.extent[2] < 0.03 and abs(flat.z_range()[1] - 0.011) < 0.004
+    assert np.allclose(flat.extent[:2], extremes.extent[:2])  # the footprint is left as it was
+    iou = box_iou_matrix([flat, extremes], [truth])[:, 0]
+    assert iou[0] >= 0.25 > iou[1]
+    # a table: its top seen from above, its legs below: over 10 cm tall, left as it was
+    table = np.concatenate([_rug(rng, top=0.75, sigma=0.005),
+                            np.c_[rng.uniform(-0.6, -0.55, (300, 2)), rng.uniform(0, 0.75, 300), np.full(300, 1.5)]])
+    assert np.allclose(object_box(table.astype(np.float32), flat_ratio=0.1).extent,
+                       object_box(table.astype(np.float32), flat_ratio=0).extent)
+    # a picture on a wall: thin across, tall: left as it was
+    pic = _plate(rng, 1500, 0.003, 1.5)
+    assert np.allclose(object_box(pic, flat_ratio=0.1).extent, object_box(pic, flat_ratio=0).extent)
+    # a low box whose heights spread as much as it is wide (a stack of thin things): not a surface
+    block = np.c_[rng.uniform(-0.04, 0.04, (800, 2)), rng.uniform(0, 0.08, 800), np.full(800, 1.5)].astype(np.float32)
+    assert np.allclose(object_box(block, flat_ratio=0.1).extent, object_box(block, flat_ratio=0).extent)
+
+
 def test_box_settings_are_checked():
+    with pytest.raises(InputError, match="merge_box_iou"):
+        ObjectMapConfig(merge_box_iou=1.5)
+    with pytest.raises(InputError, match="box_flat_ratio"):
+        ObjectMapConfig(box_flat_ratio=-0.1)
     with pytest.raises(InputError, match="box_range_ratio"):
         ObjectMapConfig(box_range_ratio=0.5)
     with pytest.raises(InputError, match="box_outlier"):

@@ -161,6 +161,11 @@ class ObjectMapConfig:
     merge_cosine: the cosine of the box merge (below).
     merge_box_overlap: then also alike pairs (cosine above ``merge_cosine``) whose boxes overlap
         by more than this share of the smaller box (0: off, ConceptGraphs' rule only).
+    merge_box_iou: last, any pair whose boxes' 3D IoU exceeds this merges, whatever its features
+        (0: off): two objects do not fill one space. The captions of one object's detections
+        split into unlike words ("fridge" / "wardrobe" 0.31, "bathroom sink" / "washbasin"
+        0.26), which kept such pairs apart, while an object on or in another (a cushion on a
+        sofa, a sink in its vanity) meets it at a low IoU.
     box_range_ratio: an object's box is fitted to the points seen from within this multiple of
         its near range (the 5th percentile of the ranges its points were seen from; 0: every
         point). Depth noise grows with the square of the range, so a point seen from twice as
@@ -171,6 +176,12 @@ class ObjectMapConfig:
         ``box_outlier_std`` standard deviations leaves the box; 0: off). The box is min/max
         of its points, so a few stray points set it otherwise. Both only shape the box: the
         object keeps all its points.
+    box_flat_ratio: a box at most 10 cm tall whose points' central height spread (10th to 90th
+        percentile) is under this multiple of its short side is a flat horizontal surface seen
+        from above (a rug, a bath mat): its top is the points' median height and its underside
+        their 2nd percentile, not their extremes (0: off). Depth noise at the grazing angles a
+        floor is filmed at, and the feet of the furniture standing on a rug, made a rug 1 cm
+        thick 6-9 cm tall, and a box of that height meets a 1 cm one at a 3D IoU under 0.2.
     depth_median_px: each frame's depth goes through a median filter of this window (px, odd;
         0 or 1: off) before anything reads it, as RGB-D mapping front ends smooth raw depth
         (KinectFusion's bilateral filter): the noise of far depth, which smears thin objects
@@ -202,7 +213,9 @@ class ObjectMapConfig:
     merge_cosine: float = 0.7
     merge_overlap_cosine: float = 0.3
     merge_box_overlap: float = 0.5
+    merge_box_iou: float = 0.5
     box_range_ratio: float = 2.0
+    box_flat_ratio: float = 0.1
     box_outlier_std: float = 2.0
     box_outlier_neighbors: int = 20
     depth_median_px: int = 5
@@ -235,6 +248,10 @@ class ObjectMapConfig:
             raise InputError(f"object_map.max_depth_m must be > 0 or null, got {self.max_depth_m}")
         if self.box_range_ratio != 0 and not self.box_range_ratio >= 1:
             raise InputError(f"object_map.box_range_ratio must be 0 (off) or >= 1, got {self.box_range_ratio}")
+        if not 0 <= self.merge_box_iou <= 1:
+            raise InputError(f"object_map.merge_box_iou must be in [0, 1] (0: off), got {self.merge_box_iou}")
+        if not self.box_flat_ratio >= 0:
+            raise InputError(f"object_map.box_flat_ratio must be >= 0 (0: off), got {self.box_flat_ratio}")
         if not self.box_outlier_std >= 0 or self.box_outlier_neighbors < 1:
             raise InputError("object_map.box_outlier_std must be >= 0 and box_outlier_neighbors >= 1, got "
                              f"{self.box_outlier_std} and {self.box_outlier_neighbors}")

@@ -17,13 +17,16 @@ ConceptGraphs. Every ``denoise_interval`` frames each object keeps its largest D
 the end: a last denoise, objects seen fewer than ``min_detections`` times are dropped, and pairs
 whose overlap exceeds ``merge_overlap`` with feature cosine above ``merge_overlap_cosine`` are
 merged (ConceptGraphs asks 0.7 of the cosine too; text features of synonyms fall below it), then
-alike pairs (``merge_cosine``) whose boxes overlap by ``merge_box_overlap``. Captions are the
-majority vote of the detections' captions.
+alike pairs (``merge_cosine``) whose boxes overlap by ``merge_box_overlap``, and last any pair
+whose boxes meet at a 3D IoU above ``merge_box_iou``. Captions are the majority vote of the
+detections' captions.
 
 Every point carries the range it was seen from (a fourth column while the map is built; voxel
 merging averages it). An object's box comes from its points seen within ``box_range_ratio`` times
 its near range, less open3d's statistical outliers (``object_box``): depth noise grows with the
 square of the range, and min/max boxes took the far views' smear and a few stray points as size.
+A low box whose points spread little in height is a flat surface seen from above (``flat_box``):
+its top is their median height.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from scipy.spatial import cKDTree
 from questmaps.config import ObjectMapConfig
 from questmaps.errors import InputError
 from questmaps.io.frames import pose_problem
-from questmaps.objects.boxes import OrientedBox, box_overlap_matrices, fit_gravity_box
+from questmaps.objects.boxes import OrientedBox, box_iou_matrix, box_overlap_matrices, fit_gravity_box
 from questmaps.objects.detections import Detection2D
 from questmaps.objects.lift import largest_cluster, lift_mask, voxel_downsample
 
@@ -242,7 +245,7 @@ def _denoise(objs: list[_Obj], *, voxel_m: float, eps: float, min_points: int) -
 
 
 def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: float, voxel_m: float,
-                overlap_cosine: float | None = None, box_overlap: float = 0.0,
+                overlap_cosine: float | None = None, box_overlap: float = 0.0, box_iou: float = 0.0,
                 box_kw: dict | None = None) -> tuple[list[_Obj], int]:
     """Merge pairs with point overlap > ``overlap`` and feature cosine > ``overlap_cosine``
     (``cosine`` when None), most overlap first.
@@ -251,7 +254,11 @@ def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: floa
     ``compute_overlap_matrix_general``); computed once on the map before merging. With
     ``box_overlap`` > 0, a second pass also merges pairs with cosine > ``cosine`` whose gravity
     boxes overlap by more than that share of the smaller box (views of different sides of one
-    object share no points).
+    object share no points). With ``box_iou`` > 0, a last pass merges pairs whose boxes' 3D IoU
+    exceeds it whatever their features: two objects do not fill one space, and captions of one
+    object disagree ("fridge" / "wardrobe", "light" / "desk lamp") more often than two objects
+    meet at such an IoU (a cushion on a sofa or a sink in its vanity fills a small share of the
+    larger box).
     """
     overlap_cosine = cosine if overlap_cosine is None else overlap_cosine
     n = len(objs)
@@ -264,6 +271,11 @@ def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: floa
         inter, vol, _ = box_overlap_matrices(boxes, boxes)
         share = inter / np.maximum(np.minimum(vol[:, None], vol[None, :]), 1e-12)
         objs, more = _merge_pairs(objs, share, overlap=box_overlap, cosine=cosine, voxel_m=voxel_m)
+        merges += more
+    if box_iou > 0 and len(objs) > 1:
+        boxes = [o.box(box_kw or {}) for o in objs]
+        objs, more = _merge_pairs(objs, box_iou_matrix(boxes, boxes), overlap=box_iou, cosine=-np.inf,
+                                  voxel_m=voxel_m)
         merges += more
     return objs, merges
 
@@ -293,6 +305,7 @@ _MIN_BOX_POINTS = 8  # fewer points left by a filter: the box keeps the points b
 
 
 def object_box(points: np.ndarray, *, range_ratio: float = _D.box_range_ratio,
+               flat_ratio: float = _D.box_flat_ratio,
                outlier_std: float = _D.box_outlier_std,
                outlier_neighbors: int = _D.box_outlier_neighbors) -> OrientedBox:
     """The gravity box of an object's points (float (n, 4): x, y, z, range seen from, m; (n, 3)
@@ -316,7 +329,39 @@ def object_box(points: np.ndarray, *, range_ratio: float = _D.box_range_ratio,
         _, idx = cloud.remove_statistical_outlier(nb_neighbors=int(outlier_neighbors), std_ratio=float(outlier_std))
         if len(idx) >= _MIN_BOX_POINTS:
             pts = pts[np.asarray(idx)]
-    return fit_gravity_box(pts)
+    box = fit_gravity_box(pts)
+    if flat_ratio > 0 and len(pts) >= _MIN_BOX_POINTS:
+        box = flat_box(box, pts, ratio=flat_ratio)
+    return box
+
+
+_FLAT_Q = 0.1  # a flat object's central height spread: between these quantiles of its points
+_FLAT_LOW_Q = 0.02  # a flat object's underside: this quantile of its points' heights
+_FLAT_MAX_M = 0.1  # only a box at most this tall can be a flat horizontal object
+
+
+def flat_box(box: OrientedBox, pts: np.ndarray, *, ratio: float) -> OrientedBox:
+    """``box`` with a flat horizontal object's height range taken from the bulk of its points.
+
+    A rug is seen from above as one surface; its points scatter above and below it by the depth
+    noise (a few centimetres at the grazing angles a floor is filmed at), and the feet of
+    furniture standing on it add points above. Where a box is at most 10 cm tall and the points'
+    central height spread (10th to 90th percentile) is under ``ratio`` times its short side, the
+    object is such a surface: its top is the points' median height (the surface seen) and it
+    reaches down to their 2nd percentile, instead of the points' extremes.
+    """
+    if box.extent[2] > _FLAT_MAX_M:
+        return box
+    z = pts[:, 2]
+    q10, q90 = np.quantile(z, [_FLAT_Q, 1 - _FLAT_Q])
+    if not q90 - q10 < ratio * box.extent[1]:
+        return box
+    lo, hi = np.quantile(z, [_FLAT_LOW_Q, 0.5])
+    extent = box.extent.copy()
+    extent[2] = max(float(hi - lo), 1e-3)
+    centre = box.center.copy()
+    centre[2] = (lo + hi) / 2
+    return OrientedBox(center=centre, axes=box.axes, extent=extent)
 
 
 def _majority(counter: Counter) -> str:
@@ -356,7 +401,9 @@ def fuse(
     merge_cosine: float = _D.merge_cosine,
     merge_overlap_cosine: float = _D.merge_overlap_cosine,
     merge_box_overlap: float = _D.merge_box_overlap,
+    merge_box_iou: float = _D.merge_box_iou,
     box_range_ratio: float = _D.box_range_ratio,
+    box_flat_ratio: float = _D.box_flat_ratio,
     box_outlier_std: float = _D.box_outlier_std,
     box_outlier_neighbors: int = _D.box_outlier_neighbors,
     on_frame: Callable[[int], None] | None = None,
@@ -412,12 +459,12 @@ def fuse(
             on_frame(stats["frames"])
 
     _denoise(objs, voxel_m=voxel_m, eps=dbscan_eps, min_points=dbscan_min_points)
-    box_kw = {"range_ratio": box_range_ratio, "outlier_std": box_outlier_std, "outlier_neighbors": box_outlier_neighbors}
+    box_kw = {"range_ratio": box_range_ratio, "flat_ratio": box_flat_ratio, "outlier_std": box_outlier_std, "outlier_neighbors": box_outlier_neighbors}
     stats["objects_before_filter"] = len(objs)
     objs = [o for o in objs if o.n_det >= min_detections and len(o.points) >= min_object_points]
     objs, merges = _post_merge(objs, radius=spatial_radius_m, overlap=merge_overlap,
                                cosine=merge_cosine, overlap_cosine=merge_overlap_cosine, voxel_m=voxel_m,
-                               box_overlap=merge_box_overlap, box_kw=box_kw)
+                               box_overlap=merge_box_overlap, box_iou=merge_box_iou, box_kw=box_kw)
     stats["post_merges"] = merges
     stats["objects"] = len(objs)
     skipped = {k: v for k, v in stats.items() if "skipped" in k and v}

@@ -43,7 +43,12 @@ from scipy.spatial import cKDTree
 from questmaps.config import ObjectMapConfig
 from questmaps.errors import InputError
 from questmaps.io.frames import pose_problem
-from questmaps.objects.boxes import OrientedBox, box_iou_matrix, box_overlap_matrices, fit_gravity_box
+from questmaps.objects.boxes import (
+    OrientedBox,
+    box_iou_matrix,
+    box_overlap_matrices,
+    fit_gravity_box,
+)
 from questmaps.objects.detections import Detection2D
 from questmaps.objects.lift import largest_cluster, lift_mask, voxel_downsample
 

@@ -11,13 +11,21 @@ per house and the mean::
     .venv/bin/python benchmarks/object_map_house.py --seeds 0 1 2 --masks render
 
 ``--object-map KEY=VALUE ...`` sets ``object_map`` keys (as in params.yaml) for a before/after run,
-e.g. ``--object-map box_range_ratio=0 box_outlier_std=0 merge_overlap_cosine=0.7``.
+e.g. ``--object-map box_flat_ratio=0 merge_box_iou=0``.
+
+``--cache DIR`` keeps each house's rendered frames, its scan and the ids its frames show under
+``DIR/<code>/<settings>/`` (``code``: a hash of the import closure of the renderer and the
+scanner; ``settings``: the seed, room counts and frames settings), so a before/after comparison
+renders each house once. A killed run leaves no half-written house (``flows.common.completed_work``).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
 import json
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -41,35 +49,76 @@ from questmaps.objects.rooms import assign_records, gt_room_segmentations
 from questmaps.synth.build import build_house
 from questmaps.synth.render import render_house_frames
 
+_RUN_ID = f"{time.time_ns()}"
+
+
+@functools.cache
+def _cache_code() -> str:
+    """A hash of the code that renders and scans a house (its import closure)."""
+    root = Path(__file__).resolve().parents[1]
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    from flows.closure import import_closure
+    from flows.common import content_hash
+
+    files = set()
+    for module in ("questmaps.synth.build", "questmaps.synth.render", "questmaps.synth.scan",
+                   "questmaps.io.frames"):
+        files |= set(import_closure(module))
+    return content_hash(sorted(f for f in files if "__pycache__" not in f.parts))
+
+
+def _render_house(house, seed: int, kw: dict, *, min_px: int, with_scan: bool, dst: Path) -> dict:
+    """Render ``house``'s frames into ``dst/frames`` (and its scan into ``dst/scan.npy``); the row
+    {visible: the GT object ids the frames show, render_seconds}."""
+    visible: set[int] = set()
+
+    def frames():  # the GT objects the frames show at all, counted as they are rendered
+        for f in render_house_frames(house, **kw):
+            visible.update(visible_object_ids([(f.instances, f.depth_m)], min_px=min_px))
+            yield f
+
+    t0 = time.perf_counter()
+    write_frames(dst / "frames", frames())
+    render_s = time.perf_counter() - t0
+    if with_scan:
+        # The building's scan in the same world frame, as a scene folder holds it (the frames
+        # are registered against it when object_map.register_to_scan is on).
+        from questmaps.synth.scan import scan_house
+
+        scan, _ = scan_house(house, rng=np.random.default_rng(seed), threads=1)
+        np.save(dst / "scan.npy", scan)
+    return {"visible": sorted(int(i) for i in visible), "render_seconds": round(render_s, 2), "made_by": _RUN_ID}
+
 
 def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | None = None,
                   frames_settings: dict | None = None, refine_poses: bool | None = None,
                   register_to_scan: bool | None = None, object_map: dict | None = None,
-                  min_rooms: int = 3, max_rooms: int = 8, work: Path) -> dict:
+                  min_rooms: int = 3, max_rooms: int = 8, work: Path, cache: Path | None = None) -> dict:
     house = build_house(seed=seed, min_rooms=min_rooms, max_rooms=max_rooms)
     kw = dict(frames_settings or {}) | ({} if frames_per_room is None else {"frames_per_room": frames_per_room})
     om = ObjectMapConfig(**(dict(object_map or {})
                             | ({} if refine_poses is None else {"refine_poses": refine_poses})
                             | ({} if register_to_scan is None else {"register_to_scan": register_to_scan})))
     cfg = DetectConfig(masks=masks)
-    visible: set[int] = set()
+    with_scan = om.refine_poses and om.register_to_scan
+    render = dict(house=house, seed=seed, kw=kw, min_px=cfg.min_mask_px, with_scan=with_scan)
+    if cache is None:
+        dst = work / f"house{seed}"
+        row = _render_house(**render, dst=dst)
+    else:
+        settings = json.dumps({"seed": seed, "min_rooms": min_rooms, "max_rooms": max_rooms, "frames": kw,
+                               "min_px": cfg.min_mask_px, "scan": with_scan}, sort_keys=True, default=str)
+        dst = cache / _cache_code() / hashlib.sha256(settings.encode()).hexdigest()[:16]
+        from flows.common import (
+            completed_work,  # importable once _cache_code put the repository on the path
+        )
 
-    def frames():  # the GT objects the frames show at all, counted as they are rendered
-        for f in render_house_frames(house, **kw):
-            visible.update(visible_object_ids([(f.instances, f.depth_m)], min_px=cfg.min_mask_px))
-            yield f
-
-    t0 = time.perf_counter()
-    folder = write_frames(work / f"house{seed}" / "frames", frames())
-    render_s = time.perf_counter() - t0
+        row = completed_work(dst, lambda tmp: _render_house(**render, dst=tmp))
+    cached = cache is not None and row.get("made_by") != _RUN_ID  # rendered by an earlier run
+    folder, visible, render_s = dst / "frames", set(row["visible"]), row["render_seconds"]
     mask_gen, feats = build_detectors(cfg, categories=categories_of_objects(house.objects), embedder=embedder)
-    # The building's scan in the same world frame, as a scene folder holds it (the frames are
-    # registered against it when object_map.register_to_scan is on).
-    scan = None
-    if om.refine_poses and om.register_to_scan:
-        from questmaps.synth.scan import scan_house
-
-        scan, _ = scan_house(house, rng=np.random.default_rng(seed), threads=1)
+    scan = np.load(dst / "scan.npy") if with_scan else None
     t0 = time.perf_counter()
     result = build_object_map(folder, mask_generator=mask_gen, feature_extractor=feats, progress=False,
                               config=om, reference_points=scan,
@@ -91,7 +140,7 @@ def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | Non
     n_frames = result.frames.read
     return {
         "seed": seed, "rooms": len(house.rooms), "gt_objects": len(house.objects), "frames": n_frames,
-        "render_seconds": round(render_s, 2), "seconds": round(seconds, 2), "frames_per_s": round(n_frames / seconds, 2),
+        "render_seconds": round(render_s, 2), "frames_cached": cached, "seconds": round(seconds, 2), "frames_per_s": round(n_frames / seconds, 2),
         **{k: round(v, 4) for k, v in scores.items()},
         "gt_association_accuracy": round(association_accuracy(
             list(gt_assign.room_ids), [o.room_id for o in house.objects]), 4),
@@ -114,6 +163,8 @@ def main() -> None:
                     help="object_map.register_to_scan (default: its default)")
     ap.add_argument("--object-map", nargs="*", default=[], metavar="KEY=VALUE",
                     help="object_map settings (params.yaml object_map keys) other than their defaults")
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="keep each house's frames and scan here and reuse them (default: render every run)")
     args = ap.parse_args()
     embedder = build_text_embedder("minilm")
     rows = []
@@ -124,7 +175,7 @@ def main() -> None:
                                 refine_poses=None if args.refine_poses is None else args.refine_poses == "on",
                                 register_to_scan=None if args.register_to_scan is None else args.register_to_scan == "on",
                                 object_map={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.object_map)},
-                                max_rooms=args.max_rooms, work=Path(tmp))
+                                max_rooms=args.max_rooms, work=Path(tmp), cache=args.cache)
             print(json.dumps(row))
             rows.append(row)
     keys = ("precision", "recall", "recall_visible", "f1", "mean_iou", "caption_accuracy", "association_accuracy",

@@ -369,11 +369,17 @@ def test_a_flat_horizontal_object_gets_its_surface_as_its_top():
     assert np.allclose(flat.extent[:2], extremes.extent[:2])  # the footprint is left as it was
     iou = box_iou_matrix([flat, extremes], [truth])[:, 0]
     assert iou[0] >= 0.25 > iou[1]
-    # a table: its top seen from above, its legs below: over 10 cm tall, left as it was
+    # a table: its top seen from above, its legs below: over 15 cm tall, left as it was
     table = np.concatenate([_rug(rng, top=0.75, sigma=0.005),
                             np.c_[rng.uniform(-0.6, -0.55, (300, 2)), rng.uniform(0, 0.75, 300), np.full(300, 1.5)]])
     assert np.allclose(object_box(table.astype(np.float32), flat_ratio=0.1).extent,
                        object_box(table.astype(np.float32), flat_ratio=0).extent)
+    # a bathtub seen from above: its floor, and its rim 19 cm higher: too tall to be a surface
+    tub = np.concatenate([_rug(rng, top=0.4, sigma=0.005),
+                          np.c_[rng.uniform(-0.7, 0.7, (150, 1)), np.full((150, 1), 0.5), np.full((150, 1), 0.59),
+                                np.full((150, 1), 1.5)]]).astype(np.float32)
+    assert object_box(tub, flat_ratio=0).extent[2] > 0.15
+    assert np.allclose(object_box(tub, flat_ratio=0.1).extent, object_box(tub, flat_ratio=0).extent)
     # a picture on a wall: thin across, tall: left as it was
     pic = _plate(rng, 1500, 0.003, 1.5)
     assert np.allclose(object_box(pic, flat_ratio=0.1).extent, object_box(pic, flat_ratio=0).extent)

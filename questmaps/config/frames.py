@@ -176,7 +176,7 @@ class ObjectMapConfig:
         ``box_outlier_std`` standard deviations leaves the box; 0: off). The box is min/max
         of its points, so a few stray points set it otherwise. Both only shape the box: the
         object keeps all its points.
-    box_flat_ratio: a box at most 10 cm tall whose points' central height spread (10th to 90th
+    box_flat_ratio: a box at most 15 cm tall whose points' central height spread (10th to 90th
         percentile) is under this multiple of its short side is a flat horizontal surface seen
         from above (a rug, a bath mat): its top is the points' median height and its underside
         their 2nd percentile, not their extremes (0: off). Depth noise at the grazing angles a

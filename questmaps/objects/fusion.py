@@ -342,7 +342,8 @@ def object_box(points: np.ndarray, *, range_ratio: float = _D.box_range_ratio,
 
 _FLAT_Q = 0.1  # a flat object's central height spread: between these quantiles of its points
 _FLAT_LOW_Q = 0.02  # a flat object's underside: this quantile of its points' heights
-_FLAT_MAX_M = 0.1  # only a box at most this tall can be a flat horizontal object
+_FLAT_MAX_M = 0.15  # only a box at most this tall can be a flat horizontal object (a bathtub seen from
+# above, 19 cm, is not)
 
 
 def flat_box(box: OrientedBox, pts: np.ndarray, *, ratio: float) -> OrientedBox:
@@ -350,7 +351,7 @@ def flat_box(box: OrientedBox, pts: np.ndarray, *, ratio: float) -> OrientedBox:
 
     A rug is seen from above as one surface; its points scatter above and below it by the depth
     noise (a few centimetres at the grazing angles a floor is filmed at), and the feet of
-    furniture standing on it add points above. Where a box is at most 10 cm tall and the points'
+    furniture standing on it add points above. Where a box is at most 15 cm tall and the points'
     central height spread (10th to 90th percentile) is under ``ratio`` times its short side, the
     object is such a surface: its top is the points' median height (the surface seen) and it
     reaches down to their 2nd percentile, instead of the points' extremes.

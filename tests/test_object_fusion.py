@@ -160,6 +160,24 @@ def test_box_iou_values_and_degenerate_cases():
         box_from_corners(np.random.default_rng(0).normal(size=(8, 3)))
 
 
+@pytest.mark.parametrize("spread", [40.0, 2.0])  # boxes mostly apart, and all on top of each other
+def test_box_overlaps_are_those_of_every_pair(spread):
+    import shapely
+
+    from questmaps.objects.boxes import box_overlap_matrices
+
+    rng = np.random.default_rng(4)
+    boxes = [OrientedBox.from_yaw(rng.uniform([0, 0, 0], [spread, spread, 1.0]), rng.uniform(0.1, 2.0, 3),
+                                  rng.uniform(0, np.pi)) for _ in range(120)]
+    inter, vol, vol_b = box_overlap_matrices(boxes, boxes[:50])
+    fp = np.array([b.footprint() for b in boxes], dtype=object)
+    z = np.array([b.z_range() for b in boxes])
+    dz = np.clip(np.minimum(z[:, None, 1], z[None, :50, 1]) - np.maximum(z[:, None, 0], z[None, :50, 0]), 0, None)
+    every = shapely.area(shapely.intersection(fp[:, None], fp[None, :50])) * dz
+    assert np.allclose(inter, every, atol=1e-12) and (every > 0).any()
+    assert np.allclose(vol, [b.volume for b in boxes]) and np.allclose(vol_b, vol[:50])
+
+
 # --- fusion ----------------------------------------------------------------------------------
 
 def test_two_boxes_seen_from_eight_poses_fuse_into_two_objects(frames):

@@ -113,8 +113,17 @@ def box_overlap_matrices(a: list[OrientedBox], b: list[OrientedBox]) -> tuple[np
     fb = np.array([x.footprint() for x in b], dtype=object)
     za = np.array([x.z_range() for x in a])
     zb = np.array([x.z_range() for x in b])
-    inter_xy = shapely.area(shapely.intersection(fa[:, None], fb[None, :]))
     dz = np.clip(np.minimum(za[:, None, 1], zb[None, :, 1]) - np.maximum(za[:, None, 0], zb[None, :, 0]), 0, None)
+    # footprints are intersected only where their bounds overlap and the heights do (every other
+    # pair has no common volume): a map's boxes mostly lie apart, and a full N x N of polygon
+    # intersections took 4 s for 1000 boxes
+    ba, bb = shapely.bounds(fa), shapely.bounds(fb)
+    near = ((dz > 0) & (ba[:, None, 0] <= bb[None, :, 2]) & (bb[None, :, 0] <= ba[:, None, 2])
+            & (ba[:, None, 1] <= bb[None, :, 3]) & (bb[None, :, 1] <= ba[:, None, 3]))
+    ii, jj = np.nonzero(near)
+    inter_xy = np.zeros((len(a), len(b)))
+    if len(ii):
+        inter_xy[ii, jj] = shapely.area(shapely.intersection(fa[ii], fb[jj]))
     vol_a = shapely.area(fa) * (za[:, 1] - za[:, 0])
     vol_b = shapely.area(fb) * (zb[:, 1] - zb[:, 0])
     return inter_xy * dz, vol_a, vol_b

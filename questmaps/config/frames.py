@@ -213,7 +213,7 @@ class ObjectMapConfig:
     merge_cosine: float = 0.7
     merge_overlap_cosine: float = 0.3
     merge_box_overlap: float = 0.5
-    merge_box_iou: float = 0.5
+    merge_box_iou: float = 0.4
     box_range_ratio: float = 2.0
     box_flat_ratio: float = 0.1
     box_outlier_std: float = 2.0

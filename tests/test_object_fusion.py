@@ -326,6 +326,9 @@ def test_box_iou_post_merge_joins_one_object_under_unlike_captions_only():
     merged, n = _post_merge(objs(), box_iou=0.5, **kw)
     assert n == 1 and len(merged) == 3
     assert sorted(o.n_det for o in merged) == [3, 6, 9]  # the fridge's two halves are one object
+    # with the point-overlap merge off (merge_overlap 0), the box-IoU merge still runs
+    merged, n = _post_merge(objs(), box_iou=0.5, **(kw | {"overlap": 0.0}))
+    assert n == 1 and sorted(o.n_det for o in merged) == [3, 6, 9]
 
 
 # --- the box of an object -------------------------------------------------------------------

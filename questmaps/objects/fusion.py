@@ -266,11 +266,10 @@ def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: floa
     larger box).
     """
     overlap_cosine = cosine if overlap_cosine is None else overlap_cosine
-    n = len(objs)
-    if n < 2 or overlap <= 0:
-        return objs, 0
-    ov = _spatial_similarity([o.xyz for o in objs], objs, radius).T  # [i, j]: j's points near i
-    objs, merges = _merge_pairs(objs, ov, overlap=overlap, cosine=overlap_cosine, voxel_m=voxel_m)
+    merges = 0
+    if len(objs) > 1 and overlap > 0:  # each pass has its own off switch (0)
+        ov = _spatial_similarity([o.xyz for o in objs], objs, radius).T  # [i, j]: j's points near i
+        objs, merges = _merge_pairs(objs, ov, overlap=overlap, cosine=overlap_cosine, voxel_m=voxel_m)
     if box_overlap > 0 and len(objs) > 1:
         boxes = [o.box(box_kw or {}) for o in objs]
         inter, vol, _ = box_overlap_matrices(boxes, boxes)

@@ -274,8 +274,9 @@ detections:             # questmaps.config.DetectConfig: per-frame masks + featu
   masks: render         # render (generated frames, with faults) | provided (instance PNGs) | sam (checkpoint file)
   features: caption     # caption (tagger captions -> bundled sentence encoder) | clip (open_clip crops, weights file)
   min_mask_px: 25       # ConceptGraphs' mask filters: fewer pixels (or valid-depth pixels) dropped
-  max_box_frac: 0.5     # boxes over this share of the image dropped (background)
+  max_box_frac: 1.0     # boxes over this share of the image dropped (1.0: off; ConceptGraphs' 0.5 drops close-ups)
   min_confidence: 0.25
+  background: [wall, floor, ceiling]  # masks captioned so dropped (the clip vocabulary has them)
   render:               # faults of the render masks (rates per mask)
     seed: 0
     miss_small_rate: 0.3  # objects under small_px pixels missed

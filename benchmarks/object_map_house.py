@@ -122,8 +122,7 @@ def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | Non
     t0 = time.perf_counter()
     result = build_object_map(folder, mask_generator=mask_gen, feature_extractor=feats, progress=False,
                               config=om, reference_points=scan,
-                              detect_kwargs={"min_mask_px": cfg.min_mask_px, "max_box_frac": cfg.max_box_frac,
-                                             "min_confidence": cfg.min_confidence})
+                              detect_kwargs=cfg.filter_kwargs())
     seconds = time.perf_counter() - t0
     segs = gt_room_segmentations(house.rooms)
     records, _ = assign_records(result.records, segmentations=segs, levels=house.levels)

@@ -38,8 +38,7 @@ def oracle_house(seed: int, *, masks: str, embedder, clean: bool) -> dict:
     mask_gen, feats = build_detectors(cfg, categories=categories_of_objects(house.objects), embedder=embedder)
     clouds: dict[int, list[np.ndarray]] = defaultdict(list)
     for frame in render_house_frames(house, **(CLEAN if clean else {})):
-        for det in detect_frame(frame, mask_gen, feats, min_mask_px=cfg.min_mask_px,
-                                max_box_frac=cfg.max_box_frac, min_confidence=cfg.min_confidence):
+        for det in detect_frame(frame, mask_gen, feats, **cfg.filter_kwargs()):
             pts = lift_mask(frame.depth_m, det.mask, frame.K, frame.pose, voxel_m=om.voxel_m,
                             dbscan_eps=om.dbscan_eps, dbscan_min_points=om.dbscan_min_points,
                             max_depth_m=om.max_depth_m)

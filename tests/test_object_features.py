@@ -136,6 +136,17 @@ def test_clip_features_of_mask_crops(tiny_clip):
     assert empty.shape == (0, 16) and none == []
 
 
+def test_clip_detectors_caption_background_so_it_drops(tiny_clip):
+    from questmaps.config import ClipOptions
+    from questmaps.synth.priors import object_classes
+
+    cfg = DetectConfig(features="clip", clip=ClipOptions(weights=str(tiny_clip["tiny-frames-clip"]),
+                                                         model_name="tiny-frames-clip"))
+    _, fx = build_detectors(cfg)
+    assert fx.vocabulary[:len(object_classes())] == tuple(object_classes())
+    assert set(fx.vocabulary) >= {"wall", "floor", "ceiling"} and len(set(fx.vocabulary)) == len(fx.vocabulary)
+
+
 def test_clip_refuses_bad_weights(tiny_clip, tmp_path):
     with pytest.raises(CheckpointError, match="cannot load as open_clip tiny-frames-clip"):
         build_feature_extractor("clip", weights=tiny_clip["tiny-frames-clip-wide"],
@@ -177,7 +188,7 @@ def test_detect_frame_filters_as_conceptgraphs():
     ]
     stats = DetectStats()
     fx = build_feature_extractor("caption", categories={1: "bed"}, embedder=HashEmbedder())
-    dets = detect_frame(frame, ListMasks(masks), fx, stats=stats)
+    dets = detect_frame(frame, ListMasks(masks), fx, stats=stats, max_box_frac=0.5)
     assert [d.source_id for d in dets] == [1]
     d = dets[0]
     assert d.extra["box"] == (5, 5, 25, 25) and d.feature.shape == (8,) and d.caption
@@ -186,6 +197,43 @@ def test_detect_frame_filters_as_conceptgraphs():
     loose = detect_frame(frame, ListMasks(masks), fx, min_mask_px=1, max_box_frac=1.0,
                          min_confidence=0.0)
     assert [d.source_id for d in loose] == [1, 2, 3, 4]  # the no-depth mask stays out
+    # by default the box filter is off: an object filmed from close by fills most of the image
+    assert [d.source_id for d in detect_frame(frame, ListMasks(masks), fx)] == [1, 3]
+
+
+class _Captions:
+    """Fixed captions by source id, embedded by a hash embedder."""
+
+    name, dim = "fixed", 8
+
+    def __init__(self, captions):
+        self.captions = captions
+
+    def features(self, frame, masks):
+        caps = [self.captions[src] for _, _, src in masks]
+        return np.asarray(HashEmbedder().encode(caps), np.float32), caps
+
+
+def test_detect_frame_drops_background_by_caption():
+    frame = _frame()
+    masks = [(_box_mask(5, 25, 5, 25), 0.9, 1), (_box_mask(0, 40, 0, 40), 0.9, 2),
+             (_box_mask(30, 40, 30, 50), 0.9, 3), (_box_mask(5, 25, 30, 50), 0.9, 4)]
+    fx = _Captions({1: "wardrobe", 2: "Wall", 3: "floor ", 4: "ceiling lamp"})
+    stats = DetectStats()
+    dets = detect_frame(frame, ListMasks(masks), fx, stats=stats)
+    assert [d.caption for d in dets] == ["wardrobe", "ceiling lamp"]  # whole words only
+    assert [d.source_id for d in dets] == [1, 4] and [d.extra["box"] for d in dets] == [(5, 5, 25, 25), (30, 5, 50, 25)]
+    assert stats.dropped == {"background": 2} and stats.kept == 2
+    assert len(detect_frame(frame, ListMasks(masks), fx, background=())) == 4
+
+
+def test_detect_config_filters_are_checked():
+    with pytest.raises(InputError, match="max_box_frac"):
+        DetectConfig(max_box_frac=0.0)
+    with pytest.raises(InputError, match="background"):
+        DetectConfig(background=("wall", " "))
+    assert DetectConfig().filter_kwargs() == {"min_mask_px": 25, "max_box_frac": 1.0, "min_confidence": 0.25,
+                                              "background": ("wall", "floor", "ceiling")}
 
 
 def test_detect_frame_empty_and_malformed():

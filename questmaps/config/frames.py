@@ -106,15 +106,25 @@ class DetectConfig:
     """masks: ``render`` | ``provided`` | ``sam``; features: ``caption`` | ``clip``.
 
     min_mask_px: masks under this many pixels are dropped (also masks with fewer valid-depth
-    pixels); max_box_frac: masks whose box covers more of the image are dropped (background);
-    min_confidence: masks the generator scores lower are dropped.
+    pixels); max_box_frac: masks whose box covers more of the image are dropped (1.0: off);
+    min_confidence: masks the generator scores lower are dropped; background: masks captioned
+    as one of these words are dropped (ConceptGraphs' background classes; the ``clip`` features
+    have them in their vocabulary, so a crop of a wall is captioned "wall").
+
+    ConceptGraphs' default box filter of 0.5 stands in for a background class: a wall or floor
+    segment fills much of the image. It also drops every object filmed from close by (a
+    wardrobe, a kitchen counter, a sofa from a metre away), 4-8 % of the masks of a generated
+    house and up to 15 % where a walk passes close to the furniture; those objects were then
+    seen too rarely to be kept, or only from far away. Background is dropped by its caption
+    instead.
     """
 
     masks: str = "render"
     features: str = "caption"
     min_mask_px: int = 25
-    max_box_frac: float = 0.5
+    max_box_frac: float = 1.0
     min_confidence: float = 0.25
+    background: tuple[str, ...] = ("wall", "floor", "ceiling")
     render: RenderMaskOptions = field(default_factory=RenderMaskOptions)
     provided: ProvidedMaskOptions = field(default_factory=ProvidedMaskOptions)
     sam: SamOptions = field(default_factory=SamOptions)
@@ -130,6 +140,20 @@ class DetectConfig:
         """Keyword arguments of ``build_feature_extractor(self.features, ...)``."""
         return asdict(getattr(self, self.features)) if self.features in ("caption", "clip") \
             else {}
+
+    def __post_init__(self) -> None:
+        if not 0 < self.max_box_frac <= 1:
+            raise InputError(f"detections.max_box_frac must be in (0, 1] (1: off), got {self.max_box_frac}")
+        if not 0 <= self.min_confidence <= 1 or self.min_mask_px < 0:
+            raise InputError("detections.min_confidence must be in [0, 1] and min_mask_px >= 0, got "
+                             f"{self.min_confidence} and {self.min_mask_px}")
+        if any(not w.strip() for w in self.background):
+            raise InputError(f"detections.background must be words, got {list(self.background)}")
+
+    def filter_kwargs(self) -> dict:
+        """The mask filters' keyword arguments of ``detect_frame``."""
+        return {"min_mask_px": self.min_mask_px, "max_box_frac": self.max_box_frac,
+                "min_confidence": self.min_confidence, "background": self.background}
 
 
 @dataclass(frozen=True)

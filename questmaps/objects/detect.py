@@ -2,9 +2,10 @@
 features and captions for the masks kept).
 
 Filters, in order: a mask under ``min_mask_px`` pixels, a mask whose box covers more than
-``max_box_frac`` of the image (walls, floors: background), a confidence under
-``min_confidence``, and a mask with fewer than ``min_mask_px`` pixels of valid depth (it cannot
-be lifted to 3D). ``DetectStats`` counts what each filter dropped.
+``max_box_frac`` of the image (off by default), a confidence under ``min_confidence``, a mask
+with fewer than ``min_mask_px`` pixels of valid depth (it cannot be lifted to 3D), and, once
+captioned, a mask whose caption is a ``background`` word (wall, floor, ceiling).
+``DetectStats`` counts what each filter dropped.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ def detect_frame(
     min_mask_px: int = DetectConfig.min_mask_px,
     max_box_frac: float = DetectConfig.max_box_frac,
     min_confidence: float = DetectConfig.min_confidence,
+    background: tuple[str, ...] | list[str] = DetectConfig.background,
     stats: DetectStats | None = None,
 ) -> list[Detection2D]:
     """The detections of one frame: masks from ``mask_generator`` that pass the filters, each
@@ -84,10 +86,13 @@ def detect_frame(
     if len(feats) != len(kept) or len(captions) != len(kept):
         raise InputError(f"feature extractor {feature_extractor.name!r} gave {len(feats)} "
                          f"features for {len(kept)} masks")
-    stats.kept += len(kept)
+    bg = {w.strip().lower() for w in background}
+    objects = [k for k, c in enumerate(captions) if str(c).strip().lower() not in bg]
+    stats.drop("background", len(kept) - len(objects))
+    stats.kept += len(objects)
     return [
-        Detection2D(mask=masks[i], confidence=float(conf[i]), feature=feats[k],
-                    caption=captions[k], source_id=int(raw[i][2]),
-                    extra={"box": tuple(int(v) for v in boxes[i])})
-        for k, i in enumerate(keep)
+        Detection2D(mask=masks[keep[k]], confidence=float(conf[keep[k]]), feature=feats[k],
+                    caption=captions[k], source_id=int(raw[keep[k]][2]),
+                    extra={"box": tuple(int(v) for v in boxes[keep[k]])})
+        for k in objects
     ]

@@ -18,7 +18,8 @@ def build_detectors(config: DetectConfig, *, categories: dict[int, str] | None =
                     embedder=None, runtime: str = "auto"):
     """(mask generator, feature extractor) of ``config``; ``categories`` (instance id ->
     category), ``embedder`` and ``runtime`` (where the sentence encoder runs when no embedder is
-    given) go to the ``caption`` extractor."""
+    given) go to the ``caption`` extractor; the ``clip`` extractor's vocabulary is the object
+    classes and ``config.background``."""
     from questmaps.objects.features import build_feature_extractor
     from questmaps.objects.masks import build_mask_generator
 
@@ -26,4 +27,9 @@ def build_detectors(config: DetectConfig, *, categories: dict[int, str] | None =
     fkw = config.feature_kwargs()
     if config.features == "caption":
         fkw |= {"categories": categories or {}, "embedder": embedder, "runtime": runtime}
+    elif config.features == "clip":  # background words among the captions, so their masks drop
+        from questmaps.synth.priors import object_classes
+
+        fkw["vocabulary"] = tuple(object_classes()) + tuple(w for w in config.background
+                                                            if w not in object_classes())
     return masks, build_feature_extractor(config.features, **fkw)

@@ -85,7 +85,7 @@ def build_object_map(
     mask_generator, feature_extractor: ``questmaps.objects.masks`` / ``features`` instances (see
     ``questmaps.objects.detect_config.build_detectors``). config: fusion parameters (default
     ``ObjectMapConfig()``). detect_kwargs: ``detect_frame`` filter arguments (``min_mask_px``,
-    ``max_box_frac``, ``min_confidence``). levels: storeys for the objects' ``level`` column.
+    ``max_box_frac``, ``min_confidence``, ``background``: ``DetectConfig.filter_kwargs()``). levels: storeys for the objects' ``level`` column.
     out: when given, the objects table is written there and ``object_points.npz`` beside it.
     reference_points: float (N, 3) the building's registered scan in the frames' world frame;
         with ``config.register_to_scan`` the pose refinement registers every frame against it.
@@ -188,7 +188,6 @@ def object_map_for_folder(
     return build_object_map(
         folder, mask_generator=masks, feature_extractor=feats, config=config, levels=levels, out=out,
         reference_points=reference_points,
-        detect_kwargs={"min_mask_px": detect.min_mask_px, "max_box_frac": detect.max_box_frac,
-                       "min_confidence": detect.min_confidence},
+        detect_kwargs=detect.filter_kwargs(),
         progress=progress,
     )

@@ -412,6 +412,8 @@ def test_a_flat_horizontal_object_gets_its_surface_as_its_top():
 def test_box_settings_are_checked():
     with pytest.raises(InputError, match="merge_box_iou"):
         ObjectMapConfig(merge_box_iou=1.5)
+    with pytest.raises(InputError, match="merge_overlap_volume_ratio"):
+        ObjectMapConfig(merge_overlap_volume_ratio=-0.1)
     with pytest.raises(InputError, match="box_flat_ratio"):
         ObjectMapConfig(box_flat_ratio=-0.1)
     with pytest.raises(InputError, match="box_range_ratio"):
@@ -446,3 +448,25 @@ def test_objects_on_the_same_points_merge_unless_their_features_disagree():
     apart = [_Obj(patch.copy(), cushion, 5, Counter(), Counter()),
              _Obj(patch.copy() + [0, 0, 0.1], synonym, 3, Counter(), Counter())]
     assert _post_merge(apart, overlap_cosine=0.3, box_overlap=0.5, **{**kw, "overlap": 0.99})[1] == 0
+
+
+def test_point_overlap_merge_at_the_low_cosine_needs_one_space():
+    rng = np.random.default_rng(3)
+    bed = rng.uniform([0, 0, 0], [2, 1.5, 0.5], (6000, 3)).astype(np.float32)
+    cushion = rng.uniform([0.2, 0.2, 0.5], [0.7, 0.4, 0.9], (800, 3)).astype(np.float32)
+    like_bed = _unit([0.54, 0.84, 0, 0])  # cosine 0.54 with the cushion's, as "bed" / "pillow"
+
+    def objs():  # one mask of both once took the cushion's points into the bed
+        return [_Obj(voxel_downsample(np.concatenate([bed, cushion]), 0.025), like_bed, 20, Counter(["bed"]), Counter([1])),
+                _Obj(voxel_downsample(cushion, 0.025), _unit([1, 0, 0, 0]), 8, Counter(["cushion"]), Counter([2]))]
+
+    kw = dict(radius=0.025, overlap=0.7, cosine=0.7, overlap_cosine=0.3, voxel_m=0.025)
+    assert _post_merge(objs(), **kw)[1] == 1  # all the cushion's points lie near the bed's
+    kept, n = _post_merge(objs(), overlap_volume_ratio=0.1, **kw)
+    assert n == 0 and len(kept) == 2  # its box fills a small share of the bed's
+    # two pieces of one cushion under synonyms still merge at the low cosine
+    patch = voxel_downsample(cushion, 0.025)
+    pieces = [_Obj(patch.copy(), _unit([1, 0, 0, 0]), 5, Counter(["cushion"]), Counter([2])),
+              _Obj(patch[patch[:, 0] < 0.5].copy(), _unit([0.45, 0.89, 0, 0]), 3, Counter(["throw pillow"]), Counter([2]))]
+    merged, n = _post_merge(pieces, overlap_volume_ratio=0.1, **kw)
+    assert n == 1 and merged[0].n_det == 8

@@ -160,8 +160,8 @@ class DetectConfig:
 class ObjectMapConfig:
     """How detections become 3D objects (``questmaps.objects.fusion.fuse`` keyword arguments).
 
-    The 2D mask filters (area, box size, confidence) run before, in ``detect_frame``
-    (``questmaps.objects.detect_config.DetectConfig``).
+    The 2D mask filters (area, confidence, background captions; box size, off by default) run
+    before, in ``detect_frame`` (``questmaps.objects.detect_config.DetectConfig``).
 
     max_depth_m: depth farther than this is ignored (None: all depth).
     voxel_m: voxel size of every downsampling (m).
@@ -182,6 +182,13 @@ class ObjectMapConfig:
         objects on the same points (ConceptGraphs asks 0.7 of both). Chosen with caption
         features; CLIP image features of unlike objects have higher cosines than text of unlike
         captions, so with ``detections.features: clip`` ConceptGraphs' 0.7 is the place to start.
+    merge_overlap_volume_ratio: a pair alike only at that lower cosine (not above
+        ``merge_cosine``) merges only where the smaller box holds at least this share of the
+        larger one's volume (0: no such condition). An object standing on or in another (a
+        cushion on a bed, a stove in its counter, a sink in its vanity) has all its points near
+        the other's once one mask of both put some of them into the larger object, and "pillow"
+        / "bed" (0.54) pass 0.3; its box fills 3-5 % of the larger one, while two pieces of one
+        object under synonyms are of a size.
     merge_cosine: the cosine of the box merge (below).
     merge_box_overlap: then also alike pairs (cosine above ``merge_cosine``) whose boxes overlap
         by more than this share of the smaller box (0: off, ConceptGraphs' rule only).
@@ -238,6 +245,7 @@ class ObjectMapConfig:
     merge_overlap_cosine: float = 0.3
     merge_box_overlap: float = 0.5
     merge_box_iou: float = 0.4
+    merge_overlap_volume_ratio: float = 0.1
     box_range_ratio: float = 2.0
     box_flat_ratio: float = 0.1
     box_outlier_std: float = 2.0
@@ -272,6 +280,9 @@ class ObjectMapConfig:
             raise InputError(f"object_map.max_depth_m must be > 0 or null, got {self.max_depth_m}")
         if self.box_range_ratio != 0 and not self.box_range_ratio >= 1:
             raise InputError(f"object_map.box_range_ratio must be 0 (off) or >= 1, got {self.box_range_ratio}")
+        if not 0 <= self.merge_overlap_volume_ratio <= 1:
+            raise InputError("object_map.merge_overlap_volume_ratio must be in [0, 1] (0: off), got "
+                             f"{self.merge_overlap_volume_ratio}")
         if not 0 <= self.merge_box_iou <= 1:
             raise InputError(f"object_map.merge_box_iou must be in [0, 1] (0: off), got {self.merge_box_iou}")
         if not self.box_flat_ratio >= 0:

@@ -1,6 +1,6 @@
 """The 3D object map from posed RGB-D detections, as ConceptGraphs builds it (paper, Method B.1).
 
-Per frame: every ``Detection2D`` (already filtered by mask area, box size and confidence in
+Per frame: every ``Detection2D`` (already filtered by mask area, confidence and caption in
 ``questmaps.objects.detect.detect_frame``) is lifted to world points (``questmaps.objects.lift``: back-project, voxel downsample, largest DBSCAN
 cluster). Each detection is then scored against every map object:
 
@@ -251,7 +251,7 @@ def _denoise(objs: list[_Obj], *, voxel_m: float, eps: float, min_points: int) -
 
 def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: float, voxel_m: float,
                 overlap_cosine: float | None = None, box_overlap: float = 0.0, box_iou: float = 0.0,
-                box_kw: dict | None = None) -> tuple[list[_Obj], int]:
+                overlap_volume_ratio: float = 0.0, box_kw: dict | None = None) -> tuple[list[_Obj], int]:
     """Merge pairs with point overlap > ``overlap`` and feature cosine > ``overlap_cosine``
     (``cosine`` when None), most overlap first.
 
@@ -269,6 +269,16 @@ def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: floa
     merges = 0
     if len(objs) > 1 and overlap > 0:  # each pass has its own off switch (0)
         ov = _spatial_similarity([o.xyz for o in objs], objs, radius).T  # [i, j]: j's points near i
+        if overlap_volume_ratio > 0 and overlap_cosine < cosine:
+            # a pair alike only at the lower cosine must also fill one space (an object on another
+            # shares its points with it once one mask took in both, but not its box)
+            feats = np.stack([o.feature for o in objs])
+            unlike = (feats @ feats.T) <= cosine
+            cand = (ov > overlap) & unlike
+            if cand.any():
+                vol = np.array([o.box(box_kw or {}).volume for o in objs])
+                ratio = np.minimum(vol[:, None], vol[None, :]) / np.maximum(np.maximum(vol[:, None], vol[None, :]), 1e-12)
+                ov = np.where(cand & (ratio < overlap_volume_ratio), 0.0, ov)
         objs, merges = _merge_pairs(objs, ov, overlap=overlap, cosine=overlap_cosine, voxel_m=voxel_m)
     if box_overlap > 0 and len(objs) > 1:
         boxes = [o.box(box_kw or {}) for o in objs]
@@ -407,6 +417,7 @@ def fuse(
     merge_overlap_cosine: float = _D.merge_overlap_cosine,
     merge_box_overlap: float = _D.merge_box_overlap,
     merge_box_iou: float = _D.merge_box_iou,
+    merge_overlap_volume_ratio: float = _D.merge_overlap_volume_ratio,
     box_range_ratio: float = _D.box_range_ratio,
     box_flat_ratio: float = _D.box_flat_ratio,
     box_outlier_std: float = _D.box_outlier_std,
@@ -469,7 +480,8 @@ def fuse(
     objs = [o for o in objs if o.n_det >= min_detections and len(o.points) >= min_object_points]
     objs, merges = _post_merge(objs, radius=spatial_radius_m, overlap=merge_overlap,
                                cosine=merge_cosine, overlap_cosine=merge_overlap_cosine, voxel_m=voxel_m,
-                               box_overlap=merge_box_overlap, box_iou=merge_box_iou, box_kw=box_kw)
+                               box_overlap=merge_box_overlap, box_iou=merge_box_iou,
+                               overlap_volume_ratio=merge_overlap_volume_ratio, box_kw=box_kw)
     stats["post_merges"] = merges
     stats["objects"] = len(objs)
     skipped = {k: v for k, v in stats.items() if "skipped" in k and v}

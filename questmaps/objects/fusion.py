@@ -16,9 +16,10 @@ starts a new object. Scores are computed against the map as it was before the fr
 ConceptGraphs. Every ``denoise_interval`` frames each object keeps its largest DBSCAN cluster. At
 the end: a last denoise, objects seen fewer than ``min_detections`` times are dropped, and pairs
 whose overlap exceeds ``merge_overlap`` with feature cosine above ``merge_overlap_cosine`` are
-merged (ConceptGraphs asks 0.7 of the cosine too; text features of synonyms fall below it), then
-alike pairs (``merge_cosine``) whose boxes overlap by ``merge_box_overlap``, and last any pair
-whose boxes meet at a 3D IoU above ``merge_box_iou``. Captions are the majority vote of the
+merged (ConceptGraphs asks 0.7 of the cosine too; text features of synonyms fall below it; a pair
+under ``merge_cosine`` also needs boxes of a size, ``merge_overlap_volume_ratio``), then alike
+pairs (``merge_cosine``) whose boxes overlap by ``merge_box_overlap``, and last any pair whose
+boxes meet at a 3D IoU above ``merge_box_iou``. Captions are the majority vote of the
 detections' captions.
 
 Every point carries the range it was seen from (a fourth column while the map is built; voxel
@@ -263,7 +264,10 @@ def _post_merge(objs: list[_Obj], *, radius: float, overlap: float, cosine: floa
     exceeds it whatever their features: two objects do not fill one space, and captions of one
     object disagree ("fridge" / "wardrobe", "light" / "desk lamp") more often than two objects
     meet at such an IoU (a cushion on a sofa or a sink in its vanity fills a small share of the
-    larger box).
+    larger box). With ``overlap_volume_ratio`` > 0, the first pass merges a pair whose cosine is
+    not above ``cosine`` only where the smaller box holds that share of the larger one's volume:
+    an object on or in another has all its points near the other's once one mask of both put
+    some of them into it, but a box of a few percent of the other's.
     """
     overlap_cosine = cosine if overlap_cosine is None else overlap_cosine
     merges = 0

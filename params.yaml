@@ -150,6 +150,13 @@ segmenter:
     min_score: 0.1            # pieces read down to this score (the network keeps them)
     contact_m: 1.0            # two pieces touch over at least this, with no wall between
     min_elongation: 3.0       # both at least this long for their width (area / widest inscribed diameter^2)
+    # ... and corridors no kept room claims filled in from the scan: unclaimed scanned floor free of
+    # walls, elongated, bordering rooms; joined to the elongated room it touches, else a room of its own
+    fill: true
+    fill_min_m2: 8.0          # at least this much floor
+    fill_min_neighbours: 2    # kept rooms along it
+    fill_hole_m2: 15.0        # unscanned patches under this inside it count as floor (shadows)
+    fill_score: 0.6           # score of a corridor added on its own
   # Doorways from a second network fine-tuned at the raster's own cell size (questmaps.segment.twoscale):
   # the rooms stay the room network's. Used when enabled and the checkpoint file exists.
   doorway_network:

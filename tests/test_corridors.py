@@ -1,5 +1,8 @@
 """Corridor pieces joined into one room (questmaps.segment.corridors)."""
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 
 from questmaps.raster.grid import GridSpec
@@ -54,3 +57,111 @@ def test_rooms_are_left_apart_when_any_condition_fails():
     assert len(joined.rooms) == 1
     assert len(join_corridor_pieces(Segmentation(grid=GRID, level=0, rooms=short, method="t"),
                                     contact_m=1.0, min_elongation=3.0).rooms) == 2
+
+
+# ---------------------------------------------------------------------- corridors filled in
+
+FILL_GRID = GridSpec(origin_x=0.0, origin_y=0.0, cell=0.05, width=400, height=160)
+
+
+def _office_floor(*, corridor_piece: float | None = None, shadow: bool = False):
+    """A 20 x 8 m floor: a 2 m corridor (rows 60-100) between two rows of 5 m offices, walls at
+    floor and ceiling height, every cell scanned. The offices are kept rooms; with
+    ``corridor_piece`` the corridor's first 8 m is a kept room of that score; with ``shadow`` a
+    1.5 m stretch of the corridor was not scanned."""
+    from questmaps.raster.grid import Raster
+
+    h, w = FILL_GRID.shape
+    wall = np.zeros((h, w), bool)
+    wall[[0, 58, 59, 100, 101, h - 1], :] = True
+    wall[:, [0, w - 1]] = True
+    for c in range(100, w - 1, 100):
+        wall[:58, c - 1:c + 1] = True
+        wall[102:, c - 1:c + 1] = True
+    density = np.ones((h, w), np.float32)
+    if shadow:
+        density[60:100, 200:230] = 0
+    raster = Raster(density=density, o_ceiling=wall.copy(), o_floor=wall.copy(), grid=FILL_GRID, level=0,
+                    floor_z=0.0, ceiling_z=2.6)
+    rooms = []
+    for c in range(1, w - 1, 100):
+        for rows in ((1, 58), (102, h - 1)):
+            m = np.zeros((h, w), bool)
+            m[rows[0]:rows[1], c + 1:min(c + 98, w - 1)] = True
+            rooms.append(RoomInstance(room_id=len(rooms), level=0, mask=m, polygon=None, score=0.95))
+    if corridor_piece is not None:
+        m = np.zeros((h, w), bool)
+        m[60:100, 1:160] = True
+        rooms.append(RoomInstance(room_id=len(rooms), level=0, mask=m, polygon=None, score=corridor_piece))
+    corridor = np.zeros((h, w), bool)
+    corridor[60:100, 1:w - 1] = True
+    return raster, Segmentation(grid=FILL_GRID, level=0, rooms=rooms, method="t"), corridor
+
+
+def _iou(a, b):
+    return (a & b).sum() / (a | b).sum()
+
+
+def test_a_corridor_no_room_claims_is_added():
+    from questmaps.segment.corridors import fill_corridors
+
+    raster, seg, corridor = _office_floor(shadow=True)
+    out = fill_corridors(seg, raster, score=0.6)
+    new = [r for r in out.rooms if r.room_id not in {q.room_id for q in seg.rooms}]
+    assert len(new) == 1 and new[0].score == 0.6
+    assert _iou(new[0].mask, corridor) > 0.85  # the unscanned shadow counts as corridor floor
+    assert all(not (new[0].mask & r.mask).any() for r in seg.rooms)
+    assert len(out.rooms) == len(seg.rooms) + 1 and len(seg.rooms) == 8  # the input is unchanged
+    # a shadow larger than fill_hole_m2 cuts it in two pieces (each still a corridor)
+    cut = fill_corridors(seg, raster, hole_m2=0.5)
+    assert len(cut.rooms) == len(seg.rooms) + 2
+
+
+def test_the_rest_of_a_corridor_joins_the_piece_the_network_kept():
+    from questmaps.segment.corridors import fill_corridors
+
+    raster, seg, corridor = _office_floor(corridor_piece=0.7)
+    out = fill_corridors(seg, raster)
+    assert len(out.rooms) == len(seg.rooms)
+    piece = next(r for r in out.rooms if r.room_id == 8)
+    assert piece.score == 0.7 and _iou(piece.mask, corridor) > 0.9
+    # a faint piece (under room_score) claims nothing: the corridor is added, the piece keeps the rest
+    faint = fill_corridors(_office_floor(corridor_piece=0.3)[1], raster)
+    added = [r for r in faint.rooms if r.score == 0.6]
+    assert len(added) == 1 and _iou(added[0].mask, corridor) > 0.85
+    assert not any(r.room_id == 8 for r in faint.rooms) or not (
+        next(r for r in faint.rooms if r.room_id == 8).mask & added[0].mask).any()
+
+
+def test_unclaimed_floor_that_is_no_corridor_is_left_alone():
+    from questmaps.segment.corridors import fill_corridors
+
+    raster, seg, _ = _office_floor()
+    # too few rooms along it
+    assert fill_corridors(seg, raster, min_neighbours=9) is seg
+    # an unclaimed office (square, 5 x 2.9 m) is no corridor: only the corridor is added
+    seg2 = Segmentation(grid=FILL_GRID, level=0, rooms=seg.rooms[1:], method="t")
+    out = fill_corridors(seg2, raster)
+    assert len(out.rooms) == len(seg2.rooms) + 1
+    # nothing scanned there: nothing added
+    dark = dataclasses.replace(raster, density=np.where(_office_floor()[2], 0, raster.density).astype(np.float32))
+    assert fill_corridors(seg, dark) is seg
+
+
+def test_fill_settings_are_checked_and_reach_the_segmenter(tmp_path):
+    import pytest
+
+    from questmaps.config import load_config
+    from questmaps.errors import InputError
+
+    text = (Path(__file__).resolve().parents[1] / "params.yaml").read_text()
+    assert "fill: true" in text
+    bad = tmp_path / "params.yaml"
+    bad.write_text(text.replace("fill_score: 0.6", "fill_score: 1.5"))
+    with pytest.raises(InputError, match="fill_score"):
+        load_config(bad)
+    bad.write_text(text.replace("fill_min_m2: 8.0", "fill_min_m2: 0"))
+    with pytest.raises(InputError, match="fill_min_m2"):
+        load_config(bad)
+    c = load_config().segmenter.corridors
+    assert c.fill and c.fill_min_m2 == 8.0 and c.fill_score == 0.6

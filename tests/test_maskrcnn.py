@@ -349,9 +349,11 @@ def test_builder(tmp_path):
     assert plain.describe() == "maskrcnn (m.pt)"
     assert build_segmenter(cfg, name="maskrcnn", checkpoint=p).describe() == (
         "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, doorways from "
-        "segmenter-compact-multi-doorways.pt at the raster's cell size, corridor pieces joined, doorways from wall gaps, "
+        "segmenter-compact-multi-doorways.pt at the raster's cell size, corridor pieces joined, corridors filled in, "
+        "doorways from wall gaps, "
         "doorways of lone rooms)")
     assert build_segmenter(cfg, name="maskrcnn", checkpoint=p, doorways=False, doorway_network=False).describe() == (
-        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, corridor pieces joined)")
+        "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, corridor pieces joined, "
+        "corridors filled in)")
     with pytest.raises(CheckpointError, match="not found"):
         build_segmenter(cfg, name="maskrcnn", checkpoint=Path(tmp_path / "nope.pt"))

@@ -169,12 +169,28 @@ class DoorwaysConfig:
 
 @dataclass(frozen=True)
 class CorridorsConfig:
-    """Corridor pieces joined into one room (``questmaps.segment.corridors``)."""
+    """Corridor pieces joined into one room, and corridors no kept room claims filled in from the
+    geometry (``questmaps.segment.corridors``): ``fill`` turns the second on; ``fill_min_m2``,
+    ``fill_min_neighbours``, ``fill_hole_m2`` and ``fill_score`` are ``fill_corridors``'
+    ``min_m2``, ``min_neighbours``, ``hole_m2`` and ``score`` (``contact_m`` and
+    ``min_elongation`` serve both)."""
 
     enabled: bool = True
     min_score: float = 0.1
     contact_m: float = 1.0
     min_elongation: float = 3.0
+    fill: bool = True
+    fill_min_m2: float = 8.0
+    fill_min_neighbours: int = 2
+    fill_hole_m2: float = 15.0
+    fill_score: float = 0.6
+
+    def __post_init__(self) -> None:
+        if self.fill_min_m2 <= 0 or self.fill_hole_m2 < 0 or self.fill_min_neighbours < 0:
+            raise InputError("segmenter.corridors: fill_min_m2 must be > 0, fill_hole_m2 and "
+                             "fill_min_neighbours >= 0")
+        if not 0 <= self.fill_score <= 1:
+            raise InputError(f"segmenter.corridors.fill_score must be in [0, 1], got {self.fill_score}")
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,8 @@ config builds the same system everywhere. Segmenters by name:
 - ``maskrcnn``: the checkpoint (default ``models/segmenter-<profile>-<mode>.pt``), wrapped in
   test-time augmentation when ``segmenter.tta.enabled`` and turned onto the walls' axes when
   ``segmenter.align.enabled`` (``tta=`` / ``align=`` override those two switches), its corridor
-  pieces joined when ``segmenter.corridors.enabled``, its doorways confirmed / added from wall
+  pieces joined (and the corridors no room claims filled in, ``segmenter.corridors.fill``) when
+  ``segmenter.corridors.enabled``, its doorways confirmed / added from wall
   gaps when ``segmenter.doorways.enabled``;
 - ``hybrid``: the same with geometric fill-in (``segmenter.hybrid``);
 - ``geometric``: training-free (``segmenter.geometric``);

@@ -369,7 +369,9 @@ class GapDoorwaySegmenter:
     def describe_parts(self) -> list[str]:
         inner = getattr(self.inner, "describe_parts", None)
         parts = inner() if callable(inner) else [getattr(self.inner, "name", "segmenter")]
-        joined = ["corridor pieces joined"] if self.corridors and self.corridors.get("enabled", True) else []
+        on = bool(self.corridors and self.corridors.get("enabled", True))
+        joined = ["corridor pieces joined"] if on else []
+        joined += ["corridors filled in"] if on and self.corridors.get("fill", False) else []
         if not self.doorways:
             return [*parts, *joined]
         lone = ["doorways of lone rooms"] if self.settings.get("lone_rooms") else []
@@ -385,10 +387,15 @@ class GapDoorwaySegmenter:
     def segment(self, raster: Raster) -> Segmentation:
         seg = self.inner.segment(raster)
         if self.corridors and self.corridors.get("enabled", True):
-            from questmaps.segment.corridors import join_corridor_pieces
+            from questmaps.segment.corridors import fill_corridors, join_corridor_pieces
 
-            c = {k: v for k, v in self.corridors.items() if k != "enabled"}
-            seg = join_corridor_pieces(seg, room_score=float(self.settings.get("room_score", 0.5)), **c)
+            c = {k: v for k, v in self.corridors.items() if k != "enabled" and not k.startswith("fill")}
+            room_score = float(self.settings.get("room_score", 0.5))
+            seg = join_corridor_pieces(seg, room_score=room_score, **c)
+            if self.corridors.get("fill", False):
+                f = {k[len("fill_"):]: v for k, v in self.corridors.items() if k.startswith("fill_")}
+                seg = fill_corridors(seg, raster, room_score=room_score, contact_m=c.get("contact_m", 1.0),
+                                     min_elongation=c.get("min_elongation", 3.0), **f)
         s = dict(self.settings)
         s.pop("enabled", None)
         out = add_geometric_doorways(seg, raster, **s) if self.doorways else seg

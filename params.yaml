@@ -143,6 +143,9 @@ segmenter:
     lone_rooms: true          # a room no doorway joins gets the network's best doorway candidate to a neighbour ...
     lone_min_score: 0.2       # ... scoring at least this (the network keeps candidates down to it) ...
     lone_score: 0.55          # ... and kept with this score
+    corridor_rooms: false     # a room beside a corridor (an elongated room) that no doorway joins to it gets
+    corridor_min_score: 0.2   # ... the network's best candidate between the two, scoring at least this ...
+    corridor_score: 0.55      # ... kept with this score
   # Corridors the network saw in pieces (questmaps.segment.corridors): touching elongated room
   # detections, at least one of each two faint, joined into one room with its best piece's score.
   corridors:

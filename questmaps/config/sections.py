@@ -165,6 +165,9 @@ class DoorwaysConfig:
     lone_rooms: bool = True
     lone_min_score: float = 0.2
     lone_score: float = 0.55
+    corridor_rooms: bool = False
+    corridor_min_score: float = 0.2
+    corridor_score: float = 0.55
 
 
 @dataclass(frozen=True)

@@ -83,6 +83,7 @@ def build_segmenter(
     # The faint detections the doorways of lone rooms and the corridor pieces read: the network
     # keeps them, and the operating threshold comes back after those two steps.
     wanted = [settings.doorways.lone_min_score] if doorways and settings.doorways.lone_rooms else []
+    wanted += [settings.doorways.corridor_min_score] if doorways and settings.doorways.corridor_rooms else []
     wanted += [settings.corridors.min_score] if corridors else []
     if wanted and min(wanted) < floor:
         floor, keep_above = min(wanted), floor
@@ -121,7 +122,8 @@ def build_segmenter(
         from questmaps.segment.doorways import GapDoorwaySegmenter
 
         door_settings = asdict(settings.doorways) if doorways else {
-            **asdict(settings.doorways), "add": False, "confirm": False, "lone_rooms": False}
+            **asdict(settings.doorways), "add": False, "confirm": False, "lone_rooms": False,
+            "corridor_rooms": False}
         seg = GapDoorwaySegmenter(seg, door_settings, keep_above=keep_above, doorways=doorways,
                                   corridors=asdict(settings.corridors) if corridors else None)
     if name == "hybrid":

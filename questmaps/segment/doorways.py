@@ -212,7 +212,8 @@ def add_geometric_doorways(
     seg: Segmentation, raster: Raster, *, room_score: float = 0.5, add_score: float = 0.6,
     confirm_score: float = 0.7, add: bool = True, confirm: bool = True, confirm_iou: float = 0.3,
     one_per_pair: bool = True, lone_rooms: bool = False, lone_min_score: float = 0.2,
-    lone_score: float = 0.55, **gap_kwargs,
+    lone_score: float = 0.55, corridor_rooms: bool = False, corridor_min_score: float = 0.2,
+    corridor_score: float = 0.55, **gap_kwargs,
 ) -> Segmentation:
     """``seg`` with its doorways confirmed or added from the wall gaps between its rooms (a new
     Segmentation; ``seg`` is unchanged). ``gap_kwargs`` go to :func:`find_gaps`.
@@ -226,7 +227,8 @@ def add_geometric_doorways(
     touching the gap scores below ``room_score`` (the operating score: they are dropped later), the
     gap is judged as one no doorway overlaps, so a faint stray does not hide a door.
 
-    lone_rooms, lone_min_score, lone_score: see :func:`link_lone_rooms` (run last)."""
+    lone_rooms, lone_min_score, lone_score: see :func:`link_lone_rooms`; corridor_rooms,
+    corridor_min_score, corridor_score: see :func:`link_corridor_rooms` (the two run last)."""
     rooms = [r for r in seg.rooms if r.score >= room_score]
     gaps = find_gaps(raster, [r.mask for r in rooms], [r.room_id for r in rooms], **gap_kwargs)
     transitions = list(seg.transitions)
@@ -269,7 +271,68 @@ def add_geometric_doorways(
         _relink_unlinked(out, rooms)
     if lone_rooms:
         out = link_lone_rooms(out, room_score=room_score, min_score=lone_min_score, score=lone_score)
+    if corridor_rooms:
+        out = link_corridor_rooms(out, room_score=room_score, min_score=corridor_min_score, score=corridor_score)
     return out
+
+
+def link_corridor_rooms(seg: Segmentation, *, room_score: float = 0.5, min_score: float = 0.2,
+                        score: float = 0.55, min_elongation: float = 3.0) -> Segmentation:
+    """``seg`` with a doorway between each corridor and each room beside it that no doorway joins
+    to it yet, where the network saw one faintly (a new Segmentation; ``seg`` is unchanged).
+
+    A corridor is a kept room (scoring at least ``room_score``) at least ``min_elongation`` times
+    as long as it is wide (``questmaps.segment.corridors``); a room beside it is a kept room that is
+    no corridor. For each such pair that no kept doorway joins, the highest-scoring transition in
+    [``min_score``, ``room_score``) that joins the two (its ``room_a`` / ``room_b``, else the two
+    rooms its mask touches most) and overlaps no kept doorway is kept, scored ``score``. The rooms
+    along a corridor are what it serves: an office, a classroom, a washroom opens into it, and the
+    door the network finds faintest there is the closed one."""
+    from questmaps.segment.corridors import _elongation
+
+    rooms = [r for r in seg.rooms if r.score >= room_score and r.mask.any()]
+    if len(rooms) < 2:
+        return seg
+    cell = seg.grid.cell
+    masks, ids = [r.mask for r in rooms], [r.room_id for r in rooms]
+    corridor = {}
+    for r in rooms:
+        rows, cols = np.flatnonzero(r.mask.any(1)), np.flatnonzero(r.mask.any(0))
+        box = r.mask[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+        corridor[r.room_id] = _elongation(box, cell) >= min_elongation
+    if not any(corridor.values()):
+        return seg
+    transitions = list(seg.transitions)
+    doors = np.zeros(seg.grid.shape, bool)
+    linked: set[frozenset] = set()
+    pairs: list[tuple[int | None, int | None]] = []
+    for t in transitions:
+        a, b = (t.room_a, t.room_b) if t.room_b is not None else link_transition(t.mask, masks, ids)
+        pairs.append((a, b))
+        if t.score >= room_score:
+            doors |= t.mask
+            if a is not None and b is not None:
+                linked.add(frozenset((a, b)))
+    best: dict[frozenset, int] = {}
+    for k, t in enumerate(transitions):
+        a, b = pairs[k]
+        if not (min_score <= t.score < room_score) or a not in corridor or b not in corridor:
+            continue
+        if corridor[a] == corridor[b] or frozenset((a, b)) in linked or (t.mask & doors).any():
+            continue
+        key = frozenset((a, b))
+        if key not in best or t.score > transitions[best[key]].score:
+            best[key] = k
+    if not best:
+        return seg
+    for key, k in best.items():
+        t = transitions[k]
+        a, b = sorted(key)
+        transitions[k] = TransitionInstance(transition_id=t.transition_id, level=t.level, mask=t.mask,
+                                            polygon=t.polygon, score=score, room_a=a, room_b=b)
+    notes = [*seg.notes, f"doorways into corridors: {len(best)} kept from the network's candidates"]
+    return Segmentation(grid=seg.grid, level=seg.level, rooms=list(seg.rooms), transitions=transitions,
+                        method=seg.method, notes=notes)
 
 
 def link_lone_rooms(seg: Segmentation, *, room_score: float = 0.5, min_score: float = 0.2,
@@ -375,6 +438,7 @@ class GapDoorwaySegmenter:
         if not self.doorways:
             return [*parts, *joined]
         lone = ["doorways of lone rooms"] if self.settings.get("lone_rooms") else []
+        lone += ["doorways into corridors"] if self.settings.get("corridor_rooms") else []
         return [*parts, *joined, "doorways from wall gaps", *lone]
 
     def describe(self) -> str:

@@ -80,8 +80,8 @@ def build_segmenter(
     doorways = settings.doorways.enabled if doorways is None else doorways
     corridors = settings.corridors.enabled if corridors is None else corridors
     floor, keep_above = settings.score_threshold if score_threshold is None else score_threshold, None
-    # The faint detections the doorways of lone rooms and the corridor pieces read: the network
-    # keeps them, and the operating threshold comes back after those two steps.
+    # The faint detections the doorways of lone rooms and of corridors and the corridor pieces read:
+    # the network keeps them, and the operating threshold comes back after those steps.
     wanted = [settings.doorways.lone_min_score] if doorways and settings.doorways.lone_rooms else []
     wanted += [settings.doorways.corridor_min_score] if doorways and settings.doorways.corridor_rooms else []
     wanted += [settings.corridors.min_score] if corridors else []

@@ -35,7 +35,7 @@ from questmaps.segment.polygons import largest_component, mask_to_polygon
 from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstance
 
 
-def _elongation(mask: np.ndarray, cell: float) -> float:
+def elongation(mask: np.ndarray, cell: float) -> float:
     """Area over the squared diameter of the widest inscribed circle (a square: 1; a 1 x 4 strip: 4)."""
     width = 2.0 * float(ndimage.distance_transform_edt(np.pad(mask, 1)).max()) * cell
     return float(mask.sum()) * cell * cell / max(width, cell) ** 2
@@ -57,7 +57,7 @@ def join_corridor_pieces(
         rows, cols = np.flatnonzero(r.mask.any(1)), np.flatnonzero(r.mask.any(0))
         box = (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
         boxes.append(box)
-        long.append(_elongation(r.mask[box[0]:box[1], box[2]:box[3]], cell) >= min_elongation)
+        long.append(elongation(r.mask[box[0]:box[1], box[2]:box[3]], cell) >= min_elongation)
     parent = list(range(len(rooms)))
 
     def root(i: int) -> int:
@@ -241,7 +241,7 @@ def fill_corridors(
                    for s, dim in zip(objs[k], shape))
         m = _shrink(_grow(lab[sl] == k + 1, 3), 3) & ~raster.o_ceiling[sl] & ~claimed[sl]
         m = _fill_small_holes(m, int(1.0 / (cell * cell))) & ~claimed[sl]
-        if not m.any() or _elongation(m, cell) < min_elongation:
+        if not m.any() or elongation(m, cell) < min_elongation:
             continue
         rim = _grow(m, band) & ~m
         near = owner[sl]
@@ -255,7 +255,7 @@ def fill_corridors(
             if contact[i] < need:
                 continue
             if r.room_id not in long_room:
-                long_room[r.room_id] = _elongation(r.mask[_box(r.mask, 0, shape)], cell) >= min_elongation
+                long_room[r.room_id] = elongation(r.mask[_box(r.mask, 0, shape)], cell) >= min_elongation
             if long_room[r.room_id]:
                 joins.append(r.room_id)
         full = np.zeros(shape, bool)

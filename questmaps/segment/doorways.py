@@ -288,7 +288,7 @@ def link_corridor_rooms(seg: Segmentation, *, room_score: float = 0.5, min_score
     rooms its mask touches most) and overlaps no kept doorway is kept, scored ``score``. The rooms
     along a corridor are what it serves: an office, a classroom, a washroom opens into it, and the
     door the network finds faintest there is the closed one."""
-    from questmaps.segment.corridors import _elongation
+    from questmaps.segment.corridors import elongation
 
     rooms = [r for r in seg.rooms if r.score >= room_score and r.mask.any()]
     if len(rooms) < 2:
@@ -299,7 +299,7 @@ def link_corridor_rooms(seg: Segmentation, *, room_score: float = 0.5, min_score
     for r in rooms:
         rows, cols = np.flatnonzero(r.mask.any(1)), np.flatnonzero(r.mask.any(0))
         box = r.mask[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
-        corridor[r.room_id] = _elongation(box, cell) >= min_elongation
+        corridor[r.room_id] = elongation(box, cell) >= min_elongation
     if not any(corridor.values()):
         return seg
     transitions = list(seg.transitions)

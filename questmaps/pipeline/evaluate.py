@@ -49,9 +49,9 @@ class ObjectSource:
     kind: str
     folder: Path | None = None
 
-    def table(self, scene: Scene, *, embedder, seed: int) -> ObjectsTable:
+    def table(self, scene: Scene, *, embedder, seed: int, background: tuple[str, ...] = ()) -> ObjectsTable:
         if self.kind == "gt":
-            return scene_objects(scene, embedder=embedder, seed=seed)
+            return scene_objects(scene, embedder=embedder, seed=seed, background=background)
         if self.kind == "fused":
             path = Path(self.folder) / scene.scene_id / "objects.parquet"
             if not path.is_file():
@@ -152,7 +152,8 @@ def evaluate_end_to_end(
         scene = read_scene(folder)
         rasters = scene_rasters(scene, config=config, rasters_dir=rasters_dir)
         n_levels += len(rasters)
-        tables = {s: src.table(scene, embedder=embedder, seed=config.map.tagger_seed) for s, src in sources.items()}
+        tables = {s: src.table(scene, embedder=embedder, seed=config.map.tagger_seed,
+                               background=config.detections.background) for s, src in sources.items()}
         for seg_name in segmenters:
             t0 = time.perf_counter()
             segs = _segment(scene, rasters, seg_name, built)

@@ -104,24 +104,34 @@ def load_objects(path: Path, *, labeler, embedder) -> ObjectsTable:
     return ObjectsTable(frame, centroids, emb, embedder.name)
 
 
-def scene_objects(scene: Scene, *, embedder, seed: int) -> ObjectsTable:
+def scene_objects(scene: Scene, *, embedder, seed: int,
+                  background: tuple[str, ...] | list[str] = ()) -> ObjectsTable:
     """A synthetic scene's GT objects as the tagger would report them, embedded (see
-    ``questmaps.label.data.rooms_from_scene``); room ids are left for the assignment step."""
+    ``questmaps.label.data.rooms_from_scene``); room ids are left for the assignment step.
+
+    background: captions (case and spaces aside) that are dropped, as the 3D object map drops the
+    masks captioned so (``detections.background``: the tagger's spurious "wall" and "floor" are
+    no objects)."""
     from questmaps.label.data import rooms_from_scene
 
     rooms = rooms_from_scene(scene, embedder=embedder, seed=seed)
     captions = [c for r in rooms for c in r.captions]
-    n = len(captions)
     cents = (
         np.concatenate([r.centroids for r in rooms]).astype(np.float32)
         if rooms
         else np.zeros((0, 3), np.float32)
-    )
+    ).reshape(-1, 3)
     emb = (
         np.concatenate([r.embeddings for r in rooms]).astype(np.float32)
-        if n
+        if captions
         else np.zeros((0, embedder.dim), np.float32)
     )
+    bg = {w.strip().lower() for w in background}
+    if bg and captions:
+        keep = np.array([c.strip().lower() not in bg for c in captions], bool)
+        captions = [c for c, k in zip(captions, keep) if k]
+        cents, emb = cents[keep], emb[keep]
+    n = len(captions)
     frame = pd.DataFrame(
         {
             "object_id": np.arange(n, dtype=np.int32),
@@ -130,7 +140,7 @@ def scene_objects(scene: Scene, *, embedder, seed: int) -> ObjectsTable:
             "caption": captions,
         }
     )
-    return ObjectsTable(frame, cents.reshape(-1, 3), emb, embedder.name)
+    return ObjectsTable(frame, cents, emb, embedder.name)
 
 
 def frames_objects(folder: Path, *, config, embedder, progress: bool = True,

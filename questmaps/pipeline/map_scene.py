@@ -274,7 +274,8 @@ def map_scene(
                                              points=scene.points)
                 objects_source, object_notes = "3D object map from the posed RGB-D frames", [note]
             elif scene.objects:
-                table = scene_objects(scene, embedder=embedder, seed=config.map.tagger_seed)
+                table = scene_objects(scene, embedder=embedder, seed=config.map.tagger_seed,
+                                      background=config.detections.background)
                 objects_source = "scene GT objects through the synthetic tagger"
         bundle = build_map(
             scene,

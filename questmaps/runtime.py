@@ -12,15 +12,19 @@ retrained or replaced checkpoint has another hash and is exported again; nothing
 importable, else torch; ``onnx`` = ONNX Runtime or an error; ``torch`` = torch as before.
 
 Cache folder: ``$QUESTMAPS_CACHE`` when set, else ``$XDG_CACHE_HOME/questmaps``, else
-``~/.cache/questmaps``; the ONNX files are under its ``onnx/`` (safe to delete at any time).
+``~/.cache/questmaps``; the ONNX files are under its ``onnx/``, and the graphs ONNX Runtime
+optimised from them on this machine under ``onnx/optimised/`` (see :func:`session`); all safe
+to delete at any time.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import logging
 import os
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -196,13 +200,75 @@ def _shared_arena() -> bool:
     return _ARENA[0]
 
 
+@functools.lru_cache(maxsize=1)
+def _machine_key() -> str:
+    """What an optimised graph depends on besides the model: the ONNX Runtime build and the
+    CPU (its architecture and instruction-set flags; layout optimisations pick kernels for them)."""
+    import platform
+
+    import onnxruntime as ort
+
+    flags = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    flags = " ".join(sorted(line.split(":", 1)[1].split()))
+                    break
+    except OSError:
+        flags = platform.processor()
+    text = f"{ort.__version__}|{platform.machine()}|{flags}"
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def optimised_path(path: Path) -> Path:
+    """Where :func:`session` keeps ``path``'s graph as ONNX Runtime optimised it on this machine:
+    ``optimised/`` beside it, named for the machine (:func:`_machine_key`) and the file's size
+    and modification time."""
+    path = Path(path)
+    st = path.stat()  # a file changed in place is optimised again
+    stamp = hashlib.sha256(f"{_machine_key()}|{st.st_size}|{st.st_mtime_ns}".encode()).hexdigest()[:12]
+    return path.parent / "optimised" / f"{path.stem}-{stamp}.onnx"
+
+
 def session(path: Path, *, threads: int | None = None, shared_arena: bool = False):
     """An ONNX Runtime CPU session of ``path`` with ``threads`` intra-op threads (default: the
     ``OMP_NUM_THREADS`` environment variable when set, else ONNX Runtime's own default);
-    ``shared_arena``: allocate from the process's shared arena (:func:`_shared_arena`)."""
+    ``shared_arena``: allocate from the process's shared arena (:func:`_shared_arena`).
+
+    Most of a session's start is graph optimisation. The first session of a file saves the
+    optimised graph next to it (:func:`optimised_path`, keyed on the ONNX Runtime version and the
+    CPU, as ONNX Runtime asks of graphs optimised offline); later sessions load that and skip the
+    optimisation (about 0.1-0.2 s a session of the compact Mask R-CNN here, against 0.03 s). An
+    unreadable optimised file is set aside and the graph optimised again."""
+    opt = optimised_path(path)
+    if opt.is_file():
+        try:
+            return _session(opt, threads=threads, shared_arena=shared_arena, optimised=True)
+        except CheckpointError:
+            log.warning("unreadable optimised ONNX graph %s; optimising %s again", opt, path)
+            try:
+                opt.unlink()
+            except OSError:
+                pass
+    return _session(path, threads=threads, shared_arena=shared_arena, save_to=opt)
+
+
+def _session(path: Path, *, threads: int | None, shared_arena: bool, optimised: bool = False,
+             save_to: Path | None = None):
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
+    if optimised:
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    tmp = None
+    if save_to is not None and os.access(save_to.parent.parent, os.W_OK):
+        try:
+            save_to.parent.mkdir(exist_ok=True)
+            tmp = save_to.with_name(f".{save_to.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+            opts.optimized_model_filepath = str(tmp)
+        except OSError:
+            tmp = None
     n = threads if threads is not None else int(os.environ.get("OMP_NUM_THREADS", "0") or 0)
     if n > 0:
         opts.intra_op_num_threads = n
@@ -214,7 +280,15 @@ def session(path: Path, *, threads: int | None = None, shared_arena: bool = Fals
     if shared_arena:
         opts.add_session_config_entry("session.use_env_allocators", "1")
     try:
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     except Exception as exc:  # noqa: BLE001 - a truncated or foreign file in the cache
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise CheckpointError(f"unreadable ONNX file ({exc.__class__.__name__}); delete it to export again",
                               path) from None
+    if tmp is not None:
+        try:
+            os.replace(tmp, save_to)  # sessions opened side by side write the same graph
+        except OSError:
+            tmp.unlink(missing_ok=True)
+    return sess

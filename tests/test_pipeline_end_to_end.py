@@ -164,7 +164,7 @@ def test_object_map_stage_killed_midway_resumes(tiny_dataset, tmp_path):
     done = {p: p.stat().st_mtime_ns for p in cache.glob("object_map/*/row.json")}
     assert done, "no scene finished before the kill"
     assert not (tmp_path / "objects" / "object_maps.parquet").exists() or len(done) == 2
-    rerun = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    rerun = subprocess.run(cmd, check=False, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-2000:]
     after = {p: p.stat().st_mtime_ns for p in cache.glob("object_map/*/row.json")}
     assert len(after) == 2 and all(after[p] == t for p, t in done.items())  # finished work kept

@@ -92,9 +92,9 @@ def test_empty_aggregation(sn_root):
 
 
 def test_frames_carry_instances_for_the_object_map(sn_root, tmp_path):
+    from questmaps.config import ObjectMapConfig
     from questmaps.objects.export import build_object_map
     from questmaps.objects.features import CaptionFeatureExtractor
-    from questmaps.config import ObjectMapConfig
     from questmaps.objects.masks import RenderMaskGenerator
     from tests.labeler_fixtures import HashEmbedder
 

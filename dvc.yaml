@@ -709,6 +709,7 @@ stages:
       - questmaps/objects/masks.py
       - questmaps/objects/odometry.py
       - questmaps/objects/records.py
+      - questmaps/objects/support.py
       - questmaps/objects/table.py
       - questmaps/raster
       - questmaps/runtime.py
@@ -807,6 +808,7 @@ stages:
       - questmaps/objects/masks.py
       - questmaps/objects/odometry.py
       - questmaps/objects/records.py
+      - questmaps/objects/support.py
       - questmaps/objects/table.py
       - questmaps/pipeline/__init__.py
       - questmaps/pipeline/cloud.py

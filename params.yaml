@@ -255,6 +255,7 @@ object_map:
   icp_max_step_deg: 1.5
   icp_structure: true     # first line each frame's heading up with the wall directions seen so far
   register_to_scan: true  # with a scene folder's scan: register each frame against the scan instead (no drift)
+  thin_backing_m: 0.05    # ... and a box thinner than this reaches back to the scan's surface behind it (a picture to its wall; 0: off)
 
 # Where the DAG's scenes come from (questmaps.datasets.importer.DatasetConfig): generated
 # (source: synth, the synth section) or imported from a licensed dataset you hold.

@@ -227,6 +227,10 @@ class ObjectMapConfig:
         folder's points), each frame is registered against that scan instead of against the
         frames before it, so drift cannot accumulate and the objects land in the scan's frame,
         the frame the rooms are segmented in.
+    thin_backing_m: with the frames registered to the scan, a box thinner than this (m) is
+        extended to the surface right behind it in the scan: a picture to its wall, a rug to
+        the floor (``questmaps.objects.support``; 0: off). The frames see an object's front; a
+        thin object's box of those points sits a centimetre or two in front of the object.
     """
 
     max_depth_m: float | None = None
@@ -260,10 +264,13 @@ class ObjectMapConfig:
     icp_max_step_deg: float = 1.5
     icp_structure: bool = True
     register_to_scan: bool = True
+    thin_backing_m: float = 0.05
 
     def fuse_kwargs(self) -> dict:
-        """The keyword arguments of ``fuse`` (every field but the pose refinement's)."""
-        return {k: v for k, v in asdict(self).items() if k not in ("refine_poses", "depth_median_px", "register_to_scan")
+        """The keyword arguments of ``fuse`` (every field but the pose refinement's and the
+        boxes' backing)."""
+        return {k: v for k, v in asdict(self).items()
+                if k not in ("refine_poses", "depth_median_px", "register_to_scan", "thin_backing_m")
                 and not k.startswith("icp_")}
 
     def odometry_kwargs(self) -> dict:
@@ -276,6 +283,8 @@ class ObjectMapConfig:
                 raise InputError(f"object_map.{key} must be > 0, got {getattr(self, key)}")
         if self.depth_median_px < 0 or (self.depth_median_px > 1 and self.depth_median_px % 2 == 0):
             raise InputError(f"object_map.depth_median_px must be 0, 1 or an odd window, got {self.depth_median_px}")
+        if not self.thin_backing_m >= 0:
+            raise InputError(f"object_map.thin_backing_m must be >= 0 (0: off), got {self.thin_backing_m}")
         if self.max_depth_m is not None and not self.max_depth_m > 0:
             raise InputError(f"object_map.max_depth_m must be > 0 or null, got {self.max_depth_m}")
         if self.box_range_ratio != 0 and not self.box_range_ratio >= 1:

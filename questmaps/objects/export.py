@@ -24,6 +24,7 @@ from questmaps.objects.fusion import ObjectMap, fuse
 from questmaps.objects.lift import median_depth
 from questmaps.objects.odometry import OdometryStats, refine_poses
 from questmaps.objects.records import ObjectRecords, make_records, write_object_records
+from questmaps.objects.support import back_thin_boxes
 from questmaps.scene import Level
 
 
@@ -111,6 +112,9 @@ def build_object_map(
     with _progress(len(index.frames), enabled=progress) as advance:
         omap = fuse(detections(), on_frame=advance, **config.fuse_kwargs())
     records = records_from_map(omap, levels=levels, dim=getattr(feature_extractor, "dim", None))
+    if reference is not None and config.thin_backing_m > 0 and len(records):
+        boxes, _ = back_thin_boxes(records.boxes, reference, max_thickness_m=config.thin_backing_m)
+        records = dataclasses.replace(records, boxes=boxes)
     embedder = str(getattr(feature_extractor, "name", ""))
     if out is not None:
         write_object_records(records, out, embedder=embedder)

@@ -237,9 +237,9 @@ def session(path: Path, *, threads: int | None = None, shared_arena: bool = Fals
     ``shared_arena``: allocate from the process's shared arena (:func:`_shared_arena`).
 
     Most of a session's start is graph optimisation. The first session of a file saves the
-    optimised graph next to it (:func:`optimised_path`, keyed on the ONNX Runtime version and the
-    CPU, as ONNX Runtime asks of graphs optimised offline); later sessions load that and skip the
-    optimisation (about 0.1-0.2 s a session of the compact Mask R-CNN here, against 0.03 s). An
+    optimised graph in ``optimised/`` beside it (:func:`optimised_path`, keyed on the ONNX Runtime
+    version and the CPU, as ONNX Runtime asks of graphs optimised offline); later sessions load
+    that and skip the optimisation (about 0.1-0.2 s a session of the compact Mask R-CNN here, against 0.03 s). An
     unreadable optimised file is set aside and the graph optimised again."""
     opt = optimised_path(path)
     if opt.is_file():

@@ -241,6 +241,8 @@ def session(path: Path, *, threads: int | None = None, shared_arena: bool = Fals
     version and the CPU, as ONNX Runtime asks of graphs optimised offline); later sessions load
     that and skip the optimisation (about 0.1-0.2 s a session of the compact Mask R-CNN here, against 0.03 s). An
     unreadable optimised file is set aside and the graph optimised again."""
+    if not Path(path).is_file():  # refused below with the file named
+        return _session(Path(path), threads=threads, shared_arena=shared_arena)
     opt = optimised_path(path)
     if opt.is_file():
         try:

@@ -8,6 +8,7 @@ import os
 import numpy as np
 import onnx
 import onnxruntime as ort
+import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from questmaps import runtime as rt
@@ -84,3 +85,9 @@ def test_the_name_follows_the_machine_and_the_file(tmp_path):
     assert len(rt._machine_key()) == 12
     os.utime(path, ns=(1, 1))  # the same file changed in place: another name
     assert rt.optimised_path(path) != opt
+
+
+def test_a_missing_file_is_refused_with_its_name(tmp_path):
+    with pytest.raises(rt.CheckpointError, match="net.onnx"):
+        rt.session(tmp_path / "net.onnx")
+    assert not (tmp_path / "optimised").exists()

@@ -153,20 +153,26 @@ def test_object_map_stage_killed_midway_resumes(tiny_dataset, tmp_path):
     env = {**os.environ, "QUESTMAPS_WORK_CACHE": str(cache), "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "flows.object_map", "--scenes", str(data), "--out", str(tmp_path / "objects"),
            "--params", str(params), "--splits"]
+
+    def finished():  # a scene's folder once renamed into place; not a ".<key>.partial-<pid>" being written
+        return {p: p.stat().st_mtime_ns for p in cache.glob("object_map/*/row.json")
+                if not p.parent.name.startswith(".")}
+
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 300
-    while time.time() < deadline and not list(cache.glob("object_map/*/row.json")):
+    while time.time() < deadline and not finished():
         if proc.poll() is not None:
             break
         time.sleep(0.2)
     proc.kill()
     proc.wait()
-    done = {p: p.stat().st_mtime_ns for p in cache.glob("object_map/*/row.json")}
+    done = finished()
     assert done, "no scene finished before the kill"
     assert not (tmp_path / "objects" / "object_maps.parquet").exists() or len(done) == 2
     rerun = subprocess.run(cmd, check=False, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-2000:]
-    after = {p: p.stat().st_mtime_ns for p in cache.glob("object_map/*/row.json")}
+    after = finished()
+    assert not list(cache.glob("object_map/.*.partial-*"))  # the killed run's half-written folder is gone
     assert len(after) == 2 and all(after[p] == t for p, t in done.items())  # finished work kept
     index = pd.read_parquet(tmp_path / "objects" / "object_maps.parquet")
     assert len(index) == 2

@@ -32,7 +32,7 @@ synth:
     ceiling_holes: [1, 4]           # how many holes, when there are
     ceiling_hole_radius: [0.3, 1.2] # m, hole radius range
     scanners_per_room: [1, 2]       # stations per room (+1 in rooms over 40 m2)
-    station_coverage: 0.0           # ... and more until this share of each room's floor is in sight (0: none; see questmaps.synth.stations)
+    station_coverage: 0.9           # ... and more until this share of each room's floor is in sight, as survey crews plan (0: none; see questmaps.synth.stations)
     station_sight_m: 6.0            # ... within this distance (m) of a station
 
 # More training houses for the segmenter (stage synth_extra): the synth settings above, seeds

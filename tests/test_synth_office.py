@@ -118,3 +118,18 @@ def test_small_office_floor_house():
 def test_bad_plan_name():
     with pytest.raises(ValueError, match="unknown office plan"):
         plan_office(plan="spiral", size_m=20.0, ground=True, rng=np.random.default_rng(0))
+
+
+def test_ring_corridor_is_one_room_with_a_hole():
+    plans = [plan_office(plan="ring", size_m=40.0, ground=True, rng=np.random.default_rng(s)) for s in range(4)]
+    plans = [p for p in plans if p is not None]
+    assert plans
+    for sk, cells in plans:
+        halls = [c.polygon for c in cells if c.label == "hallway"]
+        assert len(halls) == 1 and len(sk.hallways) == 1  # no cut, so no wall or doorway across it
+        assert len(halls[0].interiors) == 1  # the courtyard or the core inside the ring
+        inside = shapely.Polygon(halls[0].interiors[0])
+        rooms = [c.polygon for c in cells if c.label != "hallway"]
+        assert all(r.intersection(halls[0]).area < 1e-4 for r in rooms)  # disjoint up to the 1 um grid
+        assert any(r.within(inside.buffer(1e-6)) for r in rooms) or not any(
+            r.intersects(inside.buffer(-0.5)) for r in rooms)  # a core of rooms, or a courtyard left open

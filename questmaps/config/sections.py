@@ -44,7 +44,7 @@ class DifficultyConfig:
     ceiling_holes: int | tuple[int, int] = (1, 4)
     ceiling_hole_radius: float | tuple[float, float] = (0.3, 1.2)
     scanners_per_room: int | tuple[int, int] = (1, 2)
-    station_coverage: float = 0.0
+    station_coverage: float = 0.9
     station_sight_m: float = 6.0
 
 

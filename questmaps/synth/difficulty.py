@@ -28,7 +28,7 @@ DEFAULT_DIFFICULTY: dict[str, object] = {
     "ceiling_holes": [1, 4],  # how many, when there are holes
     "ceiling_hole_radius": [0.3, 1.2],  # m, radius range of a hole (passed as a range)
     "scanners_per_room": [1, 2],  # stations per room (passed as a range; +1 in big rooms)
-    "station_coverage": 0.0,  # stations added until this share of each room's floor is in sight (0: none) ...
+    "station_coverage": 0.9,  # stations added until this share of each room's floor is in sight (0: none) ...
     "station_sight_m": 6.0,  # ... within this distance (m) of a station (and the scanner's range)
 }
 _PASSED_AS_RANGE = ("ceiling_hole_radius", "scanners_per_room")

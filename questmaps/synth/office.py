@@ -6,7 +6,8 @@ An office floor is planned around its corridors rather than treemapped like a ho
 - ``single_loaded`` / ``double_loaded``: one straight corridor with rooms on one / both sides;
 - ``L``, ``T``, ``cross``: corridors that turn or meet at junctions (rooms on both sides);
 - ``ring``: a closed corridor round a courtyard (a hole in the floor) or a core of service
-  rooms, its outline an irregular polygon of 4-6 sides (as many wall directions);
+  rooms, its outline an irregular polygon of 4-6 sides (as many wall directions); the corridor is
+  one hallway room with a hole, as a surveyor draws it (no wall and no doorway cut it);
 - ``wings``: a corridor that bends at arbitrary angles (30-75 degrees), 3-4 wall directions,
   sometimes with a side branch at another angle (up to 6).
 
@@ -323,14 +324,8 @@ def plan_office(*, plan: str, size_m: float, ground: bool, rng: np.random.Genera
 
 
 def _hall_cells(hall: shapely.Geometry, ring: np.ndarray | None, reach: float) -> list[Polygon] | None:
-    """The corridor as hallway rooms: one polygon; a ring is cut in two (no room with a hole)."""
-    if ring is not None:
-        n = len(ring)
-        cuts = _bisector_cuts(ring, True, reach)
-        parts = _split(hall, [cuts[0], cuts[n // 2]])
-    else:
-        parts = polygons_of(hall)
-    parts = [clean(shapely.set_precision(p, 1e-6)) for p in parts]
+    """The corridor as one hallway room (a ring: a room with a hole, as a surveyor draws it)."""
+    parts = [clean(shapely.set_precision(p, 1e-6)) for p in polygons_of(hall)]
     if not parts or any(p is None for p in parts):
         return None
     return parts

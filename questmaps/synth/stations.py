@@ -10,7 +10,9 @@ stations are added to a room until that share of its floor lies within ``max_ran
 direct sight (walls only; furniture is left out of the sight test) of one of them: each added
 station is the free position that sees the most of the floor not seen yet. A convex room that
 its stations already see whole, the common case, keeps its drawn stations unchanged. These
-positions come from a fixed grid, so they draw nothing from the random stream.
+positions come from a fixed grid, so they draw nothing from the random stream. The generator's
+default (``synth.difficulty.station_coverage`` 0.9 within ``station_sight_m`` 6 m) plans so; a
+room left without a station (``unscanned_room_share``) stays unscanned.
 """
 
 from __future__ import annotations

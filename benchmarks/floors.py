@@ -29,7 +29,8 @@ ROOT = Path(__file__).resolve().parent.parent
 CACHE = ROOT / "out" / "bench"
 QUESTMAPS = [sys.executable, "-c", "from questmaps.cli import main; main()"]
 
-#: name -> generate_scene keywords. Changing one rebuilds that floor (the cache key is its repr).
+#: name -> generate_scene keywords. Changing one, or a default of the scan difficulty, rebuilds that
+#: floor (the cache key is the repr of both).
 FLOORS: dict[str, dict] = {
     "office34": dict(
         seed=3, min_rooms=34, max_rooms=34, two_storey_share=0.0,
@@ -52,7 +53,10 @@ def floor_dir(name: str) -> Path:
 
     spec = FLOORS[name]
     folder = CACHE / name
-    key = repr(sorted(spec.items()))
+    from questmaps.synth.difficulty import resolve_difficulty
+
+    # The generator's defaults are part of the floor: a changed default rebuilds it.
+    key = repr(sorted({**spec, "difficulty": resolve_difficulty(spec.get("difficulty"))}.items()))
     if (folder / "spec.txt").is_file() and (folder / "spec.txt").read_text() == key:
         return folder
     kwargs = dict(spec)

@@ -116,7 +116,7 @@ def _clearest_spot(room: RoomGT, objects: list[ObjectGT],
     if len(cand) == 0:
         return np.asarray(room.polygon.representative_point().coords[0], float)
     pts = shapely.points(cand)
-    clear = shapely.distance(room.polygon.exterior, pts)
+    clear = shapely.distance(room.polygon.boundary, pts)  # the walls round a hole too (a ring corridor)
     for o in objects:
         if o.room_id == room.room_id:
             clear = np.minimum(clear, shapely.distance(footprint(o), pts))

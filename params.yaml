@@ -171,6 +171,8 @@ segmenter:
     tta: true                 # segmenter.tta's turns, doorways voted: without them doorway precision fell
                               # 0.896 -> 0.797 on the test houses, 0.872 -> 0.750 on 24 fresh houses
     transforms: null          # null: segmenter.tta.transforms; [identity, rot180] cost 4-5 points of doorway precision
+                              # all eight (with the flips): doorway AP 0.907 -> 0.919 (test houses), 0.810 -> 0.818 (rings),
+                              # F1 +0.4-0.6 points, and twice the doorway network's time (house10 segmentation 0.9-1.2 -> 1.8-2.1 s)
     proposals: null           # [before, after] the RPN's NMS per tile; null: the checkpoint's [500, 300]. [500, 150]:
                               # 12 % less network time, doorway AP 0.896 -> 0.886 (test houses), 0.699 -> 0.696 (rings)
 

@@ -289,7 +289,7 @@ def plan_office(*, plan: str, size_m: float, ground: bool, rng: np.random.Genera
     footprint_poly = shapely.set_precision(footprint_poly, 1e-6)
     if footprint_poly.geom_type != "Polygon":
         return None
-    hallways = _hall_cells(hall, spines[0] if closed else None, reach)
+    hallways = _hall_cells(hall)
     if hallways is None:
         return None
     cells = _merge_small(cells, hallways)
@@ -323,7 +323,7 @@ def plan_office(*, plan: str, size_m: float, ground: bool, rng: np.random.Genera
     return Skeleton(footprint=fp, hallways=tuple(hallways), stair=None, regions=()), hall_cells + cleaned
 
 
-def _hall_cells(hall: shapely.Geometry, ring: np.ndarray | None, reach: float) -> list[Polygon] | None:
+def _hall_cells(hall: shapely.Geometry) -> list[Polygon] | None:
     """The corridor as one hallway room (a ring: a room with a hole, as a surveyor draws it)."""
     parts = [clean(shapely.set_precision(p, 1e-6)) for p in polygons_of(hall)]
     if not parts or any(p is None for p in parts):

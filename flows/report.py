@@ -14,7 +14,6 @@ import json
 from pathlib import Path
 
 from flows.common import stage_args
-
 from questmaps.io.atomic import atomic_path
 
 SEGMENTERS = (("multi", "segmenter-multi.json"), ("single", "segmenter-single.json"),
@@ -80,8 +79,8 @@ def end_to_end_section(folder: Path) -> list[str]:
 
 
 def build_report(folder: Path) -> str:
-    return "\n".join(["# questmaps benchmark", "", "Figures from the metrics files of `dvc repro`; "
-                      "`dvc metrics show` lists them all.", ""]
+    return "\n".join(["# questmaps benchmark", "", ("Figures from the metrics files of `dvc repro`; "
+                                                    "`dvc metrics show` lists them all."), ""]
                      + segmentation_section(folder) + labeling_section(folder) + end_to_end_section(folder))
 
 

@@ -247,6 +247,7 @@ object_map:
   box_outlier_std: 2.0    # then open3d statistical outlier removal (std ratio; 0: off) ...
   box_outlier_neighbors: 20 # ... over this many neighbours
   box_flat_ratio: 0.1     # a box <= 15 cm tall whose points' central height spread is under this x its short side is a flat surface (a rug): median top, 2nd-percentile underside (0: off)
+  box_base_share: 0.5     # an object taller than 15 cm with this share of its points within 4 cm of its underside is a rug with furniture on it (one mask): its box is that layer (0: off)
   depth_median_px: 5      # median filter of each frame's depth (px, odd; 0: off) before ICP and lifting
   refine_poses: true      # frame-to-model point-to-plane ICP (open3d) against the depth fused so far
   icp_voxel_m: 0.05       # its downsampling

@@ -121,7 +121,7 @@ def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | Non
     scan = np.load(dst / "scan.npy") if with_scan else None
     t0 = time.perf_counter()
     result = build_object_map(folder, mask_generator=mask_gen, feature_extractor=feats, progress=False,
-                              config=om, reference_points=scan,
+                              config=om, reference_points=scan, levels=house.levels,
                               detect_kwargs=cfg.filter_kwargs())
     seconds = time.perf_counter() - t0
     segs = gt_room_segmentations(house.rooms)

@@ -399,14 +399,47 @@ def test_a_flat_horizontal_object_gets_its_surface_as_its_top():
     tub = np.concatenate([_rug(rng, top=0.4, sigma=0.005),
                           np.c_[rng.uniform(-0.7, 0.7, (150, 1)), np.full((150, 1), 0.5), np.full((150, 1), 0.59),
                                 np.full((150, 1), 1.5)]]).astype(np.float32)
-    assert object_box(tub, flat_ratio=0).extent[2] > 0.15
-    assert np.allclose(object_box(tub, flat_ratio=0.1).extent, object_box(tub, flat_ratio=0).extent)
+    assert object_box(tub, flat_ratio=0, base_share=0).extent[2] > 0.15
+    assert np.allclose(object_box(tub, flat_ratio=0.1, base_share=0).extent,
+                       object_box(tub, flat_ratio=0, base_share=0).extent)
     # a picture on a wall: thin across, tall: left as it was
     pic = _plate(rng, 1500, 0.003, 1.5)
     assert np.allclose(object_box(pic, flat_ratio=0.1).extent, object_box(pic, flat_ratio=0).extent)
     # a low box whose heights spread as much as it is wide (a stack of thin things): not a surface
     block = np.c_[rng.uniform(-0.04, 0.04, (800, 2)), rng.uniform(0, 0.08, 800), np.full(800, 1.5)].astype(np.float32)
     assert np.allclose(object_box(block, flat_ratio=0.1).extent, object_box(block, flat_ratio=0).extent)
+
+
+def test_a_rug_merged_with_the_sofa_on_it_keeps_its_own_layer():
+    rng = np.random.default_rng(5)
+    rug = _rug(rng, n=4000)  # 1.4 x 1.0 m, 1.1 cm thick, on the floor at z 0
+    # the sofa standing on it, seen from the front and above: its seat, back and front
+    seat = np.c_[rng.uniform(-0.6, 0.6, (900, 1)), rng.uniform(-0.1, 0.4, (900, 1)), rng.normal(0.45, 0.005, (900, 1))]
+    back = np.c_[rng.uniform(-0.6, 0.6, (600, 1)), rng.normal(0.45, 0.005, (600, 1)), rng.uniform(0.45, 0.85, (600, 1))]
+    front = np.c_[rng.uniform(-0.6, 0.6, (500, 1)), rng.normal(-0.1, 0.005, (500, 1)), rng.uniform(0.05, 0.45, (500, 1))]
+    sofa = np.c_[np.concatenate([seat, back, front]), np.full(2000, 1.5)].astype(np.float32)
+    merged = np.concatenate([rug, sofa])
+    truth = OrientedBox.from_yaw([0.0, 0.0, 0.0055], [1.4, 1.0, 0.011])
+    layer = object_box(merged, floors=(0.0,))  # defaults: base_share 0.5
+    whole = object_box(merged, floors=(0.0,), base_share=0)
+    assert whole.extent[2] > 0.8  # the sofa's height
+    assert layer.extent[2] < 0.03 and np.allclose(layer.extent[:2], [1.4, 1.0], atol=0.05)
+    iou = box_iou_matrix([layer, whole], [truth])[:, 0]
+    assert iou[0] >= 0.25 > iou[1]
+    # the sofa alone, a wardrobe seen from the front, a table: not a layer on the floor
+    wardrobe = np.c_[rng.uniform(-0.5, 0.5, (1500, 1)), rng.normal(0.0, 0.005, (1500, 1)), rng.uniform(0, 2.0, (1500, 1)),
+                     np.full((1500, 1), 1.5)].astype(np.float32)
+    table = np.concatenate([_rug(rng, top=0.75, sigma=0.005),
+                            np.c_[rng.uniform(-0.6, -0.55, (300, 2)), rng.uniform(0, 0.75, 300), np.full(300, 1.5)]])
+    for pts in (sofa, wardrobe, table.astype(np.float32)):
+        assert np.allclose(object_box(pts, floors=(0.0,)).extent, object_box(pts, base_share=0).extent)
+    # a layer that is under half of the points is left as it is
+    half = np.concatenate([rug[:1500], sofa])
+    assert np.allclose(object_box(half, floors=(0.0,)).extent, object_box(half, base_share=0).extent)
+    # the same points on no known floor: a wall cabinet's underside seen from below, or no storeys
+    lifted = merged + np.array([0.0, 0.0, 1.4, 0.0], np.float32)
+    assert object_box(lifted, floors=(0.0, 3.0)).extent[2] > 0.8
+    assert object_box(merged).extent[2] > 0.8
 
 
 def test_box_settings_are_checked():
@@ -416,6 +449,8 @@ def test_box_settings_are_checked():
         ObjectMapConfig(merge_overlap_volume_ratio=-0.1)
     with pytest.raises(InputError, match="box_flat_ratio"):
         ObjectMapConfig(box_flat_ratio=-0.1)
+    with pytest.raises(InputError, match="box_base_share"):
+        ObjectMapConfig(box_base_share=1.5)
     with pytest.raises(InputError, match="box_range_ratio"):
         ObjectMapConfig(box_range_ratio=0.5)
     with pytest.raises(InputError, match="box_outlier"):

@@ -213,6 +213,10 @@ class ObjectMapConfig:
         their 2nd percentile, not their extremes (0: off). Depth noise at the grazing angles a
         floor is filmed at, and the feet of the furniture standing on a rug, made a rug 1 cm
         thick 6-9 cm tall, and a box of that height meets a 1 cm one at a 3D IoU under 0.2.
+    box_base_share: an object reaching higher than 15 cm with at least this share of its
+        points within 4 cm of its underside, that underside on a storey's floor, is a flat floor
+        object that something stands on (a rug and the sofa on it, merged into one mask): its
+        box is that layer's (0: off; needs the storeys, as a scene folder has them).
     depth_median_px: each frame's depth goes through a median filter of this window (px, odd;
         0 or 1: off) before anything reads it, as RGB-D mapping front ends smooth raw depth
         (KinectFusion's bilateral filter): the noise of far depth, which smears thin objects
@@ -252,6 +256,7 @@ class ObjectMapConfig:
     merge_overlap_volume_ratio: float = 0.1
     box_range_ratio: float = 2.0
     box_flat_ratio: float = 0.1
+    box_base_share: float = 0.5
     box_outlier_std: float = 2.0
     box_outlier_neighbors: int = 20
     depth_median_px: int = 5
@@ -296,6 +301,8 @@ class ObjectMapConfig:
             raise InputError(f"object_map.merge_box_iou must be in [0, 1] (0: off), got {self.merge_box_iou}")
         if not self.box_flat_ratio >= 0:
             raise InputError(f"object_map.box_flat_ratio must be >= 0 (0: off), got {self.box_flat_ratio}")
+        if not 0 <= self.box_base_share <= 1:
+            raise InputError(f"object_map.box_base_share must be in [0, 1] (0: off), got {self.box_base_share}")
         if not self.box_outlier_std >= 0 or self.box_outlier_neighbors < 1:
             raise InputError("object_map.box_outlier_std must be >= 0 and box_outlier_neighbors >= 1, got "
                              f"{self.box_outlier_std} and {self.box_outlier_neighbors}")

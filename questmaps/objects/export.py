@@ -86,7 +86,8 @@ def build_object_map(
     mask_generator, feature_extractor: ``questmaps.objects.masks`` / ``features`` instances (see
     ``questmaps.objects.detect_config.build_detectors``). config: fusion parameters (default
     ``ObjectMapConfig()``). detect_kwargs: ``detect_frame`` filter arguments (``min_mask_px``,
-    ``max_box_frac``, ``min_confidence``, ``background``: ``DetectConfig.filter_kwargs()``). levels: storeys for the objects' ``level`` column.
+    ``max_box_frac``, ``min_confidence``, ``background``: ``DetectConfig.filter_kwargs()``). levels: storeys for the objects' ``level`` column,
+    and the floors a rug merged with the furniture on it is cut back to (``fuse``'s ``floors``).
     out: when given, the objects table is written there and ``object_points.npz`` beside it.
     reference_points: float (N, 3) the building's registered scan in the frames' world frame;
         with ``config.register_to_scan`` the pose refinement registers every frame against it.
@@ -110,7 +111,7 @@ def build_object_map(
                                       **(detect_kwargs or {}))
 
     with _progress(len(index.frames), enabled=progress) as advance:
-        omap = fuse(detections(), on_frame=advance, **config.fuse_kwargs())
+        omap = fuse(detections(), on_frame=advance, floors=[lv.floor_z for lv in levels], **config.fuse_kwargs())
     records = records_from_map(omap, levels=levels, dim=getattr(feature_extractor, "dim", None))
     if reference is not None and config.thin_backing_m > 0 and len(records):
         boxes, _ = back_thin_boxes(records.boxes, reference, max_thickness_m=config.thin_backing_m)

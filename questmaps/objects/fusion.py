@@ -324,15 +324,21 @@ _MIN_BOX_POINTS = 8  # fewer points left by a filter: the box keeps the points b
 
 def object_box(points: np.ndarray, *, range_ratio: float = _D.box_range_ratio,
                flat_ratio: float = _D.box_flat_ratio,
+               base_share: float = _D.box_base_share,
                outlier_std: float = _D.box_outlier_std,
-               outlier_neighbors: int = _D.box_outlier_neighbors) -> OrientedBox:
+               outlier_neighbors: int = _D.box_outlier_neighbors,
+               floors: Sequence[float] = ()) -> OrientedBox:
     """The gravity box of an object's points (float (n, 4): x, y, z, range seen from, m; (n, 3)
     points have no ranges, and the range filter is skipped).
 
     Only the points seen from within ``range_ratio`` times the object's near range shape it
     (depth noise grows with range squared), then open3d's statistical outlier removal drops
     stray points (``outlier_std`` standard deviations over ``outlier_neighbors`` neighbours);
-    0 turns either off. A filter that would leave under 8 points is skipped.
+    0 turns either off. A filter that would leave under 8 points is skipped. Then a flat floor
+    object with something standing on it keeps only its own layer (:func:`base_layer`,
+    ``base_share``; only where its underside is on one of ``floors``, the storeys' floor heights:
+    none given, none looked for), and a flat object's height comes from the bulk of its points
+    (:func:`flat_box`, ``flat_ratio``).
     """
     pts = np.asarray(points[:, :3], np.float64)
     if range_ratio > 0 and points.shape[1] > 3 and len(pts) >= _MIN_BOX_POINTS:
@@ -347,6 +353,8 @@ def object_box(points: np.ndarray, *, range_ratio: float = _D.box_range_ratio,
         _, idx = cloud.remove_statistical_outlier(nb_neighbors=int(outlier_neighbors), std_ratio=float(outlier_std))
         if len(idx) >= _MIN_BOX_POINTS:
             pts = pts[np.asarray(idx)]
+    if base_share > 0 and len(floors) and len(pts) >= _MIN_BOX_POINTS:
+        pts = base_layer(pts, share=base_share, floors=floors)
     box = fit_gravity_box(pts)
     if flat_ratio > 0 and len(pts) >= _MIN_BOX_POINTS:
         box = flat_box(box, pts, ratio=flat_ratio)
@@ -357,6 +365,33 @@ _FLAT_Q = 0.1  # a flat object's central height spread: between these quantiles 
 _FLAT_LOW_Q = 0.02  # a flat object's underside: this quantile of its points' heights
 _FLAT_MAX_M = 0.15  # only a box at most this tall can be a flat horizontal object (a bathtub seen from
 # above, 19 cm, is not)
+
+
+_BASE_LAYER_M = 0.04  # a flat floor object's layer: this far above its points' underside
+_ON_FLOOR_M = 0.05  # ... whose underside is this close to a storey's floor
+
+
+def base_layer(pts: np.ndarray, *, share: float, floors: Sequence[float]) -> np.ndarray:
+    """``pts`` (float (n, 3)), or only its bottom layer where that layer is most of it.
+
+    A rug and the sofa or bed standing on it are often one mask (an image segmenter merges
+    neighbours), so their points make one object: mostly a layer a few centimetres thick on the
+    floor, with the furniture's above it. Its box took the furniture's height and met neither
+    object (a rug under a sofa at 3D IoU 0.01). Where at least ``share`` of the points lie within
+    4 cm of their underside (2nd percentile) and the points reach higher than 15 cm, the object
+    is that layer. Furniture standing on the floor shows its sides and top, not such a layer;
+    the layer must lie on a floor (its underside within 5 cm of one of ``floors``): the underside
+    of a wall cabinet seen from below, the counter under a microwave merged with it or the floor
+    of a bathtub are layers of this kind that lie on none.
+    """
+    z = pts[:, 2]
+    lo = float(np.quantile(z, _FLAT_LOW_Q))
+    if float(z.max()) - lo <= _FLAT_MAX_M or not any(abs(lo - f) <= _ON_FLOOR_M for f in floors):
+        return pts
+    low = z < lo + _BASE_LAYER_M
+    if low.sum() < _MIN_BOX_POINTS or low.mean() < share:
+        return pts
+    return pts[low]
 
 
 def flat_box(box: OrientedBox, pts: np.ndarray, *, ratio: float) -> OrientedBox:
@@ -424,8 +459,10 @@ def fuse(
     merge_overlap_volume_ratio: float = _D.merge_overlap_volume_ratio,
     box_range_ratio: float = _D.box_range_ratio,
     box_flat_ratio: float = _D.box_flat_ratio,
+    box_base_share: float = _D.box_base_share,
     box_outlier_std: float = _D.box_outlier_std,
     box_outlier_neighbors: int = _D.box_outlier_neighbors,
+    floors: Sequence[float] = (),
     on_frame: Callable[[int], None] | None = None,
 ) -> ObjectMap:
     """Fuse per-frame 2D detections into 3D objects (see the module docstring; defaults: ConceptGraphs').
@@ -433,6 +470,8 @@ def fuse(
     detections_per_frame: (frame, detections) pairs in capture order; a frame needs ``depth_m``,
         ``pose``, ``K`` and ``id`` (``PosedDepth``); masks must be on the depth grid.
     on_frame: called with the number of frames seen so far after each frame (a progress bar).
+    floors: the storeys' floor heights (m, world z), where known: a flat floor object's layer is
+        looked for only on a floor (``object_box``'s ``floors``).
     Frames with a NaN / non-rigid pose, bad intrinsics or no depth, and detections failing a filter,
     are skipped and counted in ``stats`` (a warning sums the skips up). Features of different
     widths raise ``InputError``.
@@ -479,7 +518,7 @@ def fuse(
             on_frame(stats["frames"])
 
     _denoise(objs, voxel_m=voxel_m, eps=dbscan_eps, min_points=dbscan_min_points)
-    box_kw = {"range_ratio": box_range_ratio, "flat_ratio": box_flat_ratio, "outlier_std": box_outlier_std, "outlier_neighbors": box_outlier_neighbors}
+    box_kw = {"range_ratio": box_range_ratio, "flat_ratio": box_flat_ratio, "base_share": box_base_share, "floors": tuple(float(z) for z in floors), "outlier_std": box_outlier_std, "outlier_neighbors": box_outlier_neighbors}
     stats["objects_before_filter"] = len(objs)
     objs = [o for o in objs if o.n_det >= min_detections and len(o.points) >= min_object_points]
     objs, merges = _post_merge(objs, radius=spatial_radius_m, overlap=merge_overlap,

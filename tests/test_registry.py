@@ -59,8 +59,14 @@ def tiny_segmenter(tmp_path_factory):
     from questmaps.segment.maskrcnn.checkpoint import save_checkpoint
     from questmaps.segment.maskrcnn.model import build_maskrcnn, resolve_arch
 
+    import torch
+
     tmp = tmp_path_factory.mktemp("tiny")
-    net = build_maskrcnn(profile="compact", in_channels=3, image_size=64)
+    # the same weights whatever ran before in the process (an untrained network's scores sit near
+    # the thresholds, so the comparison below should not hang on the global generator's state)
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        net = build_maskrcnn(profile="compact", in_channels=3, image_size=64)
     ck = save_checkpoint(net, {"profile": "compact", "mode": "multi", "in_channels": 3, "image_size": 64,
                                "max_cell_m": 0.1, "classes": ["background", "room", "transition"],
                                "arch": resolve_arch("compact").to_dict()}, tmp / "segmenter-compact-multi.pt")

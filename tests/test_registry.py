@@ -55,11 +55,11 @@ def _aliases(name="seg") -> dict[str, int]:
 @pytest.fixture(scope="module")
 def tiny_segmenter(tmp_path_factory):
     """An untrained compact Mask R-CNN checkpoint at 64 px and a two-room scene folder."""
+    import torch
+
     from questmaps.io.scene_folder import write_scene
     from questmaps.segment.maskrcnn.checkpoint import save_checkpoint
     from questmaps.segment.maskrcnn.model import build_maskrcnn, resolve_arch
-
-    import torch
 
     tmp = tmp_path_factory.mktemp("tiny")
     # the same weights whatever ran before in the process (an untrained network's scores sit near

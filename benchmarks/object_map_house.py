@@ -94,7 +94,11 @@ def _render_house(house, seed: int, kw: dict, *, min_px: int, with_scan: bool, d
 def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | None = None,
                   frames_settings: dict | None = None, refine_poses: bool | None = None,
                   register_to_scan: bool | None = None, object_map: dict | None = None,
-                  min_rooms: int = 3, max_rooms: int = 8, work: Path, cache: Path | None = None) -> dict:
+                  min_rooms: int = 3, max_rooms: int = 8, work: Path, cache: Path | None = None,
+                  keep: dict | None = None) -> dict:
+    """One house's row (see the module doc). ``keep``, where given, is filled with what the row was
+    scored from: ``house``, ``result`` (``build_object_map``'s), ``records`` (assigned to the GT
+    rooms), ``frames`` (the rendered frames' folder) and ``min_px``."""
     house = build_house(seed=seed, min_rooms=min_rooms, max_rooms=max_rooms)
     kw = dict(frames_settings or {}) | ({} if frames_per_room is None else {"frames_per_room": frames_per_room})
     om = ObjectMapConfig(**(dict(object_map or {})
@@ -136,6 +140,8 @@ def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | Non
                           source_ids=np.zeros(len(gt_cent)), room_ids=np.zeros(len(gt_cent)),
                           levels=np.zeros(len(gt_cent))),
         segmentations=segs, levels=house.levels)
+    if keep is not None:
+        keep.update(house=house, result=result, records=records, frames=folder, min_px=cfg.min_mask_px)
     n_frames = result.frames.read
     return {
         "seed": seed, "rooms": len(house.rooms), "gt_objects": len(house.objects), "frames": n_frames,

@@ -260,6 +260,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/closed_doors.py
       - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
@@ -320,6 +321,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/closed_doors.py
       - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
@@ -382,6 +384,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/closed_doors.py
       - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
@@ -443,6 +446,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/closed_doors.py
       - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
@@ -505,6 +509,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/closed_doors.py
       - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py
@@ -823,6 +828,7 @@ stages:
       - questmaps/segment/__init__.py
       - questmaps/segment/align.py
       - questmaps/segment/build.py
+      - questmaps/segment/closed_doors.py
       - questmaps/segment/corridors.py
       - questmaps/segment/doorways.py
       - questmaps/segment/evaluate.py

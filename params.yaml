@@ -146,6 +146,9 @@ segmenter:
     corridor_rooms: false     # a room beside a corridor (an elongated room) that no doorway joins to it gets
     corridor_min_score: 0.2   # ... the network's best candidate between the two, scoring at least this ...
     corridor_score: 0.55      # ... kept with this score
+    closed_doors: true        # closed doors from the scan: a door-wide stretch of wall whose face steps back (questmaps.segment.closed_doors) ...
+    closed_min_step_m: 0.02   # ... by at least this (and 35 % of the wall's half-thickness) on every side seen ...
+    closed_face_quantile: 0.35 # ... behind the face, read as this quantile of the wall's stretches (furniture stands in front)
   # Corridors the network saw in pieces (questmaps.segment.corridors): touching elongated room
   # detections, at least one of each two faint, joined into one room with its best piece's score.
   corridors:

@@ -168,6 +168,9 @@ class DoorwaysConfig:
     corridor_rooms: bool = False
     corridor_min_score: float = 0.2
     corridor_score: float = 0.55
+    closed_doors: bool = True
+    closed_min_step_m: float = 0.02
+    closed_face_quantile: float = 0.35
 
 
 @dataclass(frozen=True)

@@ -62,11 +62,12 @@ class ObjectSource:
 
 def scene_rasters(scene: Scene, *, config: Config, rasters_dir: Path | None) -> list[Raster]:
     """The scene's level rasters: read from the rasterize stage's ``rasters_dir`` when given
-    (a missing one is an error naming it), else computed with the config's raster settings."""
-    from questmaps.raster.scenes import rasterize_scene, read_scene_rasters
+    (a missing one is an error naming it; the door band is attached from the scene's points),
+    else computed with the config's raster settings."""
+    from questmaps.raster.scenes import attach_door_band, rasterize_scene, read_scene_rasters
 
-    if rasters_dir is not None:
-        return read_scene_rasters(rasters_dir, scene.scene_id)
+    if rasters_dir is not None:  # the channels are cached; the door band comes from the scan
+        return attach_door_band(read_scene_rasters(rasters_dir, scene.scene_id), scene.points)
     return rasterize_scene(scene, **asdict(config.raster))
 
 

@@ -9,7 +9,7 @@ The grid keeps the aspect ratio: cells are square in metres.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -86,6 +86,12 @@ def fit_grid(xy: np.ndarray, *, cell: float, padding_m: float) -> GridSpec:
     return GridSpec(float(lo[0]), float(lo[1]), float(cell), w, h)
 
 
+#: Heights (m above the level's floor) of ``Raster.band_xy``, the points the closed-door finder
+#: reads (``questmaps.segment.closed_doors``): above skirting and most furniture tops, below the
+#: head of a door.
+DOOR_BAND_M = (0.3, 1.8)
+
+
 @dataclass
 class Raster:
     """The three channels of one level on ``grid``.
@@ -98,6 +104,10 @@ class Raster:
     image_size: the segmenter's input size (pixels) this raster is meant for, or None. The raster
         keeps its native cell size; the segmenter resizes (and records that in its notes).
     n_points: number of points that fell on the grid.
+    band_xy: float32 (N, 2) or None: grid-frame XY (m) of the level's points in the door band
+        (``DOOR_BAND_M`` above the floor), which the closed-door finder
+        reads; attached by ``rasterize_scene`` (``questmaps.raster.scenes.attach_door_band``), not
+        saved with the channels.
     rotation: float64 (3, 3) or None. When the scan was levelled first, ``grid`` lives in the
         levelled frame ``p_levelled = rotation @ p_world``; world XY -> pixel then goes through
         ``levelled_xy``. None means the grid is in the world frame.
@@ -114,6 +124,7 @@ class Raster:
     image_size: int | None = None
     rotation: np.ndarray | None = None
     n_points: int = 0
+    band_xy: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def levelled_xy(self, xy: np.ndarray, z: float | None = None) -> np.ndarray:
         """World XY (n, 2) metres at height ``z`` (default: the floor) -> grid-frame XY (n, 2)."""

@@ -32,7 +32,7 @@ from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_dir, atomic_path
 from questmaps.io.scene_folder import is_scene_folder, read_scene
 from questmaps.levels import level_scan, split_levels
-from questmaps.raster.grid import Raster, fit_grid, load_raster, rasterize, save_raster
+from questmaps.raster.grid import DOOR_BAND_M, Raster, fit_grid, load_raster, rasterize, save_raster
 from questmaps.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -93,6 +93,7 @@ def rasterize_scene(
     image_size: int | None = None,
     level_tilt: bool = _R.level_tilt,
     max_cells: int = MAX_LEVEL_CELLS,
+    door_band: bool = True,
 ) -> list[Raster]:
     """One raster per level of ``scene``, lowest level first, all on one grid (so they align).
 
@@ -104,6 +105,8 @@ def rasterize_scene(
     cell / padding_m (m), min_count, ceiling_slice / floor_slice (fractions of h),
     default_height (m, for levels without a ceiling): see ``questmaps.raster.grid.rasterize``.
     image_size: recorded in each raster's metadata only (see the module docstring).
+    door_band: attach each level's door-band points (``attach_door_band``; training sets, which
+        only need the channels, leave them out).
     """
     if len(scene.points) == 0:
         raise InputError(f"scene {scene.scene_id!r} has no points")
@@ -126,6 +129,31 @@ def rasterize_scene(
                 rotation=rotation,
             )
         )
+    if door_band:
+        attach_door_band(rasters, points, levelled=True)
+    return rasters
+
+
+#: The most door-band points a level keeps (a regular subsample beyond it): 4 M points are 32 MB.
+MAX_BAND_POINTS = 4_000_000
+
+
+def attach_door_band(rasters: list[Raster], points: np.ndarray, *, levelled: bool = False,
+                     max_points: int = MAX_BAND_POINTS) -> list[Raster]:
+    """Set each raster's ``band_xy``: the grid-frame XY (float32, m) of the points ``DOOR_BAND_M``
+    above its floor, which the closed-door finder reads (``questmaps.segment.closed_doors``).
+
+    points: float (N, 3), the scan the rasters were made from: in the world frame (turned by each
+    raster's ``rotation``), or already in the grid frame when ``levelled``. Beyond ``max_points``
+    a level keeps a regular subsample. Returns ``rasters`` (changed in place)."""
+    for r in rasters:
+        turn = None if levelled or r.rotation is None else np.asarray(r.rotation, np.float64)
+        z = points[:, 2] if turn is None else points @ turn[2]
+        sel = np.flatnonzero((z > r.floor_z + DOOR_BAND_M[0]) & (z < r.floor_z + DOOR_BAND_M[1]))
+        if len(sel) > max_points:
+            sel = sel[:: int(np.ceil(len(sel) / max_points))]
+        xy = points[sel, :2] if turn is None else points[sel] @ turn[:2].T
+        r.band_xy = np.asarray(xy, np.float32)
     return rasters
 
 
@@ -191,7 +219,7 @@ def rasterize_dataset(
         rasters = rasterize_scene(
             scene, cell=cell, padding_m=padding_m, min_count=min_count,
             ceiling_slice=ceiling_slice, floor_slice=floor_slice, default_height=default_height,
-            image_size=image_size, level_tilt=level_tilt, max_cells=max_cells,
+            image_size=image_size, level_tilt=level_tilt, max_cells=max_cells, door_band=False,
         )
         source = "scene" if scene.levels else "estimated"
         with atomic_dir(out / sid) as tmp:

@@ -22,6 +22,10 @@ operating threshold that joins it to a neighbouring room (``lone_rooms``; at lea
 ``lone_min_score``, promoted to ``lone_score``). Closed doors are where this matters: the leaf
 reads as wall in both slices, and the network finds them less surely than open ones.
 
+Closed doors are read from the scan as well (``closed_doors``; :mod:`questmaps.segment.closed_doors`):
+a door-wide stretch of the wall between two rooms whose face steps back, in the raster's door band
+of points, is handled as a gap is (confirmed, or added where no doorway joins the two rooms).
+
 A predicted transition overlapping such a gap is *confirmed*: it is linked to exactly the two
 rooms the gap joins and scores at least ``confirm_score`` (so a doorway the network saw faintly is
 kept). A gap no predicted transition overlaps is *added*, scored ``add_score``: its mask is the gap
@@ -213,7 +217,8 @@ def add_geometric_doorways(
     confirm_score: float = 0.7, add: bool = True, confirm: bool = True, confirm_iou: float = 0.3,
     one_per_pair: bool = True, lone_rooms: bool = False, lone_min_score: float = 0.2,
     lone_score: float = 0.55, corridor_rooms: bool = False, corridor_min_score: float = 0.2,
-    corridor_score: float = 0.55, **gap_kwargs,
+    corridor_score: float = 0.55, closed_doors: bool = True, closed_min_step_m: float = 0.02,
+    closed_face_quantile: float = 0.35, **gap_kwargs,
 ) -> Segmentation:
     """``seg`` with its doorways confirmed or added from the wall gaps between its rooms (a new
     Segmentation; ``seg`` is unchanged). ``gap_kwargs`` go to :func:`find_gaps`.
@@ -228,9 +233,44 @@ def add_geometric_doorways(
     gap is judged as one no doorway overlaps, so a faint stray does not hide a door.
 
     lone_rooms, lone_min_score, lone_score: see :func:`link_lone_rooms`; corridor_rooms,
-    corridor_min_score, corridor_score: see :func:`link_corridor_rooms` (the two run last)."""
+    corridor_min_score, corridor_score: see :func:`link_corridor_rooms` (the two run last).
+
+    closed_doors: closed doors found in the scan's door band (``raster.band_xy``; see
+    :mod:`questmaps.segment.closed_doors`, ``closed_min_step_m`` and ``closed_face_quantile`` are
+    its ``min_step_m`` and ``face_quantile``) are confirmed or added as the gaps are. A raster
+    without a door band (one read back from a rasterize stage's files alone) has none."""
     rooms = [r for r in seg.rooms if r.score >= room_score]
     gaps = find_gaps(raster, [r.mask for r in rooms], [r.room_id for r in rooms], **gap_kwargs)
+    doors = []
+    band = getattr(raster, "band_xy", None)
+    if closed_doors and band is not None and len(rooms) >= 2:
+        from questmaps.segment.closed_doors import find_closed_doors
+
+        doors = find_closed_doors(band, raster.grid, [r.mask for r in rooms], [r.room_id for r in rooms],
+                                  band_m=gap_kwargs.get("band_m", 0.4), margin_m=gap_kwargs.get("margin_m", 0.15),
+                                  min_step_m=closed_min_step_m, face_quantile=closed_face_quantile)
+    place = dict(room_score=room_score, add_score=add_score, confirm_score=confirm_score, add=add,
+                 confirm=confirm, confirm_iou=confirm_iou, one_per_pair=one_per_pair)
+    out = seg
+    for label, found in (("doorways from wall gaps", gaps), ("closed doors from the scan", doors)):
+        out, added, confirmed = _place_gaps(out, rooms, found, **place)
+        if found:
+            out.notes.append(f"{label}: {added} added, {confirmed} confirmed")
+    out = replace(out, method=seg.method + "+gaps", notes=list(out.notes))
+    if lone_rooms:
+        out = link_lone_rooms(out, room_score=room_score, min_score=lone_min_score, score=lone_score)
+    if corridor_rooms:
+        out = link_corridor_rooms(out, room_score=room_score, min_score=corridor_min_score, score=corridor_score)
+    return out
+
+
+def _place_gaps(seg: Segmentation, rooms, gaps: list[Gap], *, room_score: float, add_score: float,
+                confirm_score: float, add: bool, confirm: bool, confirm_iou: float,
+                one_per_pair: bool) -> tuple[Segmentation, int, int]:
+    """``seg`` with ``gaps`` confirming the predicted doorways they overlap or added as doorways
+    (see :func:`add_geometric_doorways`); returns it with the counts added and confirmed."""
+    if not gaps:
+        return seg, 0, 0
     transitions = list(seg.transitions)
     confirmed = added = 0
     used: set[int] = set()
@@ -262,18 +302,11 @@ def add_geometric_doorways(
             polygon=mask_to_polygon(g.mask, seg.grid), score=add_score, room_a=g.room_a, room_b=g.room_b))
         used.add(len(transitions) - 1)
         added += 1
-    notes = list(seg.notes)
-    if gaps:
-        notes.append(f"doorways from wall gaps: {added} added, {confirmed} confirmed")
     out = Segmentation(grid=seg.grid, level=seg.level, rooms=list(seg.rooms), transitions=transitions,
-                       method=seg.method + "+gaps", notes=notes)
+                       method=seg.method, notes=list(seg.notes))
     if added and rooms:
         _relink_unlinked(out, rooms)
-    if lone_rooms:
-        out = link_lone_rooms(out, room_score=room_score, min_score=lone_min_score, score=lone_score)
-    if corridor_rooms:
-        out = link_corridor_rooms(out, room_score=room_score, min_score=corridor_min_score, score=corridor_score)
-    return out
+    return out, added, confirmed
 
 
 def link_corridor_rooms(seg: Segmentation, *, room_score: float = 0.5, min_score: float = 0.2,

@@ -374,7 +374,7 @@ def evaluate_segmenter(
     A level the segmenter refuses with ``InputError`` (e.g. nothing observed) counts as an empty
     prediction and is listed under ``failures``. Returns the metrics dict that was written.
     """
-    from questmaps.raster.scenes import rasterize_scene, read_scene_rasters
+    from questmaps.raster.scenes import attach_door_band, rasterize_scene, read_scene_rasters
 
     if (segmenter is None) == (segment_fn is None):
         raise ValueError("give exactly one of segmenter= or segment_fn=")
@@ -393,8 +393,8 @@ def evaluate_segmenter(
         tags = scene_tags(scene)
         held = bool(row.get("heldout_style", False))
         heldout = str(row.get("heldout_style_name") or "heldout") if held else None
-        rasters = (read_scene_rasters(rasters_dir, scene.scene_id) if rasters_dir is not None
-                   else rasterize_scene(scene, **(raster_params or {})))
+        rasters = (attach_door_band(read_scene_rasters(rasters_dir, scene.scene_id), scene.points)
+                   if rasters_dir is not None else rasterize_scene(scene, **(raster_params or {})))
         for raster in rasters:
             rec = evaluate_level(fn, raster, scene, scene_index=si, tags=tags, heldout=heldout, name=name,
                                  operating_threshold=operating_threshold, iou=iou, failures=failures)

@@ -249,7 +249,7 @@ def scene_rasters(scene: Scene, *, raster_kwargs: dict | None = None) -> list[Ra
     except ImportError:  # the rasterising stage is optional for this module
         rasterize_scene = None
     if rasterize_scene is not None:
-        return list(rasterize_scene(scene, **kw))
+        return list(rasterize_scene(scene, door_band=False, **kw))
     from questmaps.levels import split_levels
 
     if not scene.levels:

@@ -146,14 +146,25 @@ def attach_door_band(rasters: list[Raster], points: np.ndarray, *, levelled: boo
     points: float (N, 3), the scan the rasters were made from: in the world frame (turned by each
     raster's ``rotation``), or already in the grid frame when ``levelled``. Beyond ``max_points``
     a level keeps a regular subsample. Returns ``rasters`` (changed in place)."""
+    chunk = 2_000_000  # points compared at a time: no scan-sized temporaries
     for r in rasters:
         turn = None if levelled or r.rotation is None else np.asarray(r.rotation, np.float64)
-        z = points[:, 2] if turn is None else points @ turn[2]
-        sel = np.flatnonzero((z > r.floor_z + DOOR_BAND_M[0]) & (z < r.floor_z + DOOR_BAND_M[1]))
-        if len(sel) > max_points:
-            sel = sel[:: int(np.ceil(len(sel) / max_points))]
-        xy = points[sel, :2] if turn is None else points[sel] @ turn[:2].T
-        r.band_xy = np.asarray(xy, np.float32)
+        lo, hi = r.floor_z + DOOR_BAND_M[0], r.floor_z + DOOR_BAND_M[1]
+
+        def in_band(k0: int, _turn=turn, _lo=lo, _hi=hi) -> np.ndarray:
+            p = points[k0:k0 + chunk]
+            z = p[:, 2] if _turn is None else p @ _turn[2]
+            return np.flatnonzero((z > _lo) & (z < _hi)) + k0
+
+        starts = range(0, len(points), chunk)
+        total = sum(len(in_band(k0)) for k0 in starts) if len(points) > max_points else 0
+        stride = max(int(np.ceil(total / max_points)), 1)
+        parts = []
+        for k0 in starts:
+            sel = in_band(k0)[::stride]
+            xy = points[sel, :2] if turn is None else points[sel] @ turn[:2].T
+            parts.append(np.asarray(xy, np.float32))
+        r.band_xy = np.concatenate(parts) if parts else np.zeros((0, 2), np.float32)
     return rasters
 
 

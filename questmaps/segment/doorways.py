@@ -470,7 +470,8 @@ class GapDoorwaySegmenter:
         joined += ["corridors filled in"] if on and self.corridors.get("fill", False) else []
         if not self.doorways:
             return [*parts, *joined]
-        lone = ["doorways of lone rooms"] if self.settings.get("lone_rooms") else []
+        lone = ["closed doors from the scan"] if self.settings.get("closed_doors", True) else []
+        lone += ["doorways of lone rooms"] if self.settings.get("lone_rooms") else []
         lone += ["doorways into corridors"] if self.settings.get("corridor_rooms") else []
         return [*parts, *joined, "doorways from wall gaps", *lone]
 

@@ -247,7 +247,7 @@ def find_closed_doors(
     ground-truth doorway covers). Beyond ``max_points`` a regular subsample is read (a wall's
     10 cm still holds dozens of points in a dense scan). ``run_kwargs`` go to :func:`recess_runs`.
     """
-    from questmaps.segment.doorways import Gap, _crop
+    from questmaps.segment.doorways import Gap, room_pairs
 
     if len(room_masks) < 2 or band_xy is None or len(band_xy) == 0:
         return []
@@ -264,53 +264,31 @@ def find_closed_doors(
     band = max(2, int(round(band_m / cell)))
     margin = margin_m / cell
     min_contact = run_kwargs.get("min_width_m", 0.6) / cell
-    boxes = []
-    for m in room_masks:
-        rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
-        boxes.append((rows[0], rows[-1] + 1, cols[0], cols[-1] + 1) if len(rows) else None)
     doors = []
-    for i in range(len(room_masks)):
-        for j in range(i + 1, len(room_masks)):
-            bi, bj = boxes[i], boxes[j]
-            if bi is None or bj is None:
+    for i, j, sl, da, db, zone, line in room_pairs(room_masks, shape, band, min_contact=min_contact):
+        p0, p1 = row_start[sl[0].start], row_start[sl[0].stop]
+        cc = ri[p0:p1, 1]
+        keep = (cc >= sl[1].start) & (cc < sl[1].stop)
+        if not keep.any():
+            continue
+        rc = rc_all[p0:p1][keep] - np.array([sl[0].start, sl[1].start], np.float64)
+        cell_rc = np.floor(rc).astype(np.int64)
+        rc = rc[zone[cell_rc[:, 0], cell_rc[:, 1]]]
+        runs = recess_runs(rc, np.argwhere(line), cell=cell, **run_kwargs)
+        if not runs:
+            continue
+        zr, zc = np.nonzero(zone)
+        reach = float(np.median((da + db)[line])) + margin
+        for s0, s1, centre, axis in runs:
+            zs = (np.c_[zr, zc] + 0.5 - centre) @ axis
+            sel = (zs >= s0) & (zs <= s1)
+            crop = np.zeros(zone.shape, bool)
+            crop[zr[sel], zc[sel]] = True
+            crop &= (da <= reach) & (db <= reach)
+            if not crop.any():
                 continue
-            box = (max(bi[0], bj[0]) - band, min(bi[1], bj[1]) + band,
-                   max(bi[2], bj[2]) - band, min(bi[3], bj[3]) + band)
-            if box[0] >= box[1] or box[2] >= box[3]:
-                continue
-            sl = _crop(box, shape, band)
-            a, b = room_masks[i][sl], room_masks[j][sl]
-            if not a.any() or not b.any():
-                continue
-            da = ndimage.distance_transform_edt(~a)
-            db = ndimage.distance_transform_edt(~b)
-            zone = (da <= band) & (db <= band)
-            line = zone & (np.abs(da - db) <= 1.0)
-            if line.sum() < min_contact:  # the two rooms meet over less than a door's width
-                continue
-            p0, p1 = row_start[sl[0].start], row_start[sl[0].stop]
-            cc = ri[p0:p1, 1]
-            keep = (cc >= sl[1].start) & (cc < sl[1].stop)
-            if not keep.any():
-                continue
-            rc = rc_all[p0:p1][keep] - np.array([sl[0].start, sl[1].start], np.float64)
-            cell_rc = np.floor(rc).astype(np.int64)
-            rc = rc[zone[cell_rc[:, 0], cell_rc[:, 1]]]
-            runs = recess_runs(rc, np.argwhere(line), cell=cell, **run_kwargs)
-            if not runs:
-                continue
-            zr, zc = np.nonzero(zone)
-            reach = float(np.median((da + db)[line])) + margin
-            for s0, s1, centre, axis in runs:
-                zs = (np.c_[zr, zc] + 0.5 - centre) @ axis
-                sel = (zs >= s0) & (zs <= s1)
-                crop = np.zeros(zone.shape, bool)
-                crop[zr[sel], zc[sel]] = True
-                crop &= (da <= reach) & (db <= reach)
-                if not crop.any():
-                    continue
-                mask = np.zeros(shape, bool)
-                mask[sl] = crop
-                doors.append(Gap(mask=mask, room_a=int(min(room_ids[i], room_ids[j])),
-                                 room_b=int(max(room_ids[i], room_ids[j])), width_m=float((s1 - s0) * cell)))
+            mask = np.zeros(shape, bool)
+            mask[sl] = crop
+            doors.append(Gap(mask=mask, room_a=int(min(room_ids[i], room_ids[j])),
+                             room_b=int(max(room_ids[i], room_ids[j])), width_m=float((s1 - s0) * cell)))
     return doors

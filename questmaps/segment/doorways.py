@@ -116,11 +116,28 @@ def find_gaps(
     flank = max(1, int(round(flank_m / cell)))
     window = max(flank, int(round(window_m / cell)))
     lo_bins, hi_bins = min_width_m / cell, max_width_m / cell
+    gaps: list[Gap] = []
+    for i, j, sl, da, db, zone, line in room_pairs(room_masks, shape, band, min_contact=lo_bins):
+        for mask_crop, width in _runs(zone, line, wall[sl], observed[sl], da, db, lo_bins=lo_bins,
+                                      hi_bins=hi_bins, flank=flank, min_floor_share=min_floor_share,
+                                      margin=margin, chance=chance, window=window,
+                                      lintel=lintel[sl], max_lintel_share=max_lintel_share):
+            mask = np.zeros(shape, bool)
+            mask[sl] = mask_crop
+            gaps.append(Gap(mask=mask, room_a=int(min(room_ids[i], room_ids[j])),
+                            room_b=int(max(room_ids[i], room_ids[j])), width_m=float(width * cell)))
+    return gaps
+
+
+def room_pairs(room_masks: list[np.ndarray], shape: tuple[int, int], band: int, *, min_contact: float):
+    """The pairs of rooms that meet: (i, j, crop, da, db, zone, line) for each pair of masks
+    whose boxes come within ``band`` cells, read in a crop round both: ``da`` / ``db`` the
+    distance (cells) from each room, ``zone`` the cells within ``band`` of both, ``line`` those about
+    as far from one as from the other (at least ``min_contact`` of them, else the pair is skipped)."""
     boxes = []
     for m in room_masks:
         rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
         boxes.append((rows[0], rows[-1] + 1, cols[0], cols[-1] + 1) if len(rows) else None)
-    gaps: list[Gap] = []
     for i in range(len(room_masks)):
         for j in range(i + 1, len(room_masks)):
             bi, bj = boxes[i], boxes[j]
@@ -138,17 +155,9 @@ def find_gaps(
             db = ndimage.distance_transform_edt(~b)
             zone = (da <= band) & (db <= band)
             line = zone & (np.abs(da - db) <= 1.0)
-            if line.sum() < lo_bins:
+            if line.sum() < min_contact:
                 continue
-            for mask_crop, width in _runs(zone, line, wall[sl], observed[sl], da, db, lo_bins=lo_bins,
-                                          hi_bins=hi_bins, flank=flank, min_floor_share=min_floor_share,
-                                          margin=margin, chance=chance, window=window,
-                                          lintel=lintel[sl], max_lintel_share=max_lintel_share):
-                mask = np.zeros(shape, bool)
-                mask[sl] = mask_crop
-                gaps.append(Gap(mask=mask, room_a=int(min(room_ids[i], room_ids[j])),
-                                room_b=int(max(room_ids[i], room_ids[j])), width_m=float(width * cell)))
-    return gaps
+            yield i, j, sl, da, db, zone, line
 
 
 def _runs(zone, line, wall, observed, da, db, *, lo_bins, hi_bins, flank, min_floor_share, margin,

@@ -281,6 +281,7 @@ stages:
       - questmaps/segment/tta.py
       - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
+      - questmaps/segment/wall_pairs.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
       - questmaps/viz/raster_preview.py
@@ -342,6 +343,7 @@ stages:
       - questmaps/segment/tta.py
       - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
+      - questmaps/segment/wall_pairs.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
       - questmaps/viz/raster_preview.py
@@ -405,6 +407,7 @@ stages:
       - questmaps/segment/tta.py
       - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
+      - questmaps/segment/wall_pairs.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
       - questmaps/viz/raster_preview.py
@@ -467,6 +470,7 @@ stages:
       - questmaps/segment/tta.py
       - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
+      - questmaps/segment/wall_pairs.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
       - questmaps/viz/raster_preview.py
@@ -530,6 +534,7 @@ stages:
       - questmaps/segment/tta.py
       - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
+      - questmaps/segment/wall_pairs.py
       - questmaps/tracking.py
       - questmaps/viz/__init__.py
       - questmaps/viz/raster_preview.py
@@ -849,6 +854,7 @@ stages:
       - questmaps/segment/tta.py
       - questmaps/segment/twoscale.py
       - questmaps/segment/types.py
+      - questmaps/segment/wall_pairs.py
       - questmaps/synth/__init__.py
       - questmaps/synth/furnish.py
       - questmaps/synth/priors.py

@@ -42,6 +42,7 @@ import numpy as np
 from scipy import ndimage
 
 from questmaps.raster.grid import DOOR_BAND_M as BAND_M  # noqa: F401  (the heights the band keeps)
+from questmaps.segment.wall_pairs import Gap, room_pairs
 
 
 def recess_runs(band_rc: np.ndarray, line_rc: np.ndarray, *, cell: float, reach_m: float = 0.15,
@@ -238,7 +239,7 @@ def find_closed_doors(
     band_xy: np.ndarray, grid, room_masks: list[np.ndarray], room_ids: list[int], *, band_m: float = 0.4,
     margin_m: float = 0.15, max_points: int = 1_000_000, **run_kwargs,
 ) -> list:
-    """Closed doors (as :class:`~questmaps.segment.doorways.Gap`) in the walls between pairs of rooms.
+    """Closed doors (as :class:`~questmaps.segment.wall_pairs.Gap`) in the walls between pairs of rooms.
 
     band_xy: float (N, 2) grid-frame XY (m) of the level's points in the door band
     (``Raster.band_xy``); grid: the raster's ``GridSpec``; room_masks: bool (H, W) each, on the
@@ -247,8 +248,6 @@ def find_closed_doors(
     ground-truth doorway covers). Beyond ``max_points`` a regular subsample is read (a wall's
     10 cm still holds dozens of points in a dense scan). ``run_kwargs`` go to :func:`recess_runs`.
     """
-    from questmaps.segment.doorways import Gap, room_pairs
-
     if len(room_masks) < 2 or band_xy is None or len(band_xy) == 0:
         return []
     cell, shape = grid.cell, grid.shape

@@ -57,29 +57,15 @@ import numpy as np
 from scipy import ndimage
 
 from questmaps.raster.grid import Raster
+from questmaps.segment.closed_doors import find_closed_doors
 from questmaps.segment.polygons import link_transition, mask_to_polygon
 from questmaps.segment.types import Segmentation, TransitionInstance
-
-
-@dataclass(frozen=True)
-class Gap:
-    """A doorway found in the geometry: ``mask`` bool (H, W) on the raster grid, the two rooms
-    (``room_id``, a < b) it joins, its width along the wall (m)."""
-
-    mask: np.ndarray
-    room_a: int
-    room_b: int
-    width_m: float
+from questmaps.segment.wall_pairs import Gap, room_pairs
 
 
 def _disk(radius: int) -> np.ndarray:
     y, x = np.ogrid[-radius : radius + 1, -radius : radius + 1]
     return x * x + y * y <= radius * radius
-
-
-def _crop(box: tuple[int, int, int, int], shape: tuple[int, int], pad: int) -> tuple[slice, slice]:
-    r0, r1, c0, c1 = box
-    return (slice(max(r0 - pad, 0), min(r1 + pad, shape[0])), slice(max(c0 - pad, 0), min(c1 + pad, shape[1])))
 
 
 def find_gaps(
@@ -127,37 +113,6 @@ def find_gaps(
             gaps.append(Gap(mask=mask, room_a=int(min(room_ids[i], room_ids[j])),
                             room_b=int(max(room_ids[i], room_ids[j])), width_m=float(width * cell)))
     return gaps
-
-
-def room_pairs(room_masks: list[np.ndarray], shape: tuple[int, int], band: int, *, min_contact: float):
-    """The pairs of rooms that meet: (i, j, crop, da, db, zone, line) for each pair of masks
-    whose boxes come within ``band`` cells, read in a crop round both: ``da`` / ``db`` the
-    distance (cells) from each room, ``zone`` the cells within ``band`` of both, ``line`` those about
-    as far from one as from the other (at least ``min_contact`` of them, else the pair is skipped)."""
-    boxes = []
-    for m in room_masks:
-        rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
-        boxes.append((rows[0], rows[-1] + 1, cols[0], cols[-1] + 1) if len(rows) else None)
-    for i in range(len(room_masks)):
-        for j in range(i + 1, len(room_masks)):
-            bi, bj = boxes[i], boxes[j]
-            if bi is None or bj is None:
-                continue
-            box = (max(bi[0], bj[0]) - band, min(bi[1], bj[1]) + band,
-                   max(bi[2], bj[2]) - band, min(bi[3], bj[3]) + band)
-            if box[0] >= box[1] or box[2] >= box[3]:
-                continue
-            sl = _crop(box, shape, band)
-            a, b = room_masks[i][sl], room_masks[j][sl]
-            if not a.any() or not b.any():
-                continue
-            da = ndimage.distance_transform_edt(~a)
-            db = ndimage.distance_transform_edt(~b)
-            zone = (da <= band) & (db <= band)
-            line = zone & (np.abs(da - db) <= 1.0)
-            if line.sum() < min_contact:
-                continue
-            yield i, j, sl, da, db, zone, line
 
 
 def _runs(zone, line, wall, observed, da, db, *, lo_bins, hi_bins, flank, min_floor_share, margin,
@@ -253,8 +208,6 @@ def add_geometric_doorways(
     doors = []
     band = getattr(raster, "band_xy", None)
     if closed_doors and band is not None and len(rooms) >= 2:
-        from questmaps.segment.closed_doors import find_closed_doors
-
         doors = find_closed_doors(band, raster.grid, [r.mask for r in rooms], [r.room_id for r in rooms],
                                   band_m=gap_kwargs.get("band_m", 0.4), margin_m=gap_kwargs.get("margin_m", 0.15),
                                   min_step_m=closed_min_step_m, face_quantile=closed_face_quantile)

@@ -157,6 +157,8 @@ def attach_door_band(rasters: list[Raster], points: np.ndarray, *, levelled: boo
             return np.flatnonzero((z > _lo) & (z < _hi)) + k0
 
         starts = range(0, len(points), chunk)
+        # a large scan is read twice (count, then select with the stride) rather than holding
+        # every band index at once
         total = sum(len(in_band(k0)) for k0 in starts) if len(points) > max_points else 0
         stride = max(int(np.ceil(total / max_points)), 1)
         parts = []

@@ -95,7 +95,6 @@ def recess_runs(band_rc: np.ndarray, line_rc: np.ndarray, *, cell: float, reach_
     mid = _pile(band_rc, centre, axis, normal, t0, lo, hi, reach, min_points, min_wall_share, cell=cell)
     if mid is None:
         return []
-    d = band_rc - centre
     s = d @ axis
     u = (d @ normal - mid) * cell
     near = (np.abs(u) <= reach_m) & (s >= lo) & (s <= hi)
@@ -106,7 +105,6 @@ def recess_runs(band_rc: np.ndarray, line_rc: np.ndarray, *, cell: float, reach_
     n_bins = int(np.ceil((hi - lo) / bin_c))
     b = np.clip(((s - lo) / bin_c).astype(np.int64), 0, n_bins - 1)
     recessed = np.ones(n_bins, bool)
-    seen_any = np.zeros(n_bins, bool)
     face_seen = np.zeros(n_bins, bool)
     n_sides = np.zeros(n_bins, np.int64)
     for on in (u < 0, u >= 0):
@@ -122,13 +120,12 @@ def recess_runs(band_rc: np.ndarray, line_rc: np.ndarray, *, cell: float, reach_
         step = face - depth
         hole = ok & (step >= np.maximum(min_step_m, min_step_share * face))
         recessed &= hole | ~ok
-        seen_any |= ok
         n_sides += ok
         face_seen |= ok & ~hole
     recessed &= n_sides >= min_sides
     # a bin without points inside a run (a handle, a shadow) does not break it
     closed = ndimage.binary_closing(np.r_[False, recessed, False], structure=np.ones(3, bool))[1:-1]
-    recessed = recessed | (closed & ~seen_any)
+    recessed = recessed | (closed & (n_sides == 0))
     flank = max(int(round(flank_m / (bin_c * cell))), 1)
     out = []
     lab, n = ndimage.label(recessed)

@@ -71,11 +71,27 @@ def test_what_is_left_alone():
     assert link_corridor_rooms(faint) is faint
 
 
-def test_the_step_is_off_by_default_and_named_when_on():
+def test_a_short_corridor_is_left_alone():
+    # the corridor's centre line is 12 m (a 12 x 2 m strip): a hallway under min_length_m is no corridor
+    seg = _seg([_door(0, 10, 0.9), _door(1, 50, 0.3)])
+    assert link_corridor_rooms(seg, min_length_m=15.0) is seg
+    assert _kept(link_corridor_rooms(seg, min_length_m=10.0)) == [(0, None, None, 0.9), (1, 0, 2, 0.55)]
+    # a ring of corridor around a courtyard: its centre line is the loop, not the box's side
+    rooms = _rooms()
+    ring = np.zeros(GRID.shape, bool)
+    ring[0:20, :] = True
+    ring[4:16, 4:116] = False  # the 12 x 2 m box, 0.4 m wide all round: about 19 m of loop
+    rooms[0] = RoomInstance(room_id=0, level=0, mask=ring, polygon=None, score=0.9)
+    loop = _seg([_door(1, 50, 0.3)], rooms=rooms)
+    assert _kept(link_corridor_rooms(loop, min_length_m=15.0)) == [(1, 0, 2, 0.55)]
+
+
+def test_the_step_is_on_by_default_and_named():
     from questmaps.config import load_config
     from questmaps.segment.doorways import GapDoorwaySegmenter
 
-    assert load_config().segmenter.doorways.corridor_rooms is False
+    settings = load_config().segmenter.doorways
+    assert settings.corridor_rooms is True and settings.corridor_min_length_m > 0
 
     class Inner:
         name = "net"

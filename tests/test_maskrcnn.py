@@ -351,7 +351,7 @@ def test_builder(tmp_path):
         "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, doorways from "
         "segmenter-compact-multi-doorways.pt at the raster's cell size, corridor pieces joined, corridors filled in, "
         "doorways from wall gaps, closed doors from the scan, "
-        "doorways of lone rooms)")
+        "doorways of lone rooms, doorways into corridors)")
     assert build_segmenter(cfg, name="maskrcnn", checkpoint=p, doorways=False, doorway_network=False).describe() == (
         "maskrcnn (m.pt, test-time augmentation x4, turned onto the walls' axes, corridor pieces joined, "
         "corridors filled in)")

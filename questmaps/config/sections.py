@@ -165,9 +165,10 @@ class DoorwaysConfig:
     lone_rooms: bool = True
     lone_min_score: float = 0.2
     lone_score: float = 0.55
-    corridor_rooms: bool = False
-    corridor_min_score: float = 0.2
+    corridor_rooms: bool = True
+    corridor_min_score: float = 0.1
     corridor_score: float = 0.55
+    corridor_min_length_m: float = 7.5
     closed_doors: bool = True
     closed_min_step_m: float = 0.02
     closed_face_quantile: float = 0.35

@@ -37,8 +37,15 @@ from questmaps.segment.types import RoomInstance, Segmentation, TransitionInstan
 
 def elongation(mask: np.ndarray, cell: float) -> float:
     """Area over the squared diameter of the widest inscribed circle (a square: 1; a 1 x 4 strip: 4)."""
-    width = 2.0 * float(ndimage.distance_transform_edt(np.pad(mask, 1)).max()) * cell
-    return float(mask.sum()) * cell * cell / max(width, cell) ** 2
+    width, length = width_length(mask, cell)
+    return length / width
+
+
+def width_length(mask: np.ndarray, cell: float) -> tuple[float, float]:
+    """The diameter of the widest inscribed circle and the area over it, in metres: a corridor's
+    width and the length of its centre line (a 2 x 30 m strip: 2 and 30; a ring: its loop)."""
+    width = max(2.0 * float(ndimage.distance_transform_edt(np.pad(mask, 1)).max()) * cell, cell)
+    return width, float(mask.sum()) * cell * cell / width
 
 
 def join_corridor_pieces(

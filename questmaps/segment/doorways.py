@@ -181,7 +181,7 @@ def add_geometric_doorways(
     confirm_score: float = 0.7, add: bool = True, confirm: bool = True, confirm_iou: float = 0.3,
     one_per_pair: bool = True, lone_rooms: bool = False, lone_min_score: float = 0.2,
     lone_score: float = 0.55, corridor_rooms: bool = False, corridor_min_score: float = 0.2,
-    corridor_score: float = 0.55, closed_doors: bool = True, closed_min_step_m: float = 0.02,
+    corridor_score: float = 0.55, corridor_min_length_m: float = 0.0, closed_doors: bool = True, closed_min_step_m: float = 0.02,
     closed_face_quantile: float = 0.35, **gap_kwargs,
 ) -> Segmentation:
     """``seg`` with its doorways confirmed or added from the wall gaps between its rooms (a new
@@ -197,7 +197,8 @@ def add_geometric_doorways(
     gap is judged as one no doorway overlaps, so a faint stray does not hide a door.
 
     lone_rooms, lone_min_score, lone_score: see :func:`link_lone_rooms`; corridor_rooms,
-    corridor_min_score, corridor_score: see :func:`link_corridor_rooms` (the two run last).
+    corridor_min_score, corridor_score, corridor_min_length_m: see :func:`link_corridor_rooms`
+    (the two run last).
 
     closed_doors: closed doors found in the scan's door band (``raster.band_xy``; see
     :mod:`questmaps.segment.closed_doors`, ``closed_min_step_m`` and ``closed_face_quantile`` are
@@ -222,7 +223,8 @@ def add_geometric_doorways(
     if lone_rooms:
         out = link_lone_rooms(out, room_score=room_score, min_score=lone_min_score, score=lone_score)
     if corridor_rooms:
-        out = link_corridor_rooms(out, room_score=room_score, min_score=corridor_min_score, score=corridor_score)
+        out = link_corridor_rooms(out, room_score=room_score, min_score=corridor_min_score, score=corridor_score,
+                                  min_length_m=corridor_min_length_m)
     return out
 
 
@@ -272,7 +274,8 @@ def _place_gaps(seg: Segmentation, rooms, gaps: list[Gap], *, room_score: float,
 
 
 def link_corridor_rooms(seg: Segmentation, *, room_score: float = 0.5, min_score: float = 0.2,
-                        score: float = 0.55, min_elongation: float = 3.0) -> Segmentation:
+                        score: float = 0.55, min_elongation: float = 3.0,
+                        min_length_m: float = 0.0) -> Segmentation:
     """``seg`` with a doorway between each corridor and each room beside it that no doorway joins
     to it yet, where the network saw one faintly (a new Segmentation; ``seg`` is unchanged).
 
@@ -282,8 +285,11 @@ def link_corridor_rooms(seg: Segmentation, *, room_score: float = 0.5, min_score
     [``min_score``, ``room_score``) that joins the two (its ``room_a`` / ``room_b``, else the two
     rooms its mask touches most) and overlaps no kept doorway is kept, scored ``score``. The rooms
     along a corridor are what it serves: an office, a classroom, a washroom opens into it, and the
-    door the network finds faintest there is the closed one."""
-    from questmaps.segment.corridors import elongation
+    door the network finds faintest there is the closed one. A corridor shorter than
+    ``min_length_m`` along its centre line (its area over its width) is left out: a house's
+    hallway of a few metres is often passed by a room entered from elsewhere; the rooms along an
+    office's long corridor open into it."""
+    from questmaps.segment.corridors import width_length
 
     rooms = [r for r in seg.rooms if r.score >= room_score and r.mask.any()]
     if len(rooms) < 2:
@@ -294,7 +300,8 @@ def link_corridor_rooms(seg: Segmentation, *, room_score: float = 0.5, min_score
     for r in rooms:
         rows, cols = np.flatnonzero(r.mask.any(1)), np.flatnonzero(r.mask.any(0))
         box = r.mask[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
-        corridor[r.room_id] = elongation(box, cell) >= min_elongation
+        width, length = width_length(box, cell)
+        corridor[r.room_id] = length >= min_elongation * width and length >= min_length_m
     if not any(corridor.values()):
         return seg
     transitions = list(seg.transitions)

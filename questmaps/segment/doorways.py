@@ -63,11 +63,6 @@ from questmaps.segment.types import Segmentation, TransitionInstance
 from questmaps.segment.wall_pairs import Gap, room_pairs
 
 
-def _disk(radius: int) -> np.ndarray:
-    y, x = np.ogrid[-radius : radius + 1, -radius : radius + 1]
-    return x * x + y * y <= radius * radius
-
-
 def find_gaps(
     raster: Raster, room_masks: list[np.ndarray], room_ids: list[int], *, band_m: float = 0.4,
     min_width_m: float = 0.5, max_width_m: float = 2.5, min_floor_share: float = 0.5,

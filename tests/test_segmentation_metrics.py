@@ -159,6 +159,25 @@ def test_mask_iou_matches_hand_count():
     assert mask_iou([], [b]).shape == (0, 1)
 
 
+def test_mask_iou_matrix_matches_pairwise_counts_and_empty_masks_score_zero():
+    rng = np.random.default_rng(3)
+    masks = []
+    for _ in range(9):
+        m = np.zeros((40, 37), bool)
+        y, x = rng.integers(0, 30, 2)
+        m[y:y + rng.integers(1, 15), x:x + rng.integers(1, 15)] = True
+        masks.append(m)
+    masks.append(np.zeros((40, 37), bool))
+    a, b = masks[:6], masks[4:]
+    iou = mask_iou(a, b)
+    assert iou.shape == (6, 6) and iou.dtype == np.float64
+    for i, ma in enumerate(a):
+        for j, mb in enumerate(b):
+            union = (ma | mb).sum()
+            want = (ma & mb).sum() / union if union else 0.0
+            assert iou[i, j] == pytest.approx(want)
+
+
 def test_gt_masks_keep_one_level_and_drop_off_grid_polygons():
     rooms = [
         RoomGT(0, 0, "bedroom", box(0.5, 0.5, 3.9, 5.5)),

@@ -190,14 +190,15 @@ def coco_eval_ap50(images: list[dict], gt_anns: list[dict], dt_anns: list[dict],
 
 
 def mask_iou(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
-    """float64 (len(a), len(b)) IoU between two lists of bool (H, W) masks on one grid."""
+    """float64 (len(a), len(b)) IoU between two lists of bool (H, W) masks on one grid (0 where
+    both are empty). By pycocotools on run-length encodings: memory grows with the masks'
+    outlines, not with len(a) x len(b) x H x W (a large floor's few hundred detections)."""
     if not a or not b:
         return np.zeros((len(a), len(b)))
-    fa = np.stack([m.reshape(-1) for m in a]).astype(np.float32)
-    fb = np.stack([m.reshape(-1) for m in b]).astype(np.float32)
-    inter = fa @ fb.T
-    union = fa.sum(1)[:, None] + fb.sum(1)[None, :] - inter
-    return np.where(union > 0, inter / np.maximum(union, 1), 0.0).astype(np.float64)
+    ra = [mask_utils.encode(np.asfortranarray(m, dtype=np.uint8)) for m in a]
+    rb = [mask_utils.encode(np.asfortranarray(m, dtype=np.uint8)) for m in b]
+    iou = np.asarray(mask_utils.iou(ra, rb, [0] * len(rb)), dtype=np.float64)
+    return iou.reshape(len(a), len(b))
 
 
 def match_greedy(iou: np.ndarray, *, threshold: float = 0.5) -> list[tuple[int, int]]:

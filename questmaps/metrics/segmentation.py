@@ -100,6 +100,60 @@ def _instances(
     return [i.mask for i in inst], [float(i.score) for i in inst]
 
 
+@dataclass
+class LevelAnns:
+    """One scene level as COCO sees it, without its masks: the image size and the GT and
+    predicted instances as run-length encoded annotations (no ids yet). ``dt_anns`` hold every
+    non-empty prediction with its ``score``. A few hundred full-size masks of a large floor take
+    gigabytes; their encodings take kilobytes."""
+
+    height: int
+    width: int
+    gt_anns: list[dict] = field(default_factory=list)
+    dt_anns: list[dict] = field(default_factory=list)
+
+
+def level_anns(g: SceneMasks, p: Segmentation) -> LevelAnns:
+    """The :class:`LevelAnns` of one GT / prediction pair (same level, same grid)."""
+    h, w = g.grid.shape
+    out = LevelAnns(height=h, width=w)
+    for cat, cat_id in CATEGORIES.items():
+        masks, _ = _instances(g, cat)
+        for m in masks:
+            rle = mask_rle(m)
+            out.gt_anns.append({"category_id": cat_id, "segmentation": rle, "area": float(m.sum()),
+                                "bbox": [float(v) for v in mask_utils.toBbox(rle)], "iscrowd": 0})
+        pmasks, scores = _instances(p, cat)
+        for m, sc in zip(pmasks, scores):
+            if m.any():
+                out.dt_anns.append({"category_id": cat_id, "segmentation": mask_rle(m), "score": sc})
+    return out
+
+
+def coco_ap50_anns(levels: list[LevelAnns], *, min_score: float | None = None) -> dict:
+    """:func:`coco_ap50` of levels already encoded (:func:`level_anns`); with ``min_score``, only
+    the predictions scoring at least that count (as if the others had not been returned)."""
+    images, gt_anns, dt_anns = [], [], []
+    counts = {f"{c}_{k}": 0 for c in CATEGORIES for k in ("gt", "pred")}
+    names = {i: n for n, i in CATEGORIES.items()}
+    max_dets = 1
+    for img_id, lv in enumerate(levels, start=1):
+        images.append({"id": img_id, "height": lv.height, "width": lv.width})
+        for a in lv.gt_anns:
+            gt_anns.append({**a, "id": len(gt_anns) + 1, "image_id": img_id})
+            counts[f"{names[a['category_id']]}_gt"] += 1
+        dets = [a for a in lv.dt_anns if min_score is None or a["score"] >= min_score]
+        for a in dets:
+            dt_anns.append({**a, "image_id": img_id})
+            counts[f"{names[a['category_id']]}_pred"] += 1
+        max_dets = max(max_dets, len(dets))
+    result: dict = {"n_images": len(images), **counts}
+    aps = coco_eval_ap50(images, gt_anns, dt_anns, categories=CATEGORIES, max_dets=max_dets)
+    for cat in CATEGORIES:
+        result[f"{cat}_ap50"] = aps[cat]
+    return result
+
+
 def coco_ap50(gt: list[SceneMasks], pred: list[Segmentation]) -> dict:
     """COCO mask AP at IoU 0.5 for rooms and for transitions, by pycocotools' ``COCOeval``.
 
@@ -113,45 +167,7 @@ def coco_ap50(gt: list[SceneMasks], pred: list[Segmentation]) -> dict:
     where there is GT but no prediction.
     """
     _check_pairs(gt, pred)
-    images, gt_anns, dt_anns = [], [], []
-    counts = {f"{c}_{k}": 0 for c in CATEGORIES for k in ("gt", "pred")}
-    max_dets = 1
-    for img_id, (g, p) in enumerate(zip(gt, pred), start=1):
-        h, w = g.grid.shape
-        images.append({"id": img_id, "height": h, "width": w})
-        n_dets = 0
-        for cat, cat_id in CATEGORIES.items():
-            masks, _ = _instances(g, cat)
-            for m in masks:
-                rle = mask_rle(m)
-                gt_anns.append(
-                    {
-                        "id": len(gt_anns) + 1,
-                        "image_id": img_id,
-                        "category_id": cat_id,
-                        "segmentation": rle,
-                        "area": float(m.sum()),
-                        "bbox": [float(v) for v in mask_utils.toBbox(rle)],
-                        "iscrowd": 0,
-                    }
-                )
-            counts[f"{cat}_gt"] += len(masks)
-            pmasks, scores = _instances(p, cat)
-            for m, s in zip(pmasks, scores):
-                if not m.any():
-                    continue
-                dt_anns.append(
-                    {"image_id": img_id, "category_id": cat_id, "segmentation": mask_rle(m), "score": s}
-                )
-                counts[f"{cat}_pred"] += 1
-                n_dets += 1
-        max_dets = max(max_dets, n_dets)
-
-    result: dict = {"n_images": len(images), **counts}
-    aps = coco_eval_ap50(images, gt_anns, dt_anns, categories=CATEGORIES, max_dets=max_dets)
-    for cat in CATEGORIES:
-        result[f"{cat}_ap50"] = aps[cat]
-    return result
+    return coco_ap50_anns([level_anns(g, p) for g, p in zip(gt, pred)])
 
 
 def coco_eval_ap50(images: list[dict], gt_anns: list[dict], dt_anns: list[dict], *,
@@ -241,20 +257,35 @@ def prf1(
     a value is None when undefined (no scene to average, or no GT at all).
     """
     _check_pairs(gt, pred)
+    return prf1_counts([level_counts(g, p, iou=iou) for g, p in zip(gt, pred)], average=average)
+
+
+def level_counts(g: SceneMasks, p: Segmentation, *, iou: float = 0.5) -> dict[str, tuple[int, int, int]]:
+    """{category: (true positives, non-empty predictions, GT instances)} of one level, as
+    :func:`prf1` counts them."""
+    out = {}
+    for cat in CATEGORIES:
+        gm, _ = _instances(g, cat)
+        pm = [m for m in _instances(p, cat)[0] if m.any()]
+        out[cat] = (len(match_greedy(mask_iou(gm, pm), threshold=iou)), len(pm), len(gm))
+    return out
+
+
+def prf1_counts(levels: list[dict[str, tuple[int, int, int]]], *,
+                average: Literal["scene", "micro"] = "scene") -> dict:
+    """:func:`prf1` from each level's :func:`level_counts`."""
     if average not in ("scene", "micro"):
         raise ValueError(f"average must be 'scene' or 'micro', got {average!r}")
     out: dict = {}
     for cat in CATEGORIES:
         tp_sum = n_pred_sum = n_gt_sum = 0
         precs, recs = [], []
-        for g, p in zip(gt, pred):
-            gm, _ = _instances(g, cat)
-            pm = [m for m in _instances(p, cat)[0] if m.any()]
-            tp = len(match_greedy(mask_iou(gm, pm), threshold=iou))
-            tp_sum, n_pred_sum, n_gt_sum = tp_sum + tp, n_pred_sum + len(pm), n_gt_sum + len(gm)
-            if gm:
-                precs.append(tp / len(pm) if pm else 0.0)
-                recs.append(tp / len(gm))
+        for lv in levels:
+            tp, n_pred, n_gt = lv[cat]
+            tp_sum, n_pred_sum, n_gt_sum = tp_sum + tp, n_pred_sum + n_pred, n_gt_sum + n_gt
+            if n_gt:
+                precs.append(tp / n_pred if n_pred else 0.0)
+                recs.append(tp / n_gt)
         if average == "scene":
             prec = float(np.mean(precs)) if precs else None
             rec = float(np.mean(recs)) if recs else None

@@ -36,12 +36,17 @@ from questmaps.errors import InputError
 from questmaps.io.atomic import atomic_path
 from questmaps.io.scene_folder import is_scene_folder, read_scene
 from questmaps.metrics.segmentation import (
+    LevelAnns,
     SceneMasks,
     coco_ap50,
+    coco_ap50_anns,
     gt_masks,
+    level_anns,
+    level_counts,
     mask_iou,
     match_greedy,
     prf1,
+    prf1_counts,
 )
 from questmaps.raster.grid import Raster
 from questmaps.scene import Scene
@@ -120,17 +125,23 @@ def scene_list(scenes_dir: Path, split: str | None) -> tuple[list[Path], dict[st
     return folders, {}
 
 
-def _kind_recall(gts: list[SceneMasks], preds: list[Segmentation], kinds: list[list[str]], *, iou: float) -> dict:
-    """Share of GT transitions matched (IoU > iou, one-to-one), per transition kind tag."""
-    found: dict[str, list[int]] = defaultdict(lambda: [0, 0])
-    for g, p, ks in zip(gts, preds, kinds):
-        pm = [t.mask for t in p.transitions if t.mask.any()]
-        matched = {gi for gi, _ in match_greedy(mask_iou(g.transitions, pm), threshold=iou)}
-        for i, tags in enumerate(ks):
+def _kind_found(g: SceneMasks, kept: Segmentation, kinds: list[str], *, iou: float) -> list[tuple[str, bool]]:
+    """(kind tags, matched) of each GT transition of one level: matched one-to-one (IoU > iou) to
+    a kept transition."""
+    pm = [t.mask for t in kept.transitions if t.mask.any()]
+    matched = {gi for gi, _ in match_greedy(mask_iou(g.transitions, pm), threshold=iou)}
+    return [(tags, i in matched) for i, tags in enumerate(kinds)]
+
+
+def _kind_recall(found: list[list[tuple[str, bool]]]) -> dict:
+    """Share of GT transitions matched, per transition kind tag (from each level's :func:`_kind_found`)."""
+    counts: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+    for level in found:
+        for tags, hit in level:
             for tag in tags.split(","):
-                found[tag][0] += int(i in matched)
-                found[tag][1] += 1
-    return {k: {"recall": v[0] / v[1], "n_gt": v[1]} for k, v in sorted(found.items())}
+                counts[tag][0] += int(hit)
+                counts[tag][1] += 1
+    return {k: {"recall": v[0] / v[1], "n_gt": v[1]} for k, v in sorted(counts.items())}
 
 
 #: Transition kinds the occupancy slices cannot show: a closed door fills its doorway like the
@@ -169,26 +180,39 @@ def visible_transition_metrics(gts: list[SceneMasks], preds: list[Segmentation],
     kind tags of GT transition j of level i (as ``evaluate_segmenter`` builds them). AP ranks
     ``preds``; P/R/F1 use ``kept`` (default: ``preds``).
     """
+    kept = preds if kept is None else kept
     g2: list[SceneMasks] = []
     p2: list[Segmentation] = []
     k2: list[Segmentation] = []
     n_hidden = 0
-    kept = preds if kept is None else kept
     for g, p, q, ks in zip(gts, preds, kept, kinds):
-        hidden = [any(tag in HIDDEN_TRANSITIONS for tag in k.split(",")) for k in ks]
-        n_hidden += sum(hidden)
-        keep_g = [i for i, h in enumerate(hidden) if not h]
-        g2.append(dataclasses.replace(g, transitions=[g.transitions[i] for i in keep_g],
-                                      transition_ids=[g.transition_ids[i] for i in keep_g]))
-        for seg, dest in ((p, p2), (q, k2)):
-            pm = [t.mask for t in seg.transitions]
-            matched = dict((pi, gi) for gi, pi in match_greedy(mask_iou(g.transitions, pm), threshold=iou))
-            dest.append(dataclasses.replace(seg, transitions=[
-                t for pi, t in enumerate(seg.transitions) if not (pi in matched and hidden[matched[pi]])]))
+        g1, p1, q1, n = _visible_level(g, p, q, ks, iou=iou)
+        g2.append(g1)
+        p2.append(p1)
+        k2.append(q1)
+        n_hidden += n
     ap = coco_ap50(g2, p2)
     f = prf1(g2, k2, iou=iou)
     return {"ignored_kinds": list(HIDDEN_TRANSITIONS), "n_ignored_gt": n_hidden,
             **{k: v for k, v in {**ap, **f}.items() if k.startswith("transition")}}
+
+
+def _visible_level(g: SceneMasks, p: Segmentation, q: Segmentation, kinds: list[str], *,
+                   iou: float) -> tuple[SceneMasks, Segmentation, Segmentation, int]:
+    """One level as :func:`visible_transition_metrics` scores it: the GT without its hidden
+    transitions, the ranked and the kept predictions without those matched to one, rooms left
+    out (only transitions are scored); and how many GT transitions were hidden."""
+    hidden = [any(tag in HIDDEN_TRANSITIONS for tag in k.split(",")) for k in kinds]
+    keep_g = [i for i, h in enumerate(hidden) if not h]
+    g2 = dataclasses.replace(g, rooms=[], room_ids=[], transitions=[g.transitions[i] for i in keep_g],
+                             transition_ids=[g.transition_ids[i] for i in keep_g])
+    out = []
+    for seg in (p, q):
+        pm = [t.mask for t in seg.transitions]
+        matched = dict((pi, gi) for gi, pi in match_greedy(mask_iou(g.transitions, pm), threshold=iou))
+        out.append(dataclasses.replace(seg, rooms=[], transitions=[
+            t for pi, t in enumerate(seg.transitions) if not (pi in matched and hidden[matched[pi]])]))
+    return g2, out[0], out[1], sum(hidden)
 
 
 def room_graph_edges(gt: SceneMasks, gt_pairs: list[tuple[int, int]], kept: Segmentation, *,
@@ -217,12 +241,12 @@ def room_graph_edges(gt: SceneMasks, gt_pairs: list[tuple[int, int]], kept: Segm
     return len(pred & truth), len(pred), len(truth)
 
 
-def room_graph_metrics(records: list[LevelRecord], *, iou: float = 0.5) -> dict:
-    """Precision / recall / F1 of the room-graph edges (:func:`room_graph_edges`) over ``records``."""
-    tp = n_pred = n_gt = 0
-    for r in records:
-        a, b, c = room_graph_edges(r.gt, r.gt_pairs, r.kept, iou=iou)
-        tp, n_pred, n_gt = tp + a, n_pred + b, n_gt + c
+def room_graph_metrics(edges: list[tuple[int, int, int]]) -> dict:
+    """Precision / recall / F1 of the room-graph edges over levels, from each level's
+    (true, predicted, ground-truth) edge counts (:func:`room_graph_edges`)."""
+    tp = sum(e[0] for e in edges)
+    n_pred = sum(e[1] for e in edges)
+    n_gt = sum(e[2] for e in edges)
     p = tp / n_pred if n_pred else 0.0
     rec = tp / n_gt if n_gt else 0.0
     return {"precision": p, "recall": rec, "f1": 2 * p * rec / (p + rec) if p + rec else 0.0,
@@ -239,31 +263,40 @@ def _round(d: object) -> object:
 
 @dataclass
 class LevelRecord:
-    """One evaluated level: its GT masks, the prediction (every returned instance), the instances
-    kept at the operating threshold, and what the summary groups it by.
+    """One evaluated level, as the summary needs it, without its masks (a large floor's few
+    hundred full-size masks would otherwise stay in memory until the end).
 
-    scene: index of its scene in the evaluated list; kinds: per GT transition ``"<kind>,lintel"``
-    or ``",no_lintel"``; tags: the scene's style tags; heldout: its held-out style or None;
-    seconds: the segmenter's wall time; row: its line of ``per_scene.csv``; gt_pairs: the (room_a,
-    room_b) of the level's GT doorways (stairs left out), for :func:`room_graph_edges`."""
+    anns: its GT and every returned instance, run-length encoded with their scores (AP ranks them
+    all; the operating AP keeps those at or above ``threshold``); counts: the true positives,
+    predictions and GT of the instances kept at the operating threshold
+    (``questmaps.metrics.segmentation.level_counts``); visible_anns / visible_counts / n_hidden:
+    the same with the hidden GT transitions ignored (:func:`visible_transition_metrics`);
+    kind_found: (kind tags, matched) per GT transition (``"<kind>,lintel"`` or ``",no_lintel"``);
+    graph: its room-graph edges (:func:`room_graph_edges`); method: the segmenter's description;
+    scene: index of its scene in the evaluated list; tags: the scene's style tags; heldout: its
+    held-out style or None; seconds: the segmenter's wall time; row: its line of ``per_scene.csv``."""
 
-    gt: SceneMasks
-    pred: Segmentation
-    kept: Segmentation
+    anns: LevelAnns
+    counts: dict
+    visible_anns: LevelAnns
+    visible_counts: dict
+    n_hidden: int
+    kind_found: list[tuple[str, bool]]
+    graph: tuple[int, int, int]
+    method: str
     scene: int
-    kinds: list[str]
     tags: list[str]
     heldout: str | None
     seconds: float
     row: dict
-    gt_pairs: list[tuple[int, int]] = dataclasses.field(default_factory=list)
 
 
 def evaluate_level(fn: SegmentFn, raster, scene: Scene, *, scene_index: int, tags: list[str],
                    heldout: str | None, name: str, operating_threshold: float | None, iou: float,
-                   failures: list[dict]) -> LevelRecord:
+                   failures: list[dict]) -> tuple[LevelRecord, SceneMasks, Segmentation]:
     """Segment one level of ``scene`` and score it against its GT (a refusal with InputError is an
-    empty prediction, appended to ``failures``)."""
+    empty prediction, appended to ``failures``): its record, its GT masks and the kept prediction
+    (for the pictures)."""
     gt = gt_masks(scene.rooms, scene.transitions, raster.grid, level=raster.level, scene_id=scene.scene_id)
     by_id = {t.transition_id: t for t in scene.transitions}
     kinds = [f"{by_id[i].kind},{'lintel' if by_id[i].has_lintel else 'no_lintel'}" for i in gt.transition_ids]
@@ -280,7 +313,7 @@ def evaluate_level(fn: SegmentFn, raster, scene: Scene, *, scene_index: int, tag
             f"raster is {raster.grid.shape}"
         )
     kept = at_threshold(pred, operating_threshold)
-    one = prf1([gt], [kept], iou=iou)
+    counts = level_counts(gt, kept, iou=iou)
     row = {
         "scene_id": scene.scene_id,
         "level": raster.level,
@@ -288,45 +321,59 @@ def evaluate_level(fn: SegmentFn, raster, scene: Scene, *, scene_index: int, tag
         "heldout_style": heldout or "",
         "room_gt": len(gt.rooms),
         "room_pred": len(kept.rooms),
-        "room_tp": one["room_tp"],
+        "room_tp": counts["room"][0],
         "transition_gt": len(gt.transitions),
         "transition_pred": len(kept.transitions),
-        "transition_tp": one["transition_tp"],
+        "transition_tp": counts["transition"][0],
         "seconds": round(seconds, 4),
         "notes": " | ".join(kept.notes),
     }
     pairs = [(t.room_a, t.room_b) for t in scene.transitions if t.level == raster.level and t.kind != "stairs"]
-    return LevelRecord(gt, pred, kept, scene_index, kinds, tags, heldout, seconds, row, pairs)
+    g2, p2, k2, n_hidden = _visible_level(gt, pred, kept, kinds, iou=iou)
+    rec = LevelRecord(
+        anns=level_anns(gt, pred), counts=counts, visible_anns=level_anns(g2, p2),
+        visible_counts=level_counts(g2, k2, iou=iou), n_hidden=n_hidden,
+        kind_found=_kind_found(gt, kept, kinds, iou=iou), graph=room_graph_edges(gt, pairs, kept, iou=iou),
+        method=pred.method, scene=scene_index, tags=tags, heldout=heldout, seconds=seconds, row=row,
+    )
+    return rec, gt, kept
+
+
+def _scores(records: list[LevelRecord], *, operating_threshold: float | None = None) -> dict:
+    """:func:`scores` of evaluated levels: AP of every returned instance, P/R/F1 of the kept ones;
+    with ``operating_threshold``, also the AP of the kept ones."""
+    anns = [r.anns for r in records]
+    out = {**coco_ap50_anns(anns), **prf1_counts([r.counts for r in records])}
+    if operating_threshold is not None:
+        ap = coco_ap50_anns(anns, min_score=operating_threshold)
+        out.update({f"{c}_ap50_operating": ap[f"{c}_ap50"] for c in ("room", "transition")})
+        out.update({f"{c}_pred_operating": ap[f"{c}_pred"] for c in ("room", "transition")})
+    return out
 
 
 def summarize(records: list[LevelRecord], *, name: str, split: str | None, n_scenes: int,
               operating_threshold: float | None, iou: float, failures: list[dict]) -> dict:
     """The metrics dict of a set of evaluated levels (pure: writes nothing)."""
-    gts = [r.gt for r in records]
-    preds = [r.pred for r in records]
-    kept = [r.kept for r in records]
-    kinds = [r.kinds for r in records]
     seconds = [r.seconds for r in records]
 
     def subset(keep: Callable[[LevelRecord], bool]) -> dict:
         sel = [r for r in records if keep(r)]
-        res = scores([r.gt for r in sel], [r.pred for r in sel], [r.kept for r in sel], iou=iou)
-        return {"n_scenes": len({r.scene for r in sel}), **res}
+        return {"n_scenes": len({r.scene for r in sel}), **_scores(sel)}
 
     metrics: dict = {
-        "segmenter": name or (preds[0].method if preds else ""),
+        "segmenter": name or (records[0].method if records else ""),
         # what ran, e.g. maskrcnn:compact:multi+tta8+align (test-time augmentation, turned levels)
-        "method": next((p.method for p in preds if p.method), ""),
+        "method": next((r.method for r in records if r.method), ""),
         "split": split,
         "n_scenes": n_scenes,
-        "n_levels": len(gts),
+        "n_levels": len(records),
         "operating_threshold": operating_threshold,
         "protocol": PROTOCOL,
-        **scores(gts, preds, kept, iou=iou, operating=operating_threshold is not None),
+        **_scores(records, operating_threshold=operating_threshold),
         "seconds_per_level": float(np.mean(seconds)) if seconds else None,
         "n_failed_levels": len(failures),
     }
-    micro = prf1(gts, kept, iou=iou, average="micro")
+    micro = prf1_counts([r.counts for r in records], average="micro")
     metrics.update({f"micro_{k}": v for k, v in micro.items() if not k.endswith("_tp")})
     all_tags = sorted({t for r in records for t in r.tags})
     metrics["per_style"] = {tag: subset(lambda r, tag=tag: tag in r.tags) for tag in all_tags}
@@ -336,9 +383,13 @@ def summarize(records: list[LevelRecord], *, name: str, split: str | None, n_sce
             "in_distribution": subset(lambda r: r.heldout is None),
             **{h: subset(lambda r, h=h: r.heldout == h) for h in held_names},
         }
-    metrics["transition_recall_by_kind"] = _kind_recall(gts, kept, kinds, iou=iou)
-    metrics["visible_transitions"] = visible_transition_metrics(gts, preds, kinds, iou=iou, kept=kept)
-    metrics["room_graph"] = room_graph_metrics(records, iou=iou)
+    metrics["transition_recall_by_kind"] = _kind_recall([r.kind_found for r in records])
+    vis_ap = coco_ap50_anns([r.visible_anns for r in records])
+    vis_f = prf1_counts([r.visible_counts for r in records])
+    metrics["visible_transitions"] = {
+        "ignored_kinds": list(HIDDEN_TRANSITIONS), "n_ignored_gt": sum(r.n_hidden for r in records),
+        **{k: v for k, v in {**vis_ap, **vis_f}.items() if k.startswith("transition")}}
+    metrics["room_graph"] = room_graph_metrics([r.graph for r in records])
     metrics["failures"] = failures
     return _round(metrics)
 
@@ -396,13 +447,14 @@ def evaluate_segmenter(
         rasters = (attach_door_band(read_scene_rasters(rasters_dir, scene.scene_id), scene.points)
                    if rasters_dir is not None else rasterize_scene(scene, **(raster_params or {})))
         for raster in rasters:
-            rec = evaluate_level(fn, raster, scene, scene_index=si, tags=tags, heldout=heldout, name=name,
-                                 operating_threshold=operating_threshold, iou=iou, failures=failures)
+            rec, gt, pred = evaluate_level(fn, raster, scene, scene_index=si, tags=tags, heldout=heldout,
+                                           name=name, operating_threshold=operating_threshold, iou=iou,
+                                           failures=failures)
             records.append(rec)
             if out_dir is not None:
                 from questmaps.viz.segmentation import plot_segmentation
 
-                r, gt, pred = rec.row, rec.gt, rec.kept
+                r = rec.row
                 title = (
                     f"{scene.scene_id} level {raster.level}  rooms {r['room_tp']}/{len(gt.rooms)} found"
                     f" ({len(pred.rooms)} predicted), transitions {r['transition_tp']}/{len(gt.transitions)}"

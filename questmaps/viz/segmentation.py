@@ -77,12 +77,17 @@ def plot_segmentation(
     ax_in.set_title("input: D (grey), O_ceiling (blue), O_floor (green), both (cyan)", fontsize=9)
     ax_out.imshow(prediction_image(raster, pred), origin="lower", extent=extent, interpolation="nearest")
     if gt is not None:
-        for m in gt.rooms:
-            ax_out.contour(xs, ys, m.astype(float), levels=[0.5], colors=GT_ROOM_COLOR, linewidths=1.0)
-        for m in gt.transitions:
-            ax_out.contour(
-                xs, ys, m.astype(float), levels=[0.5], colors=GT_TRANSITION_COLOR, linewidths=1.2
-            )
+        for masks, color, width in ((gt.rooms, GT_ROOM_COLOR, 1.0), (gt.transitions, GT_TRANSITION_COLOR, 1.2)):
+            for m in masks:
+                # Outlined within the mask's bounding box and a cell round it: the same line as on the
+                # whole grid, without a full-size float copy per instance (a large floor's 200 GT
+                # masks took gigabytes, kept by the figure until it closed).
+                rows, cols = np.nonzero(m.any(axis=1))[0], np.nonzero(m.any(axis=0))[0]
+                if not len(rows):
+                    continue
+                r = slice(max(rows[0] - 1, 0), rows[-1] + 2)
+                c = slice(max(cols[0] - 1, 0), cols[-1] + 2)
+                ax_out.contour(xs[c], ys[r], m[r, c].astype(float), levels=[0.5], colors=color, linewidths=width)
     for room in pred.rooms:
         rows, cols = np.nonzero(room.mask)
         if len(rows):

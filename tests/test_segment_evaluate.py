@@ -227,3 +227,40 @@ def test_room_graph_in_the_metrics(dataset, tmp_path):
     res = evaluate_segmenter(segment_fn=_gt_fn(), scenes_dir=dataset, out_metrics=tmp_path / "m.json")
     g = res["room_graph"]
     assert g["n_gt"] >= 2 and g["precision"] == pytest.approx(1.0) and g["recall"] == pytest.approx(1.0)
+
+
+def test_levels_are_kept_as_encodings_and_counts_not_masks(dataset):
+    """A large floor's few hundred full-size masks must not stay in memory until the summary: an
+    evaluated level holds its instances run-length encoded, and no array of the grid's size."""
+    import dataclasses
+
+    import numpy as np
+
+    from questmaps.io.scene_folder import read_scene
+    from questmaps.raster.scenes import rasterize_scene
+    from questmaps.segment.evaluate import evaluate_level, summarize
+
+    scene = read_scene(next(p for p in sorted(dataset.iterdir()) if p.is_dir()))
+    raster = rasterize_scene(scene)[0]
+    rec, gt, kept = evaluate_level(_gt_fn(), raster, scene, scene_index=0, tags=["x"], heldout=None, name="gt",
+                                   operating_threshold=None, iou=0.5, failures=[])
+    assert gt.rooms and kept.rooms  # what the pictures draw is returned alongside
+    cells = raster.grid.shape[0] * raster.grid.shape[1]
+
+    def arrays(obj):
+        if isinstance(obj, np.ndarray):
+            yield obj
+        elif dataclasses.is_dataclass(obj):
+            for f in dataclasses.fields(obj):
+                yield from arrays(getattr(obj, f.name))
+        elif isinstance(obj, dict):
+            for v in obj.values():
+                yield from arrays(v)
+        elif isinstance(obj, (list, tuple)):
+            for v in obj:
+                yield from arrays(v)
+
+    assert all(a.size < cells for a in arrays(rec))
+    assert len(rec.anns.gt_anns) == len(gt.rooms) + len(gt.transitions)
+    m = summarize([rec], name="gt", split=None, n_scenes=1, operating_threshold=None, iou=0.5, failures=[])
+    assert m["room_f1"] == 1.0 and m["room_graph"]["f1"] == 1.0

@@ -158,18 +158,6 @@ def at_threshold(seg: Segmentation, threshold: float | None) -> Segmentation:
                                transitions=[t for t in seg.transitions if t.score >= threshold])
 
 
-def scores(gts: list[SceneMasks], ranked: list[Segmentation], kept: list[Segmentation], *, iou: float = 0.5,
-           operating: bool = False) -> dict:
-    """COCO AP@0.5 of ``ranked`` and P/R/F1 of ``kept`` (the same predictions above the operating
-    threshold); with ``operating``, also the AP of ``kept`` as ``room_ap50_operating`` / ..."""
-    out = {**coco_ap50(gts, ranked), **prf1(gts, kept, iou=iou)}
-    if operating:
-        ap = coco_ap50(gts, kept)
-        out.update({f"{c}_ap50_operating": ap[f"{c}_ap50"] for c in ("room", "transition")})
-        out.update({f"{c}_pred_operating": ap[f"{c}_pred"] for c in ("room", "transition")})
-    return out
-
-
 def visible_transition_metrics(gts: list[SceneMasks], preds: list[Segmentation], kinds: list[list[str]], *,
                                iou: float = 0.5, kept: list[Segmentation] | None = None) -> dict:
     """Transition AP@0.5 and P/R/F1 with the GT transitions of :data:`HIDDEN_TRANSITIONS` ignored.
@@ -340,8 +328,9 @@ def evaluate_level(fn: SegmentFn, raster, scene: Scene, *, scene_index: int, tag
 
 
 def _scores(records: list[LevelRecord], *, operating_threshold: float | None = None) -> dict:
-    """:func:`scores` of evaluated levels: AP of every returned instance, P/R/F1 of the kept ones;
-    with ``operating_threshold``, also the AP of the kept ones."""
+    """COCO AP@0.5 of every instance the levels returned and P/R/F1 of those kept; with
+    ``operating_threshold``, also the AP of the kept ones as ``room_ap50_operating`` / ... and
+    their count as ``room_pred_operating`` / ..."""
     anns = [r.anns for r in records]
     out = {**coco_ap50_anns(anns), **prf1_counts([r.counts for r in records])}
     if operating_threshold is not None:

@@ -176,8 +176,8 @@ def add_geometric_doorways(
     confirm_score: float = 0.7, add: bool = True, confirm: bool = True, confirm_iou: float = 0.3,
     one_per_pair: bool = True, lone_rooms: bool = False, lone_min_score: float = 0.2,
     lone_score: float = 0.55, corridor_rooms: bool = False, corridor_min_score: float = 0.2,
-    corridor_score: float = 0.55, corridor_min_length_m: float = 0.0, closed_doors: bool = True, closed_min_step_m: float = 0.02,
-    closed_face_quantile: float = 0.35, **gap_kwargs,
+    corridor_score: float = 0.55, corridor_min_length_m: float = 0.0, closed_doors: bool = True,
+    closed_min_step_m: float = 0.02, closed_face_quantile: float = 0.35, **gap_kwargs,
 ) -> Segmentation:
     """``seg`` with its doorways confirmed or added from the wall gaps between its rooms (a new
     Segmentation; ``seg`` is unchanged). ``gap_kwargs`` go to :func:`find_gaps`.

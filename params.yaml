@@ -239,7 +239,8 @@ object_map:
   phys_bias: 0.0          # score = (1 + bias) * spatial + (1 - bias) * visual
   sim_threshold: 1.2      # merge into the best object above this score, else a new object
   denoise_interval: 20    # frames between denoising passes (0: never)
-  min_detections: 3       # final filter
+  min_detections: 3       # final filter ...
+  min_detections_alone: 2 # ... but objects seen this often are kept where their box meets no kept object's (0: off)
   min_object_points: 0
   merge_overlap: 0.7      # final post-merge: point overlap above this ...
   merge_cosine: 0.7       # ... and feature cosine above this (the box merge below)

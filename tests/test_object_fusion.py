@@ -23,7 +23,7 @@ from questmaps.errors import InputError
 from questmaps.io.frames import Frame, intrinsics_matrix
 from questmaps.objects.boxes import OrientedBox, box_from_corners, box_iou_matrix, fit_gravity_box
 from questmaps.objects.detections import Detection2D
-from questmaps.objects.fusion import _Obj, _post_merge, fuse, object_box
+from questmaps.objects.fusion import _keep_seen, _Obj, _post_merge, fuse, object_box
 from questmaps.objects.lift import (
     backproject,
     dbscan_labels,
@@ -233,8 +233,35 @@ def test_features_of_another_width_are_refused(frames):
 
 def test_objects_seen_too_rarely_are_dropped(frames):
     pairs = _pairs(frames[:2])
-    assert len(fuse(pairs)) == 0  # two detections each, three needed
+    assert len(fuse(pairs, min_detections_alone=0)) == 0  # two detections each, three needed
     assert len(fuse(pairs, min_detections=2)) == 2
+    # seen twice, each box meets no well-seen object's: kept alone; once is too few even alone
+    omap = fuse(pairs)
+    assert len(omap) == 2 and omap.stats["kept_alone"] == 2
+    assert len(fuse(_pairs(frames[:1]))) == 0
+
+
+def test_a_rarely_seen_object_is_kept_only_away_from_well_seen_ones():
+    rng = np.random.default_rng(0)
+    feature = class_feature(0, 16)
+
+    def obj(lo, hi, n_det):
+        pts = rng.uniform(lo, hi, (300, 3))
+        return _Obj(np.c_[pts, np.full(len(pts), 2.0)].astype(np.float32), feature, n_det, Counter(["x"]),
+                    Counter([1]))
+
+    sofa = obj([0.0, 0.0, 0.0], [2.0, 0.9, 0.8], 12)
+    its_side = obj([1.9, 0.1, 0.1], [2.3, 0.8, 0.7], 2)  # a view of its end that did not join it
+    picture = obj([4.0, 0.0, 1.2], [4.8, 0.03, 1.8], 2)  # two frames of the walk, nothing near
+    glimpse = obj([6.0, 0.0, 0.0], [6.5, 0.5, 0.5], 1)
+    kw = dict(min_detections=3, min_points=0, box_kw={})
+    kept, alone = _keep_seen([sofa, its_side, picture, glimpse], alone=2, **kw)
+    assert kept == [sofa, picture] and alone == 1
+    assert _keep_seen([sofa, its_side, picture, glimpse], alone=0, **kw) == ([sofa], 0)
+    # with no well-seen object at all, every object seen twice stands alone
+    assert _keep_seen([its_side, picture, glimpse], alone=2, **kw) == ([its_side, picture], 2)
+    with pytest.raises(InputError, match="min_detections_alone"):
+        ObjectMapConfig(min_detections_alone=-1)
 
 
 def test_unlike_features_do_not_merge_and_captions_are_voted(frames):

@@ -171,7 +171,11 @@ class ObjectMapConfig:
     phys_bias: score = (1 + phys_bias) * spatial + (1 - phys_bias) * visual (0: their sum).
     sim_threshold: a detection merges into its best object when the score exceeds this.
     denoise_interval: every this many frames, each object keeps its largest DBSCAN cluster (0: never).
-    min_detections: objects seen fewer times are dropped at the end.
+    min_detections: objects seen fewer times are dropped at the end ...
+    min_detections_alone: ... except those seen at least this many times whose box meets the box
+        of no object seen ``min_detections`` times (0: none kept). A rarely seen object beside a
+        well-seen one is mostly a piece or a duplicate of it; one standing alone is the only
+        view of what is there (a picture in two frames of the walk).
     min_object_points: objects with fewer points are dropped at the end.
     merge_overlap: final post-merge of two objects whose overlap exceeds this ...
     merge_overlap_cosine: ... and whose features' cosine exceeds this. Lower than
@@ -247,6 +251,7 @@ class ObjectMapConfig:
     sim_threshold: float = 1.2
     denoise_interval: int = 20
     min_detections: int = 3
+    min_detections_alone: int = 2
     min_object_points: int = 0
     merge_overlap: float = 0.7
     merge_cosine: float = 0.7
@@ -306,5 +311,7 @@ class ObjectMapConfig:
         if not self.box_outlier_std >= 0 or self.box_outlier_neighbors < 1:
             raise InputError("object_map.box_outlier_std must be >= 0 and box_outlier_neighbors >= 1, got "
                              f"{self.box_outlier_std} and {self.box_outlier_neighbors}")
+        if self.min_detections_alone < 0:
+            raise InputError(f"object_map.min_detections_alone must be >= 0 (0: off), got {self.min_detections_alone}")
         if not -1.0 <= self.phys_bias <= 1.0:
             raise InputError(f"object_map.phys_bias must be in [-1, 1], got {self.phys_bias}")

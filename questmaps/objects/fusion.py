@@ -14,7 +14,8 @@ A detection whose best score exceeds ``sim_threshold`` merges into that object (
 concatenated and downsampled, feature = detection-count-weighted mean, re-normalised); otherwise it
 starts a new object. Scores are computed against the map as it was before the frame, as in
 ConceptGraphs. Every ``denoise_interval`` frames each object keeps its largest DBSCAN cluster. At
-the end: a last denoise, objects seen fewer than ``min_detections`` times are dropped, and pairs
+the end: a last denoise, objects seen fewer than ``min_detections`` times are dropped (unless seen
+``min_detections_alone`` times with a box that meets no well-seen object's: ``_keep_seen``), and pairs
 whose overlap exceeds ``merge_overlap`` with feature cosine above ``merge_overlap_cosine`` are
 merged (ConceptGraphs asks 0.7 of the cosine too; text features of synonyms fall below it; a pair
 under ``merge_cosine`` also needs boxes of a size, ``merge_overlap_volume_ratio``), then alike
@@ -450,6 +451,7 @@ def fuse(
     sim_threshold: float = _D.sim_threshold,
     denoise_interval: int = _D.denoise_interval,
     min_detections: int = _D.min_detections,
+    min_detections_alone: int = _D.min_detections_alone,
     min_object_points: int = _D.min_object_points,
     merge_overlap: float = _D.merge_overlap,
     merge_cosine: float = _D.merge_cosine,
@@ -520,7 +522,8 @@ def fuse(
     _denoise(objs, voxel_m=voxel_m, eps=dbscan_eps, min_points=dbscan_min_points)
     box_kw = {"range_ratio": box_range_ratio, "flat_ratio": box_flat_ratio, "base_share": box_base_share, "floors": tuple(float(z) for z in floors), "outlier_std": box_outlier_std, "outlier_neighbors": box_outlier_neighbors}
     stats["objects_before_filter"] = len(objs)
-    objs = [o for o in objs if o.n_det >= min_detections and len(o.points) >= min_object_points]
+    objs, stats["kept_alone"] = _keep_seen(objs, min_detections=min_detections, alone=min_detections_alone,
+                                           min_points=min_object_points, box_kw=box_kw)
     objs, merges = _post_merge(objs, radius=spatial_radius_m, overlap=merge_overlap,
                                cosine=merge_cosine, overlap_cosine=merge_overlap_cosine, voxel_m=voxel_m,
                                box_overlap=merge_box_overlap, box_iou=merge_box_iou,
@@ -531,6 +534,28 @@ def fuse(
     if skipped:
         log.warning("object map: skipped %s", ", ".join(f"{v} {k}" for k, v in sorted(skipped.items())))
     return ObjectMap(objects=[_finish(o, box_kw) for o in objs], dim=dim or 0, stats=stats)
+
+
+def _keep_seen(objs: list[_Obj], *, min_detections: int, alone: int, min_points: int,
+               box_kw: dict) -> tuple[list[_Obj], int]:
+    """(the objects the final filter keeps, in map order; how many of them were kept alone).
+
+    An object with at least ``min_points`` points is kept when seen ``min_detections`` times, or
+    ``alone`` times (fewer than ``min_detections``; 0: never) where its box meets the box of no
+    object seen ``min_detections`` times. A rarely seen object beside a well-seen one is mostly
+    a piece of it (a view of its side that did not join) or a duplicate; one standing alone (a
+    picture in two frames of a walk) is the only view of what is there.
+    """
+    full = [o for o in objs if len(o.points) >= min_points]
+    keep = [o.n_det >= min_detections for o in full]
+    rare = [i for i, o in enumerate(full) if 0 < alone <= o.n_det < min_detections]
+    if rare:
+        seen = [o.box(box_kw) for o, k in zip(full, keep) if k]
+        inter, _, _ = box_overlap_matrices([full[i].box(box_kw) for i in rare], seen)
+        for i, meets in zip(rare, inter.max(axis=1, initial=0.0) > 0):
+            keep[i] = not meets
+    kept = [o for o, k in zip(full, keep) if k]
+    return kept, len(kept) - sum(o.n_det >= min_detections for o in full)
 
 
 def _associate(objs: list[_Obj], new: list[_Obj], *, radius: float, phys_bias: float,

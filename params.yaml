@@ -245,7 +245,7 @@ object_map:
   merge_overlap: 0.7      # final post-merge: point overlap above this ...
   merge_cosine: 0.7       # ... and feature cosine above this (the box merge below)
   merge_overlap_cosine: 0.3 # the point-overlap merge's cosine (caption features; with clip features start from 0.7)
-  merge_overlap_volume_ratio: 0.1  # ... where the cosine is under merge_cosine, the smaller box must hold this share of the larger's volume (0: off)
+  merge_overlap_volume_ratio: 0.25 # ... where the cosine is under merge_cosine, the smaller box must hold this share of the larger's volume (0: off)
   merge_box_overlap: 0.5  # then alike pairs whose boxes overlap more than this share of the smaller (0: off)
   merge_box_iou: 0.4      # last, any pair whose boxes' 3D IoU exceeds this, whatever its features (0: off)
   box_range_ratio: 2.0    # boxes from the points seen within this x an object's near range (noise grows with range^2; 0: all)

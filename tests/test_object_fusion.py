@@ -528,7 +528,16 @@ def test_point_overlap_merge_at_the_low_cosine_needs_one_space():
     assert n == 0 and len(kept) == 2  # its box fills a small share of the bed's
     # two pieces of one cushion under synonyms still merge at the low cosine
     patch = voxel_downsample(cushion, 0.025)
-    pieces = [_Obj(patch.copy(), _unit([1, 0, 0, 0]), 5, Counter(["cushion"]), Counter([2])),
-              _Obj(patch[patch[:, 0] < 0.5].copy(), _unit([0.45, 0.89, 0, 0]), 3, Counter(["throw pillow"]), Counter([2]))]
-    merged, n = _post_merge(pieces, overlap_volume_ratio=0.1, **kw)
+
+    def pieces():
+        return [_Obj(patch.copy(), _unit([1, 0, 0, 0]), 5, Counter(["cushion"]), Counter([2])),
+                _Obj(patch[patch[:, 0] < 0.5].copy(), _unit([0.45, 0.89, 0, 0]), 3, Counter(["throw pillow"]),
+                     Counter([2]))]
+
+    merged, n = _post_merge(pieces(), overlap_volume_ratio=0.1, **kw)
     assert n == 1 and merged[0].n_det == 8
+    # ... at the default share too (a quarter: the piece holds about 60 % of the cushion's box),
+    # where the cushion stays apart from the bed
+    ratio = ObjectMapConfig().merge_overlap_volume_ratio
+    assert _post_merge(pieces(), overlap_volume_ratio=ratio, **kw)[1] == 1
+    assert _post_merge(objs(), overlap_volume_ratio=ratio, **kw)[1] == 0

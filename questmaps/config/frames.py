@@ -258,7 +258,7 @@ class ObjectMapConfig:
     merge_overlap_cosine: float = 0.3
     merge_box_overlap: float = 0.5
     merge_box_iou: float = 0.4
-    merge_overlap_volume_ratio: float = 0.1
+    merge_overlap_volume_ratio: float = 0.25
     box_range_ratio: float = 2.0
     box_flat_ratio: float = 0.1
     box_base_share: float = 0.5

@@ -6,8 +6,9 @@ Runs the same house, frames, masks and settings as ``benchmarks/object_map_house
 missed object, in this order:
 
 - ``unseen``: no frame shows it (``min_mask_px`` pixels of depth);
-- ``few views``: fewer frames show it than ``object_map.min_detections``, so no object of it can
-  pass the final filter;
+- ``few views``: fewer frames show it than the final filter asks of an object
+  (``object_map.min_detections``, or ``min_detections_alone`` where that is lower and on), so no
+  object of it can pass it;
 - ``dropped``: no fused object holds a detection of it (its masks were filtered, lifted to too
   few points, or its detections made objects that the final filter dropped: views of different
   parts that never overlapped, captions too unlike to associate);
@@ -100,7 +101,10 @@ def house_misses(seed: int, *, masks: str, embedder, object_map: dict, work: Pat
     matched = set(pairs[:, 1].tolist())
     iou = box_iou_matrix(list(records.boxes), gts)
     views = view_counts(keep["frames"], min_px=keep["min_px"])
-    min_det = ObjectMapConfig(**object_map).min_detections
+    cfg = ObjectMapConfig(**object_map)
+    min_det = cfg.min_detections  # the fewest views an object can be kept with
+    if 0 < cfg.min_detections_alone < min_det:
+        min_det = cfg.min_detections_alone
     misses = []
     for j, o in enumerate(house.objects):
         if j in matched:

@@ -396,3 +396,61 @@ def test_furnish_unknown_label_raises_and_tiny_room_is_empty():
     objs = furnish_room(label="bedroom", polygon=box(0, 0, 0.3, 0.3), room_id=0, level=0,
                         floor_z=0.0, rng=np.random.default_rng(0))
     assert objs == []
+
+
+def _down_to_floor(o) -> bool:
+    """Whether a person walks round ``o``: it reaches down to the floor and is not on another."""
+    from questmaps.synth.priors import object_relations
+
+    rels = {r.relation for r in object_relations().get(o.category, ())}
+    return (o.category not in FLOOR_COVERS and o.center[2] - o.half_extents[2] < 0.35
+            and rels != {"on"})
+
+
+def _walkway(room: Polygon, objs, half: float = 0.25) -> shapely.Geometry:
+    """The largest piece of floor a person (``half`` a shoulder width) can stand on."""
+    floor = room.buffer(-half)
+    feet = [_footprint(o) for o in objs if _down_to_floor(o)]
+    if feet:
+        floor = floor.difference(shapely.union_all(feet).buffer(half))
+    parts = [g for g in shapely.get_parts(floor) if g.area > 0]
+    return max(parts, key=lambda g: g.area)
+
+
+@pytest.mark.parametrize("label, size", [("bathroom", (3.2, 1.1)), ("bathroom", (2.0, 3.3)),
+                                         ("dining room", (3.0, 2.6)), ("bedroom", (3.0, 3.0)),
+                                         ("kitchen", (2.4, 3.6))])
+def test_furniture_leaves_the_door_and_every_floor_object_within_reach(label, size):
+    # Narrow rooms, furnished as the generator furnishes them: nothing on the floor walls a
+    # door or another object off from the walkway (a shower across a narrow bathroom); 1 cm
+    # for the furnisher's coarser arcs.
+    room = box(0.0, 0.0, *size)
+    door = box(0.0, 0.2, 0.6, 0.9)
+    for seed in range(25):
+        objs = furnish_room(label=label, polygon=room, room_id=0, level=0, floor_z=0.0,
+                            rng=np.random.default_rng(seed), keepout=[door])
+        walk = _walkway(room, objs)
+        assert walk.distance(door) <= 0.6 + 0.01
+        for o in objs:
+            if _down_to_floor(o):
+                assert walk.distance(_footprint(o)) <= 0.6 + 0.01, (seed, o.category)
+
+
+def test_a_floor_object_cutting_off_the_far_end_is_placed_elsewhere_or_left_out():
+    # Without the rule, 1 in 10 of these narrow bathrooms had a floor object out of reach;
+    # a shower spanning the 1.1 m width between the door and the vanity is never kept there.
+    from questmaps.synth.furnish import _Access, _Placed, _Room
+
+    room = _Room(box(0.0, 0.0, 3.2, 1.1), [box(0.0, 0.2, 0.6, 0.9)])
+    placed = _Placed()
+    vanity = box(2.7, 0.1, 3.2, 1.0)
+    placed.poly.append(vanity)
+    placed.standing.append(True)
+    access = _Access(room)
+    across = box(1.5, 0.0, 2.4, 1.05)  # leaves a 5 cm gap along one wall
+    along = box(1.5, 0.0, 2.4, 0.5)  # leaves a 0.6 m passage
+    assert access.first_clear(placed, np.array([across])) is None
+    assert access.first_clear(placed, np.array([across, along])) == 1
+    # a room too small to walk in keeps no walkway: anything that fits is placed
+    tiny = _Access(_Room(box(0.0, 0.0, 0.45, 0.45), None))
+    assert tiny.first_clear(_Placed(), np.array([box(0.0, 0.0, 0.4, 0.4)])) == 0

@@ -8,6 +8,13 @@ random candidate poses, checked vectorised: inside the room, clear of the keep-o
 3D box overlap with what is placed (floor covers excepted: furniture stands on them and is raised
 by their thickness). An object that finds no pose is left out, as in a real, crowded room.
 
+Furniture on the floor also keeps the room usable (``_Access``): the floor a person can stand on
+(the room shrunk by half a shoulder width, minus the footprint of every object down to the floor,
+a curtain included, grown by the same) keeps one main piece, and a new floor object may not cut that piece off from a doorway's
+keep-out area or from any floor object (the new one included) it reached before: each stays
+within arm's reach of it. A shower across a narrow bathroom, walling its vanity off from the
+door, is refused and tried elsewhere. A room too small to walk in at all is furnished as before.
+
 Box frame of every returned object (``ObjectGT.rotation`` columns): axis 0 along the wall it
 stands against (its width), axis 1 pointing away from that wall into the room (its front), axis 2
 up. Free-standing objects face a random direction, mostly aligned with the room's main axis.
@@ -28,6 +35,10 @@ _BATCHES = (12, 48)  # candidate poses per try: a small batch first (most object
 _EPS = 1e-4  # m; boxes touching within this are not overlapping
 _WALL_GAP = (0.005, 0.05)  # m between a wall and an object against it
 _CEILING_GAP = 0.02  # m kept free under the ceiling
+_PERSON_HALF_M = 0.25  # half a person's shoulder width: walkways are at least twice this
+_REACH_M = 0.6  # m from where a person stands to what they can reach (a door, an object)
+_LOW_M = 0.35  # an object hanging or standing lower than this above the floor is walked round
+_ACCESS_TRIES = 8  # valid candidate poses tested for access per batch, in order
 
 
 def sample_categories(*, label: str, rng: np.random.Generator) -> list[str]:
@@ -107,9 +118,54 @@ class _Placed:
         self.cover: list[bool] = []
         self.dependents: list[int] = []
         self.poly: list[shapely.Geometry] = []
+        self.standing: list[bool] = []  # stands on the floor (or a rug): walkways go round it
 
     def indices(self, category: str) -> list[int]:
         return [i for i, c in enumerate(self.category) if c == category]
+
+
+class _Access:
+    """Whether a new floor object keeps the room walkable (see the module doc)."""
+
+    def __init__(self, room: _Room):
+        self.doors = [] if room.keepout is None else list(shapely.get_parts(room.keepout))
+        self.floor = room.poly.buffer(-_PERSON_HALF_M)
+        self._before: tuple[int, list[bool], list[bool]] | None = None
+
+    def _main(self, feet: list) -> shapely.Geometry | None:
+        """The largest piece of floor a person can stand on with ``feet`` in the room."""
+        free = self.floor
+        if feet:
+            free = free.difference(shapely.union_all(feet).buffer(_PERSON_HALF_M, quad_segs=4))
+        parts = [g for g in shapely.get_parts(free) if g.area > 0]
+        return max(parts, key=lambda g: g.area) if parts else None
+
+    def _reached(self, main: shapely.Geometry | None, feet: list) -> tuple[list[bool], list[bool]]:
+        if main is None:
+            return [False] * len(self.doors), [False] * len(feet)
+        return ([bool(shapely.distance(main, d) <= _REACH_M) for d in self.doors],
+                [bool(shapely.distance(main, f) <= _REACH_M) for f in feet])
+
+    def first_clear(self, placed: _Placed, boxes: np.ndarray) -> int | None:
+        """Index of the first of ``boxes`` (candidate footprints, in order) that keeps access;
+        None when none does."""
+        if self.floor.is_empty:
+            return 0  # too small to walk in: nothing to keep
+        feet = [p for p, st in zip(placed.poly, placed.standing) if st]
+        if self._before is None or self._before[0] != len(placed.poly):
+            doors_ok, feet_ok = self._reached(self._main(feet), feet)
+            self._before = (len(placed.poly), doors_ok, feet_ok)
+        _, doors_ok, feet_ok = self._before
+        for k, box in enumerate(boxes):
+            main = self._main(feet + [box])
+            if main is None:
+                continue
+            doors_now, feet_now = self._reached(main, feet + [box])
+            if not feet_now[-1]:
+                continue
+            if all(now or not was for was, now in zip(doors_ok + feet_ok, doors_now + feet_now[:-1])):
+                return k
+        return None
 
 
 def _axes(yaw: float) -> tuple[np.ndarray, np.ndarray]:
@@ -210,8 +266,9 @@ def _on_poses(rel: Relation, placed: _Placed, w, d, rng):
     return center, np.full(n, tyaw), valid, ti
 
 
-def _place_one(category, rel, room, placed, floor_z, ceiling_z, rng) -> bool:
-    """Try to place one instance; returns True when placed (``placed`` is extended)."""
+def _place_one(category, rel, room, placed, floor_z, ceiling_z, rng, access: _Access | None = None) -> bool:
+    """Try to place one instance; returns True when placed (``placed`` is extended). ``access``:
+    floor objects must keep the room walkable (``_Access``)."""
     size = object_sizes()[category]
     is_cover = rel.relation == "cover"
     others = [i for i in range(len(placed.category)) if placed.cover[i] == is_cover]
@@ -258,6 +315,12 @@ def _place_one(category, rel, room, placed, floor_z, ceiling_z, rng) -> bool:
         if len(ok) == 0:
             continue
         k = int(ok[0])
+        standing = rel.relation != "on" and not is_cover and z0[k] - floor_z < _LOW_M
+        if standing and access is not None:
+            first = access.first_clear(placed, boxes[ok[:_ACCESS_TRIES]])
+            if first is None:
+                continue
+            k = int(ok[first])
         base = float(z0[k])
         covers = [placed.poly[i] for i in range(len(placed.category)) if placed.cover[i]]
         if rel.relation in ("floor", "near") and covers:
@@ -274,6 +337,7 @@ def _place_one(category, rel, room, placed, floor_z, ceiling_z, rng) -> bool:
         placed.cover.append(is_cover)
         placed.dependents.append(0)
         placed.poly.append(boxes[k])
+        placed.standing.append(standing)
         if target >= 0:
             placed.dependents[target] += 1
         return True
@@ -311,10 +375,11 @@ def furnish_room(
     categories.sort(key=_rank)  # stable: table order within a rank
     room = _Room(polygon, keepout)
     placed = _Placed()
+    access = _Access(room)
     for cat in categories:
         rel = _choose_relation(cat, placed, rng)
         if rel is not None:
-            _place_one(cat, rel, room, placed, floor_z, ceiling_z, rng)
+            _place_one(cat, rel, room, placed, floor_z, ceiling_z, rng, access)
     out = []
     for i, cat in enumerate(placed.category):
         c, s = np.cos(placed.yaw[i]), np.sin(placed.yaw[i])

@@ -462,11 +462,41 @@ def test_a_rug_merged_with_the_sofa_on_it_keeps_its_own_layer():
         assert np.allclose(object_box(pts, floors=(0.0,)).extent, object_box(pts, base_share=0).extent)
     # a layer that is under half of the points is left as it is
     half = np.concatenate([rug[:1500], sofa])
-    assert np.allclose(object_box(half, floors=(0.0,)).extent, object_box(half, base_share=0).extent)
+    assert np.allclose(object_box(half, floors=(0.0,), skirt_m=0).extent, object_box(half, base_share=0).extent)
     # the same points on no known floor: a wall cabinet's underside seen from below, or no storeys
     lifted = merged + np.array([0.0, 0.0, 1.4, 0.0], np.float32)
     assert object_box(lifted, floors=(0.0, 3.0)).extent[2] > 0.8
     assert object_box(merged).extent[2] > 0.8
+
+
+def test_floor_points_reaching_out_past_furniture_stay_out_of_its_box():
+    rng = np.random.default_rng(6)
+    # a sofa (1.2 x 0.5 m, 0.85 m tall) whose masks took part of the rug under it (a third of
+    # the points: too few to be the rug) and bled onto the floor in front of it
+    seat = np.c_[rng.uniform(-0.6, 0.6, (900, 1)), rng.uniform(-0.1, 0.4, (900, 1)), rng.normal(0.45, 0.005, (900, 1))]
+    back = np.c_[rng.uniform(-0.6, 0.6, (600, 1)), rng.normal(0.4, 0.005, (600, 1)), rng.uniform(0.45, 0.85, (600, 1))]
+    front = np.c_[rng.uniform(-0.6, 0.6, (500, 1)), rng.normal(-0.1, 0.005, (500, 1)), rng.uniform(0.0, 0.45, (500, 1))]
+    sofa = np.c_[np.concatenate([seat, back, front]), np.full(2000, 1.5)].astype(np.float32)
+    rug = _rug(rng, n=1000) * np.array([1.0, 1.6, 1.0, 1.0], np.float32)  # 1.4 x 1.6 m round it
+    merged = np.concatenate([sofa, rug])
+    truth = OrientedBox.from_yaw([0.0, 0.15, 0.425], [1.2, 0.5, 0.85])
+    trimmed = object_box(merged, floors=(0.0,))  # default skirt_m 0.05
+    whole = object_box(merged, floors=(0.0,), skirt_m=0)
+    assert whole.extent[:2].min() > 1.2 and trimmed.extent[:2].min() < 0.7
+    assert trimmed.extent[2] > 0.8  # still the sofa's height, down to the floor
+    iou = box_iou_matrix([trimmed, whole], [truth])[:, 0]
+    assert iou[0] >= 0.6 and iou[1] < 0.4
+    # the sofa alone, a table with its legs under its top, and a rug alone: as they were
+    table = np.concatenate([_rug(rng, top=0.75, sigma=0.005),
+                            np.c_[rng.uniform(-0.6, -0.55, (300, 2)), rng.uniform(0, 0.75, 300), np.full(300, 1.5)]])
+    for pts in (sofa, table.astype(np.float32), rug):
+        assert np.allclose(object_box(pts, floors=(0.0,)).extent, object_box(pts, floors=(0.0,), skirt_m=0).extent)
+    # no storey's floor under it (a wall cabinet seen from below), or no storeys given: as it was
+    lifted = merged + np.array([0.0, 0.0, 1.4, 0.0], np.float32)
+    assert object_box(lifted, floors=(0.0, 3.0)).extent[:2].min() > 1.2
+    assert object_box(merged).extent[:2].min() > 1.2
+    with pytest.raises(InputError, match="box_skirt_m"):
+        ObjectMapConfig(box_skirt_m=-0.01)
 
 
 def test_box_settings_are_checked():

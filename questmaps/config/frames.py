@@ -221,6 +221,11 @@ class ObjectMapConfig:
         points within 4 cm of its underside, that underside on a storey's floor, is a flat floor
         object that something stands on (a rug and the sofa on it, merged into one mask): its
         box is that layer's (0: off; needs the storeys, as a scene folder has them).
+    box_skirt_m: an object reaching higher than 15 cm whose underside is on a storey's floor
+        keeps, of the points within 4 cm of that underside, only those inside the footprint of
+        the points above them grown by this much (m; 0: off): furniture is no wider at the
+        floor than above it, while its masks bleed onto the floor round it and a rug it stands
+        on joins it where one mask took both.
     depth_median_px: each frame's depth goes through a median filter of this window (px, odd;
         0 or 1: off) before anything reads it, as RGB-D mapping front ends smooth raw depth
         (KinectFusion's bilateral filter): the noise of far depth, which smears thin objects
@@ -262,6 +267,7 @@ class ObjectMapConfig:
     box_range_ratio: float = 2.0
     box_flat_ratio: float = 0.1
     box_base_share: float = 0.5
+    box_skirt_m: float = 0.05
     box_outlier_std: float = 2.0
     box_outlier_neighbors: int = 20
     depth_median_px: int = 5
@@ -306,6 +312,8 @@ class ObjectMapConfig:
             raise InputError(f"object_map.merge_box_iou must be in [0, 1] (0: off), got {self.merge_box_iou}")
         if not self.box_flat_ratio >= 0:
             raise InputError(f"object_map.box_flat_ratio must be >= 0 (0: off), got {self.box_flat_ratio}")
+        if not self.box_skirt_m >= 0:
+            raise InputError(f"object_map.box_skirt_m must be >= 0 (0: off), got {self.box_skirt_m}")
         if not 0 <= self.box_base_share <= 1:
             raise InputError(f"object_map.box_base_share must be in [0, 1] (0: off), got {self.box_base_share}")
         if not self.box_outlier_std >= 0 or self.box_outlier_neighbors < 1:

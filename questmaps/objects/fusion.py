@@ -328,6 +328,7 @@ def object_box(points: np.ndarray, *, range_ratio: float = _D.box_range_ratio,
                base_share: float = _D.box_base_share,
                outlier_std: float = _D.box_outlier_std,
                outlier_neighbors: int = _D.box_outlier_neighbors,
+               skirt_m: float = _D.box_skirt_m,
                floors: Sequence[float] = ()) -> OrientedBox:
     """The gravity box of an object's points (float (n, 4): x, y, z, range seen from, m; (n, 3)
     points have no ranges, and the range filter is skipped).
@@ -338,8 +339,9 @@ def object_box(points: np.ndarray, *, range_ratio: float = _D.box_range_ratio,
     0 turns either off. A filter that would leave under 8 points is skipped. Then a flat floor
     object with something standing on it keeps only its own layer (:func:`base_layer`,
     ``base_share``; only where its underside is on one of ``floors``, the storeys' floor heights:
-    none given, none looked for), and a flat object's height comes from the bulk of its points
-    (:func:`flat_box`, ``flat_ratio``).
+    none given, none looked for), a taller one standing on a floor loses the points of its
+    bottom layer that reach out past the rest of it (:func:`trim_skirt`, ``skirt_m``), and a flat
+    object's height comes from the bulk of its points (:func:`flat_box`, ``flat_ratio``).
     """
     pts = np.asarray(points[:, :3], np.float64)
     if range_ratio > 0 and points.shape[1] > 3 and len(pts) >= _MIN_BOX_POINTS:
@@ -356,6 +358,8 @@ def object_box(points: np.ndarray, *, range_ratio: float = _D.box_range_ratio,
             pts = pts[np.asarray(idx)]
     if base_share > 0 and len(floors) and len(pts) >= _MIN_BOX_POINTS:
         pts = base_layer(pts, share=base_share, floors=floors)
+    if skirt_m > 0 and len(floors) and len(pts) >= _MIN_BOX_POINTS:
+        pts = trim_skirt(pts, margin_m=skirt_m, floors=floors)
     box = fit_gravity_box(pts)
     if flat_ratio > 0 and len(pts) >= _MIN_BOX_POINTS:
         box = flat_box(box, pts, ratio=flat_ratio)
@@ -370,6 +374,7 @@ _FLAT_MAX_M = 0.15  # only a box at most this tall can be a flat horizontal obje
 
 _BASE_LAYER_M = 0.04  # a flat floor object's layer: this far above its points' underside
 _ON_FLOOR_M = 0.05  # ... whose underside is this close to a storey's floor
+_SKIRT_M = 0.1  # an object's bottom layer, whose points must lie under the rest of it
 
 
 def base_layer(pts: np.ndarray, *, share: float, floors: Sequence[float]) -> np.ndarray:
@@ -393,6 +398,34 @@ def base_layer(pts: np.ndarray, *, share: float, floors: Sequence[float]) -> np.
     if low.sum() < _MIN_BOX_POINTS or low.mean() < share:
         return pts
     return pts[low]
+
+
+def trim_skirt(pts: np.ndarray, *, margin_m: float, floors: Sequence[float]) -> np.ndarray:
+    """``pts`` (float (n, 3)) without the points of its bottom layer that lie outside the
+    footprint of the rest of it.
+
+    Furniture is no wider at the floor than above it (a sofa's base and legs stand under its
+    seat and back), but its masks bleed onto the floor round it, and a rug it stands on joins it
+    where a segmenter merges the two: those points lie in a layer a few centimetres thick on the
+    floor and reach out past the furniture, and the box took them (a sofa's 0.85 m depth became
+    1.95 m). For an object reaching higher than 15 cm whose underside (2nd percentile) is on one
+    of ``floors``, the points within 10 cm of that underside (a rug's, with the depth noise of a
+    floor filmed at a grazing angle) are kept only inside the gravity box of the points above
+    them, grown by ``margin_m``.
+    """
+    z = pts[:, 2]
+    lo = float(np.quantile(z, _FLAT_LOW_Q))
+    if float(z.max()) - lo <= _FLAT_MAX_M or not any(abs(lo - f) <= _ON_FLOOR_M for f in floors):
+        return pts
+    low = z < lo + _SKIRT_M
+    if (~low).sum() < _MIN_BOX_POINTS or not low.any():
+        return pts
+    above = fit_gravity_box(pts[~low])
+    rel = (pts[low, :2] - above.center[:2]) @ above.axes[:2, :2]
+    inside = np.all(np.abs(rel) <= above.extent[:2] / 2 + margin_m, axis=1)
+    keep = ~low
+    keep[np.flatnonzero(low)[inside]] = True
+    return pts[keep] if keep.sum() >= _MIN_BOX_POINTS else pts
 
 
 def flat_box(box: OrientedBox, pts: np.ndarray, *, ratio: float) -> OrientedBox:
@@ -464,6 +497,7 @@ def fuse(
     box_base_share: float = _D.box_base_share,
     box_outlier_std: float = _D.box_outlier_std,
     box_outlier_neighbors: int = _D.box_outlier_neighbors,
+    box_skirt_m: float = _D.box_skirt_m,
     floors: Sequence[float] = (),
     on_frame: Callable[[int], None] | None = None,
 ) -> ObjectMap:
@@ -520,7 +554,7 @@ def fuse(
             on_frame(stats["frames"])
 
     _denoise(objs, voxel_m=voxel_m, eps=dbscan_eps, min_points=dbscan_min_points)
-    box_kw = {"range_ratio": box_range_ratio, "flat_ratio": box_flat_ratio, "base_share": box_base_share, "floors": tuple(float(z) for z in floors), "outlier_std": box_outlier_std, "outlier_neighbors": box_outlier_neighbors}
+    box_kw = {"range_ratio": box_range_ratio, "flat_ratio": box_flat_ratio, "base_share": box_base_share, "floors": tuple(float(z) for z in floors), "outlier_std": box_outlier_std, "outlier_neighbors": box_outlier_neighbors, "skirt_m": box_skirt_m}
     stats["objects_before_filter"] = len(objs)
     objs, stats["kept_alone"] = _keep_seen(objs, min_detections=min_detections, alone=min_detections_alone,
                                            min_points=min_object_points, box_kw=box_kw)

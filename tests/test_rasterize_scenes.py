@@ -197,6 +197,8 @@ def test_doorways_free_in_floor_slice_occupied_in_ceiling_slice():
                 (lintel if t.has_lintel else open_top).append(spans)
     assert len(lintel) >= 8 and len(open_top) >= 2
     floor_span, ceiling_span = np.array(lintel).T
-    assert np.median(floor_span) <= 0.1 and np.median(ceiling_span) >= 0.8
+    # furniture beside a doorway (clear of its swing) reaches into the cells of its faces at
+    # the floor: up to a sixth of the positions along a door in these three scenes
+    assert np.median(floor_span) <= 0.2 and np.median(ceiling_span) >= 0.8
     assert np.mean(ceiling_span > floor_span + 0.3) >= 0.8
     assert np.median(np.array(open_top)[:, 1]) <= 0.2

@@ -88,10 +88,10 @@ def miss_cause(inst: int, gt_box, views: int, *, objects: list, boxes: list, min
 
 
 def house_misses(seed: int, *, masks: str, embedder, object_map: dict, work: Path, cache: Path | None,
-                 max_rooms: int) -> tuple[dict, list[dict]]:
+                 max_rooms: int, frames_settings: dict | None = None) -> tuple[dict, list[dict]]:
     keep: dict = {}
     row = omh.measure_house(seed, masks=masks, embedder=embedder, object_map=object_map, work=work,
-                            cache=cache, max_rooms=max_rooms, keep=keep)
+                            cache=cache, max_rooms=max_rooms, keep=keep, frames_settings=frames_settings)
     house, result, records = keep["house"], keep["result"], keep["records"]
     objects = result.object_map.objects
     if len(objects) != len(records.boxes):
@@ -126,6 +126,8 @@ def main() -> None:
     ap.add_argument("--max-rooms", type=int, default=8)
     ap.add_argument("--object-map", nargs="*", default=[], metavar="KEY=VALUE",
                     help="object_map settings (params.yaml object_map keys) other than their defaults")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="frames settings (params.yaml frames keys) other than their defaults")
     ap.add_argument("--cache", type=Path, default=None, help="as object_map_house.py's --cache")
     ap.add_argument("--list", action="store_true", help="print every missed object too")
     args = ap.parse_args()
@@ -137,11 +139,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             row, misses = house_misses(seed, masks=args.masks, embedder=embedder, object_map=om, work=Path(tmp),
-                                       cache=args.cache, max_rooms=args.max_rooms)
+                                       cache=args.cache, max_rooms=args.max_rooms,
+                                       frames_settings={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.set)})
             gt_total += row["gt_objects"]
             everything += misses
             print(json.dumps({"seed": seed, "gt_objects": row["gt_objects"], "missed": len(misses),
-                              "causes": dict(Counter(m["cause"] for m in misses))}))
+                              "odometry": row["odometry"], "causes": dict(Counter(m["cause"] for m in misses))}))
             if args.list:
                 for m in misses:
                     print("  " + json.dumps(m))
@@ -149,7 +152,7 @@ def main() -> None:
     by_cat = Counter(m["category"] for m in everything)
     print(json.dumps({"houses": len(args.seeds), "gt_objects": gt_total, "missed": len(everything),
                       "causes": {c: causes[c] for c in CAUSES if causes[c]},
-                      "categories": dict(by_cat.most_common()), "masks": args.masks, "object_map": args.object_map}))
+                      "categories": dict(by_cat.most_common()), "masks": args.masks, "set": args.set, "object_map": args.object_map}))
 
 
 if __name__ == "__main__":

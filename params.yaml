@@ -253,7 +253,7 @@ object_map:
   box_outlier_neighbors: 20 # ... over this many neighbours
   box_flat_ratio: 0.1     # a box <= 15 cm tall whose points' central height spread is under this x its short side is a flat surface (a rug): median top, 2nd-percentile underside (0: off)
   box_base_share: 0.5     # an object taller than 15 cm with this share of its points within 4 cm of its underside is a rug with furniture on it (one mask): its box is that layer (0: off)
-  box_skirt_m: 0.05       # an object taller than 15 cm on a floor keeps only the points of its bottom 4 cm inside the footprint of its points above, grown by this (m): mask bleed and a rug it stands on stay out of its box (0: off)
+  box_skirt_m: 0.05       # an object taller than 15 cm on a floor keeps only the points of its bottom 10 cm inside the footprint of its points above, grown by this (m): mask bleed and a rug it stands on stay out of its box (0: off)
   depth_median_px: 5      # median filter of each frame's depth (px, odd; 0: off) before ICP and lifting
   refine_poses: true      # frame-to-model point-to-plane ICP (open3d) against the depth fused so far
   icp_voxel_m: 0.05       # its downsampling

@@ -222,7 +222,7 @@ class ObjectMapConfig:
         object that something stands on (a rug and the sofa on it, merged into one mask): its
         box is that layer's (0: off; needs the storeys, as a scene folder has them).
     box_skirt_m: an object reaching higher than 15 cm whose underside is on a storey's floor
-        keeps, of the points within 4 cm of that underside, only those inside the footprint of
+        keeps, of the points within 10 cm of that underside, only those inside the footprint of
         the points above them grown by this much (m; 0: off): furniture is no wider at the
         floor than above it, while its masks bleed onto the floor round it and a rug it stands
         on joins it where one mask took both.

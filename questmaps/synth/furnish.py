@@ -9,10 +9,10 @@ random candidate poses, checked vectorised: inside the room, clear of the keep-o
 by their thickness). An object that finds no pose is left out, as in a real, crowded room.
 
 Furniture on the floor also keeps the room usable (``_Access``): the floor a person can stand on
-(the room shrunk by half a shoulder width, minus the footprint of every object down to the floor,
-a curtain included, grown by the same) keeps one main piece, and a new floor object may not cut that piece off from a doorway's
-keep-out area or from any floor object (the new one included) it reached before: each stays
-within arm's reach of it. A shower across a narrow bathroom, walling its vanity off from the
+(the room shrunk by half a shoulder width, minus the footprint of every object down to the
+floor, a curtain included, grown by the same) keeps one main piece, and a new floor object may
+not cut that piece off from a doorway's keep-out area or from any floor object (the new one
+included) it reached before: each stays within arm's reach of it. A shower across a narrow bathroom, walling its vanity off from the
 door, is refused and tried elsewhere. A room too small to walk in at all is furnished as before.
 
 Box frame of every returned object (``ObjectGT.rotation`` columns): axis 0 along the wall it
@@ -315,12 +315,15 @@ def _place_one(category, rel, room, placed, floor_z, ceiling_z, rng, access: _Ac
         if len(ok) == 0:
             continue
         k = int(ok[0])
-        standing = rel.relation != "on" and not is_cover and z0[k] - floor_z < _LOW_M
-        if standing and access is not None:
+        walked_round = rel.relation != "on" and not is_cover
+        if walked_round and access is not None and z0[k] - floor_z < _LOW_M:
+            # a batch's candidates all stand on the floor or all hang higher (the heights of
+            # wall-hung objects do not straddle _LOW_M)
             first = access.first_clear(placed, boxes[ok[:_ACCESS_TRIES]])
             if first is None:
                 continue
             k = int(ok[first])
+        standing = walked_round and z0[k] - floor_z < _LOW_M
         base = float(z0[k])
         covers = [placed.poly[i] for i in range(len(placed.category)) if placed.cover[i]]
         if rel.relation in ("floor", "near") and covers:

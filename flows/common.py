@@ -15,8 +15,11 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import logging
 import os
 import shutil
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,6 +37,44 @@ def configure_environment() -> None:
     os.environ.setdefault("PREFECT_LOCAL_STORAGE_PATH", str(ROOT / ".prefect" / "storage"))
     os.environ.setdefault("MLFLOW_TRACKING_URI", f"sqlite:///{ROOT / 'mlflow.db'}")
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+class _UserErrorFilter(logging.Filter):
+    """Drops Prefect's record of a run that failed on a ``QuestmapsError`` (a user's bad input,
+    with its traceback): :func:`run_stage` says it in one line."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        from questmaps.errors import QuestmapsError
+
+        exc = record.exc_info[1] if record.exc_info else None
+        if isinstance(exc, QuestmapsError):
+            return False
+        # a task's end state names its exception without the exception itself
+        msg = record.getMessage()
+        return "encountered an exception" not in msg or not any(
+            f"exception {name}:" in msg for name in _error_names(QuestmapsError))
+
+
+def _error_names(cls: type) -> set[str]:
+    """The names of ``cls`` and its subclasses, at any depth."""
+    return {cls.__name__}.union(*(_error_names(c) for c in cls.__subclasses__()))
+
+
+def run_stage(main: Callable[[], object]) -> None:
+    """Run a stage's ``main``. Bad input (a ``QuestmapsError``: a missing file, a malformed
+    params file, a checkpoint that is not there) ends it with one line on stderr naming the file
+    and the problem, and the error's exit code; any other exception keeps its traceback."""
+    from questmaps.errors import QuestmapsError
+
+    for name in ("prefect.flow_runs", "prefect.task_runs"):
+        log = logging.getLogger(name)
+        if not any(isinstance(f, _UserErrorFilter) for f in log.filters):
+            log.addFilter(_UserErrorFilter())
+    try:
+        main()
+    except QuestmapsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(exc.exit_code) from None
 
 
 def stage_args(description: str) -> argparse.ArgumentParser:

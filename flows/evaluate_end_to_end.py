@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flows.common import configure_environment, stage_args, write_json
+from flows.common import configure_environment, run_stage, stage_args, write_json
 
 configure_environment()
 
@@ -88,4 +88,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stage(main)

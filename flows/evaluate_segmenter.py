@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flows.common import configure_environment, stage_args
+from flows.common import configure_environment, run_stage, stage_args
 
 configure_environment()
 
@@ -93,4 +93,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stage(main)

@@ -30,6 +30,7 @@ from flows.common import (
     configure_environment,
     content_hash,
     link_tree,
+    run_stage,
     stage_args,
     work_key,
 )
@@ -147,4 +148,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stage(main)

@@ -18,6 +18,7 @@ from flows.common import (
     completed_work,
     configure_environment,
     link_tree,
+    run_stage,
     stage_args,
     work_key,
 )
@@ -86,4 +87,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stage(main)

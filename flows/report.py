@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from flows.common import stage_args
+from flows.common import run_stage, stage_args
 from questmaps.io.atomic import atomic_path
 
 SEGMENTERS = (("multi", "segmenter-multi.json"), ("single", "segmenter-single.json"),
@@ -96,4 +96,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stage(main)

@@ -28,7 +28,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from flows.common import ROOT, configure_environment
+from flows.common import ROOT, configure_environment, run_stage
 
 configure_environment()
 
@@ -228,4 +228,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stage(main)

@@ -15,7 +15,7 @@ import json
 import shutil
 from pathlib import Path
 
-from flows.common import ROOT, configure_environment, stage_args
+from flows.common import ROOT, configure_environment, run_stage, stage_args
 
 configure_environment()
 
@@ -92,4 +92,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stage(main)

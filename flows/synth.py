@@ -26,7 +26,14 @@ from __future__ import annotations
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from flows.common import WORK_CACHE, code_fingerprint, configure_environment, link_tree, stage_args
+from flows.common import (
+    WORK_CACHE,
+    code_fingerprint,
+    configure_environment,
+    link_tree,
+    run_stage,
+    stage_args,
+)
 
 configure_environment()
 
@@ -152,4 +159,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stage(main)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flows.common import WORK_CACHE, configure_environment, stage_args
+from flows.common import WORK_CACHE, configure_environment, run_stage, stage_args
 
 configure_environment()
 
@@ -91,4 +91,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stage(main)

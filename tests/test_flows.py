@@ -255,3 +255,37 @@ def test_retraining_compares_versions_measured_the_same_way():
     assert turned != measured_by({**base, "method": "maskrcnn:compact:multi"})  # inference changed
     assert measured_by(base) == "coco-ap50-ranked-detections/2"
     assert measured_by({"method": "maskrcnn:compact:multi"}) is None
+
+
+def test_a_stage_stopped_by_bad_input_says_so_in_one_line(harness, tmp_path, capfd, monkeypatch):
+    import sys
+
+    import flows.evaluate_labeler as el
+    import flows.object_map as om
+    from flows.common import run_stage
+
+    # in the flow itself: no scenes table
+    missing = tmp_path / "none"
+    monkeypatch.setattr(sys, "argv", ["object_map", "--scenes", str(missing), "--out", str(tmp_path / "out")])
+    with pytest.raises(SystemExit) as done:
+        run_stage(om.main)
+    assert done.value.code == 2
+    err = capfd.readouterr().err
+    # (Prefect's own INFO lines aside: this test server logs at INFO, a stage at WARNING)
+    assert "Traceback" not in err and "| ERROR" not in err
+    assert err.strip().splitlines()[-1] == f"error: {missing}: no scenes.parquet (run the synth stage first)"
+    assert not (tmp_path / "out").exists()
+    # in a task of the flow: no labeler checkpoints
+    (tmp_path / "models").mkdir()
+    monkeypatch.setattr(sys, "argv", ["evaluate_labeler", "--scenes", str(missing), "--models", str(tmp_path / "models"),
+                                      "--out", str(tmp_path / "m.json"), "--plots", str(tmp_path / "p")])
+    with pytest.raises(SystemExit) as done:
+        run_stage(el.main)
+    assert done.value.code == 2
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "| ERROR" not in err
+    assert err.strip().splitlines()[-1].startswith(f"error: {tmp_path / 'models'}: labeler checkpoints missing")
+    assert not (tmp_path / "m.json").exists()
+    # anything else is a bug, and keeps its traceback
+    with pytest.raises(ZeroDivisionError):
+        run_stage(lambda: 1 / 0)

@@ -3,7 +3,7 @@
 For every room of houses built from a range of seeds, the floor a person can stand on is the room
 shrunk by half a shoulder width (0.25 m), minus the footprint of every object reaching down to
 the floor (rugs and objects standing on others excepted) grown by the same; its largest piece is
-the room's walkway. A floor object is cut off where its footprint lies farther than arm's reach
+the room's walkway (``questmaps.synth.furnish.out_of_reach``, the furnisher's own rule). A floor object is cut off where its footprint lies farther than arm's reach
 (0.6 m) from that walkway: walled off behind a shower across a narrow bathroom, a chair boxed in
 between its table and the wall. Such an object cannot be filmed from close by or walked to, by
 the generator's own walk or by a person scanning the house.
@@ -11,7 +11,8 @@ the generator's own walk or by a person scanning the house.
 Prints one JSON line: houses, objects, floor objects, those cut off, the houses with at least one,
 and the categories cut off most::
 
-    .venv/bin/python benchmarks/furniture_access.py --seeds 2000 2060
+    .venv/bin/python benchmarks/furniture_access.py --seeds 2000 2060                 # as the generator furnishes
+    .venv/bin/python benchmarks/furniture_access.py --seeds 2000 2060 --walkways off  # as it did before
 """
 
 from __future__ import annotations
@@ -22,38 +23,20 @@ import time
 from collections import Counter
 
 import numpy as np
-import shapely
 
 from questmaps.synth.build import build_house
-from questmaps.synth.priors import object_relations
-from questmaps.synth.views import footprint
-
-HALF_WIDTH_M = 0.25
-REACH_M = 0.6
-COVERS = {"rug", "exercise mat"}
-
-
-def down_to_floor(o, floor_z: float) -> bool:
-    """Whether a person walks round ``o``: it reaches down to the floor and stands on nothing."""
-    rels = {r.relation for r in object_relations().get(o.category, ())}
-    bottom = float(o.center[2] - o.half_extents[2])
-    return o.category not in COVERS and bottom - floor_z < 0.35 and rels != {"on"}
+from questmaps.synth.furnish import out_of_reach, walked_round
 
 
 def cut_off(house) -> list[str]:
-    """The categories of ``house``'s floor objects out of reach of their room's walkway."""
+    """The categories of ``house``'s floor objects out of reach of their room's walkway
+    (``questmaps.synth.furnish.out_of_reach``)."""
     floor_z = {lv.index: lv.floor_z for lv in house.levels}
     out = []
     for room in house.rooms:
-        feet = [(o, footprint(o)) for o in house.objects
-                if o.room_id == room.room_id and down_to_floor(o, floor_z.get(room.level, 0.0))]
-        free = room.polygon.buffer(-HALF_WIDTH_M)
-        if free.is_empty or not feet:
-            continue
-        free = free.difference(shapely.union_all([f for _, f in feet]).buffer(HALF_WIDTH_M))
-        parts = [g for g in shapely.get_parts(free) if g.area > 0]
-        walkway = max(parts, key=lambda g: g.area) if parts else None
-        out += [o.category for o, f in feet if walkway is None or shapely.distance(walkway, f) > REACH_M]
+        mine = [o for o in house.objects if o.room_id == room.room_id]
+        lost, _ = out_of_reach(room.polygon, mine, floor_z=floor_z.get(room.level, 0.0))
+        out += [mine[i].category for i in lost]
     return out
 
 
@@ -61,7 +44,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs=2, default=[2000, 2060], metavar=("FIRST", "END"))
     ap.add_argument("--max-rooms", type=int, default=8)
+    ap.add_argument("--walkways", choices=["on", "off"], default="on",
+                    help="off: the furnisher takes each object's first valid pose, as it did before "
+                         "it kept walkways (the same houses as that code)")
     args = ap.parse_args()
+    if args.walkways == "off":
+        from questmaps.synth import furnish
+
+        furnish._Access.first_clear = lambda self, placed, boxes: 0
     t0 = time.perf_counter()
     houses = objects = floor_objects = houses_cut = 0
     cats: Counter = Counter()
@@ -71,7 +61,7 @@ def main() -> None:
         rooms = {r.room_id: r for r in house.rooms}
         houses += 1
         objects += len(house.objects)
-        floor_objects += sum(down_to_floor(o, floor_z.get(rooms[o.room_id].level, 0.0))
+        floor_objects += sum(walked_round(o, floor_z.get(rooms[o.room_id].level, 0.0))
                              for o in house.objects if o.room_id in rooms)
         lost = cut_off(house)
         cats.update(lost)
@@ -79,7 +69,7 @@ def main() -> None:
     print(json.dumps({"seeds": args.seeds, "houses": houses, "objects": objects, "floor_objects": floor_objects,
                       "cut_off": sum(cats.values()), "houses_with_one": houses_cut,
                       "categories": dict(cats.most_common(10)),
-                      "seconds": round(time.perf_counter() - t0, 1)}))
+                      "walkways": args.walkways, "seconds": round(time.perf_counter() - t0, 1)}))
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from shapely.geometry import Polygon, box
 
 from questmaps.errors import InputError
 from questmaps.label.room_types import ROOM_LABELS
+from questmaps.scene import ObjectGT
 from questmaps.synth.build import TRANSITION_MARGIN_M, build_house
 from questmaps.synth.furnish import furnish_room, sample_categories
 from questmaps.synth.house import SURFACE_CLASSES, House
@@ -398,47 +399,51 @@ def test_furnish_unknown_label_raises_and_tiny_room_is_empty():
     assert objs == []
 
 
-def _down_to_floor(o) -> bool:
-    """Whether a person walks round ``o``: it reaches down to the floor and is not on another."""
-    from questmaps.synth.priors import object_relations
-
-    rels = {r.relation for r in object_relations().get(o.category, ())}
-    return (o.category not in FLOOR_COVERS and o.center[2] - o.half_extents[2] < 0.35
-            and rels != {"on"})
-
-
-def _walkway(room: Polygon, objs, half: float = 0.25) -> shapely.Geometry:
-    """The largest piece of floor a person (``half`` a shoulder width) can stand on."""
-    floor = room.buffer(-half)
-    feet = [_footprint(o) for o in objs if _down_to_floor(o)]
-    if feet:
-        floor = floor.difference(shapely.union_all(feet).buffer(half))
-    parts = [g for g in shapely.get_parts(floor) if g.area > 0]
-    return max(parts, key=lambda g: g.area)
-
-
 @pytest.mark.parametrize("label, size", [("bathroom", (3.2, 1.1)), ("bathroom", (2.0, 3.3)),
                                          ("dining room", (3.0, 2.6)), ("bedroom", (3.0, 3.0)),
                                          ("kitchen", (2.4, 3.6))])
 def test_furniture_leaves_the_door_and_every_floor_object_within_reach(label, size):
     # Narrow rooms, furnished as the generator furnishes them: nothing on the floor walls a
-    # door or another object off from the walkway (a shower across a narrow bathroom); 1 cm
-    # for the furnisher's coarser arcs.
+    # door or another object off from the walkway (a shower across a narrow bathroom).
+    from questmaps.synth.furnish import out_of_reach, walked_round
+
     room = box(0.0, 0.0, *size)
     door = box(0.0, 0.2, 0.6, 0.9)
+    on_floor = 0
     for seed in range(25):
         objs = furnish_room(label=label, polygon=room, room_id=0, level=0, floor_z=0.0,
                             rng=np.random.default_rng(seed), keepout=[door])
-        walk = _walkway(room, objs)
-        assert walk.distance(door) <= 0.6 + 0.01
-        for o in objs:
-            if _down_to_floor(o):
-                assert walk.distance(_footprint(o)) <= 0.6 + 0.01, (seed, o.category)
+        on_floor += sum(walked_round(o, 0.0) for o in objs)
+        lost, doors = out_of_reach(room, objs, floor_z=0.0, keepout=[door])
+        assert doors == [] and lost == [], (seed, [objs[i].category for i in lost])
+    assert on_floor > 25
+
+
+def test_out_of_reach_names_what_a_walkway_does_not_reach():
+    from questmaps.synth.furnish import out_of_reach
+
+    def thing(category, x0, y0, x1, y1, h=0.9):
+        return ObjectGT(object_id=0, room_id=0, level=0, category=category,
+                        center=np.array([(x0 + x1) / 2, (y0 + y1) / 2, h / 2]), rotation=np.eye(3),
+                        half_extents=np.array([(x1 - x0) / 2, (y1 - y0) / 2, h / 2]))
+
+    room = box(0.0, 0.0, 3.2, 1.1)
+    door = box(0.0, 0.2, 0.6, 0.9)
+    vanity = thing("bathroom vanity", 2.7, 0.1, 3.2, 1.0)
+    across = thing("shower", 1.5, 0.0, 2.4, 1.05, h=2.0)  # a 5 cm gap along one wall
+    along = thing("shower", 1.5, 0.0, 2.4, 0.5, h=2.0)  # a 0.6 m passage beside it
+    rug = thing("rug", 0.5, 0.0, 3.2, 1.1, h=0.01)  # walked on, not round
+    assert out_of_reach(room, [vanity, across], keepout=[door]) == ([0], [])
+    assert out_of_reach(room, [vanity, along, rug], keepout=[door]) == ([], [])
+    # a wardrobe across the room beside the door: the walkway is the larger far end, so the
+    # door is what it does not reach
+    blocked = thing("wardrobe", 0.65, 0.0, 1.3, 1.1, h=2.0)
+    assert out_of_reach(room, [blocked, vanity], keepout=[door]) == ([], [0])
+    assert out_of_reach(box(0.0, 0.0, 0.45, 0.45), [thing("plant", 0.0, 0.0, 0.4, 0.4)]) == ([], [])
 
 
 def test_a_floor_object_cutting_off_the_far_end_is_placed_elsewhere_or_left_out():
-    # Without the rule, 1 in 10 of these narrow bathrooms had a floor object out of reach;
-    # a shower spanning the 1.1 m width between the door and the vanity is never kept there.
+    # a shower spanning the 1.1 m width between the door and the vanity is never kept there
     from questmaps.synth.furnish import _Access, _Placed, _Room
 
     room = _Room(box(0.0, 0.0, 3.2, 1.1), [box(0.0, 0.2, 0.6, 0.9)])

@@ -124,27 +124,71 @@ class _Placed:
         return [i for i, c in enumerate(self.category) if c == category]
 
 
+def standing_floor(polygon: Polygon) -> shapely.Geometry:
+    """Where a person's centre can be in a room: ``polygon`` shrunk by half a shoulder width."""
+    return polygon.buffer(-_PERSON_HALF_M)
+
+
+def walkway(floor: shapely.Geometry, feet: list) -> shapely.Geometry | None:
+    """The largest piece of ``floor`` (:func:`standing_floor`) a person can stand on with the
+    footprints ``feet`` in the room (each grown by half a shoulder width); None when none is left."""
+    free = floor
+    if feet:
+        free = free.difference(shapely.union_all(feet).buffer(_PERSON_HALF_M, quad_segs=4))
+    parts = [g for g in shapely.get_parts(free) if g.area > 0]
+    return max(parts, key=lambda g: g.area) if parts else None
+
+
+def _within_reach(main: shapely.Geometry | None, areas: list) -> list[bool]:
+    if main is None:
+        return [False] * len(areas)
+    return [bool(d <= _REACH_M) for d in shapely.distance(main, np.array(areas, dtype=object))] if areas else []
+
+
+def walked_round(o: ObjectGT, floor_z: float) -> bool:
+    """Whether a person walks round ``o``: it comes down to within 0.35 m of the floor at
+    ``floor_z`` (a curtain does), is no floor cover and stands on no other object."""
+    rels = {r.relation for r in object_relations().get(o.category, ())}
+    bottom = float(o.center[2] - o.half_extents[2])
+    return "cover" not in rels and rels != {"on"} and bottom - floor_z < _LOW_M
+
+
+def out_of_reach(polygon: Polygon, objects: list[ObjectGT], *, floor_z: float = 0.0,
+                 keepout: list[Polygon] | None = None) -> tuple[list[int], list[int]]:
+    """Indices of the ``objects`` of a furnished room (:func:`walked_round` ones only) whose
+    footprint lies farther than arm's reach (0.6 m) from the room's :func:`walkway`, and of the
+    ``keepout`` areas (doorways) that do; ([], []) for a room too small to walk in."""
+    floor = standing_floor(polygon)
+    if floor.is_empty:
+        return [], []
+    idx = [i for i, o in enumerate(objects) if walked_round(o, floor_z)]
+    feet = [_footprint_of(objects[i]) for i in idx]
+    main = walkway(floor, feet)
+    doors = list(keepout or [])
+    return ([i for i, ok in zip(idx, _within_reach(main, feet)) if not ok],
+            [j for j, ok in enumerate(_within_reach(main, doors)) if not ok])
+
+
+def _footprint_of(o: ObjectGT) -> Polygon:
+    c, s = float(o.rotation[0, 0]), float(o.rotation[1, 0])
+    yaw = np.array([np.arctan2(s, c)])
+    return Polygon(_corners(np.asarray(o.center, float)[None, :2], yaw, np.array([o.half_extents[0]]),
+                            np.array([o.half_extents[1]]))[0])
+
+
 class _Access:
     """Whether a new floor object keeps the room walkable (see the module doc)."""
 
     def __init__(self, room: _Room):
         self.doors = [] if room.keepout is None else list(shapely.get_parts(room.keepout))
-        self.floor = room.poly.buffer(-_PERSON_HALF_M)
+        self.floor = standing_floor(room.poly)
         self._before: tuple[int, list[bool], list[bool]] | None = None
 
     def _main(self, feet: list) -> shapely.Geometry | None:
-        """The largest piece of floor a person can stand on with ``feet`` in the room."""
-        free = self.floor
-        if feet:
-            free = free.difference(shapely.union_all(feet).buffer(_PERSON_HALF_M, quad_segs=4))
-        parts = [g for g in shapely.get_parts(free) if g.area > 0]
-        return max(parts, key=lambda g: g.area) if parts else None
+        return walkway(self.floor, feet)
 
     def _reached(self, main: shapely.Geometry | None, feet: list) -> tuple[list[bool], list[bool]]:
-        if main is None:
-            return [False] * len(self.doors), [False] * len(feet)
-        return ([bool(shapely.distance(main, d) <= _REACH_M) for d in self.doors],
-                [bool(shapely.distance(main, f) <= _REACH_M) for f in feet])
+        return _within_reach(main, self.doors), _within_reach(main, feet)
 
     def first_clear(self, placed: _Placed, boxes: np.ndarray) -> int | None:
         """Index of the first of ``boxes`` (candidate footprints, in order) that keeps access;

@@ -41,7 +41,9 @@ def test_the_page_in_chromium(maps_dir):
         page.click("#maps a:text('house')")
         page.wait_for_selector("body[data-ready='1'] #rooms-layer path.room")
         ready = page.evaluate("window.__qm.timings.ready_ms")  # ms since navigation started
-        assert ready < 1000, f"the page took {ready:.0f} ms to become interactive"
+        # The 1 s target is a benchmark's (benchmarks/test_serve_speed.py, on an idle machine);
+        # here, beside the rest of the suite on a loaded machine, only a page that stalls fails.
+        assert 0 < ready < 5000, f"the page took {ready:.0f} ms to become interactive"
         assert page.locator("#rooms-layer path.room").count() == 7
         assert page.locator("#raster-layer image").count() == 1
         assert page.locator("#doors-layer path.door").count() == 6

@@ -263,6 +263,7 @@ object_map:
   icp_max_step_m: 0.08    # ... nor one moving the pose more than this
   icp_max_step_deg: 1.5
   icp_structure: true     # first line each frame's heading up with the wall directions seen so far
+  icp_recapture_after: 3  # against the scan: after this many frames in a row not registered, search as far as the pose may have drifted (0: off)
   register_to_scan: true  # with a scene folder's scan: register each frame against the scan instead (no drift)
   thin_backing_m: 0.05    # ... and a box thinner than this reaches back to the scan's surface behind it (a picture to its wall; 0: off)
 

@@ -13,6 +13,12 @@ per house and the mean::
 ``--object-map KEY=VALUE ...`` sets ``object_map`` keys (as in params.yaml) for a before/after run,
 e.g. ``--object-map box_flat_ratio=0 merge_box_iou=0``.
 
+``--style KEY=VALUE ...``, ``--min-rooms`` and ``--two-storey-share`` draw other buildings
+(``questmaps.synth.build.build_house``'s arguments), e.g. the 34-room office floor of
+``benchmarks/floors.py``: ``--seeds 3 --min-rooms 34 --max-rooms 34 --two-storey-share 0 --style
+building=office footprint=L wall_style=manhattan n_rooms=34``. Each row has the process's peak
+resident memory so far (``peak_rss_mb``; the last row's is the run's).
+
 ``--cache DIR`` keeps each house's rendered frames, its scan and the ids its frames show under
 ``DIR/<code>/<settings>/`` (``code``: a hash of the import closure of the renderer and the
 scanner; ``settings``: the seed, room counts and frames settings), so a before/after comparison
@@ -25,6 +31,7 @@ import argparse
 import functools
 import hashlib
 import json
+import resource
 import sys
 import tempfile
 import time
@@ -94,12 +101,15 @@ def _render_house(house, seed: int, kw: dict, *, min_px: int, with_scan: bool, d
 def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | None = None,
                   frames_settings: dict | None = None, refine_poses: bool | None = None,
                   register_to_scan: bool | None = None, object_map: dict | None = None,
-                  min_rooms: int = 3, max_rooms: int = 8, work: Path, cache: Path | None = None,
+                  min_rooms: int = 3, max_rooms: int = 8, style: dict | None = None,
+                  two_storey_share: float | None = None, work: Path, cache: Path | None = None,
                   keep: dict | None = None) -> dict:
     """One house's row (see the module doc). ``keep``, where given, is filled with what the row was
     scored from: ``house``, ``result`` (``build_object_map``'s), ``records`` (assigned to the GT
     rooms), ``frames`` (the rendered frames' folder) and ``min_px``."""
-    house = build_house(seed=seed, min_rooms=min_rooms, max_rooms=max_rooms)
+    drawn = ({} if style is None else {"style": dict(style)}) | (
+        {} if two_storey_share is None else {"two_storey_share": float(two_storey_share)})
+    house = build_house(seed=seed, min_rooms=min_rooms, max_rooms=max_rooms, **drawn)
     kw = dict(frames_settings or {}) | ({} if frames_per_room is None else {"frames_per_room": frames_per_room})
     om = ObjectMapConfig(**(dict(object_map or {})
                             | ({} if refine_poses is None else {"refine_poses": refine_poses})
@@ -112,7 +122,7 @@ def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | Non
         row = _render_house(**render, dst=dst)
     else:
         settings = json.dumps({"seed": seed, "min_rooms": min_rooms, "max_rooms": max_rooms, "frames": kw,
-                               "min_px": cfg.min_mask_px, "scan": with_scan}, sort_keys=True, default=str)
+                               "min_px": cfg.min_mask_px, "scan": with_scan} | drawn, sort_keys=True, default=str)
         dst = cache / _cache_code() / hashlib.sha256(settings.encode()).hexdigest()[:16]
         from flows.common import (
             completed_work,  # importable once _cache_code put the repository on the path
@@ -151,6 +161,7 @@ def measure_house(seed: int, *, masks: str, embedder, frames_per_room: int | Non
             list(gt_assign.room_ids), [o.room_id for o in house.objects]), 4),
         "detections": result.detect.kept, "stats": result.object_map.stats,
         "odometry": vars(result.odometry),
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }
 
 
@@ -159,7 +170,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--masks", choices=["render", "provided"], default="render")
     ap.add_argument("--frames-per-room", type=int, default=None)
+    ap.add_argument("--min-rooms", type=int, default=3)
     ap.add_argument("--max-rooms", type=int, default=8)
+    ap.add_argument("--style", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="style keys of the buildings drawn (questmaps.synth.style), e.g. building=office")
+    ap.add_argument("--two-storey-share", type=float, default=None,
+                    help="share of two-storey buildings (default: build_house's)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="frames settings (params.yaml frames keys) other than their defaults")
     ap.add_argument("--refine-poses", choices=["on", "off"], default=None,
@@ -180,12 +196,15 @@ def main() -> None:
                                 refine_poses=None if args.refine_poses is None else args.refine_poses == "on",
                                 register_to_scan=None if args.register_to_scan is None else args.register_to_scan == "on",
                                 object_map={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.object_map)},
-                                max_rooms=args.max_rooms, work=Path(tmp), cache=args.cache)
+                                min_rooms=args.min_rooms, max_rooms=args.max_rooms,
+                                style={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.style)} or None,
+                                two_storey_share=args.two_storey_share, work=Path(tmp), cache=args.cache)
             print(json.dumps(row))
             rows.append(row)
     keys = ("precision", "recall", "recall_visible", "f1", "mean_iou", "caption_accuracy", "association_accuracy",
             "gt_association_accuracy", "frames", "render_seconds", "seconds", "frames_per_s")
     print(json.dumps({"mean": {k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in keys},
+                      "peak_rss_mb": max(r["peak_rss_mb"] for r in rows),
                       "masks": args.masks, "houses": len(rows), "set": args.set, "object_map": args.object_map,
                       "refine_poses": args.refine_poses, "register_to_scan": args.register_to_scan}))
 

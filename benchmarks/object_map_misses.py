@@ -88,10 +88,12 @@ def miss_cause(inst: int, gt_box, views: int, *, objects: list, boxes: list, min
 
 
 def house_misses(seed: int, *, masks: str, embedder, object_map: dict, work: Path, cache: Path | None,
-                 max_rooms: int, frames_settings: dict | None = None) -> tuple[dict, list[dict]]:
+                 max_rooms: int, frames_settings: dict | None = None, **drawn) -> tuple[dict, list[dict]]:
+    """(``measure_house``'s row, the house's missed GT objects); ``drawn``: ``measure_house``'s
+    ``min_rooms``, ``style`` and ``two_storey_share``."""
     keep: dict = {}
     row = omh.measure_house(seed, masks=masks, embedder=embedder, object_map=object_map, work=work,
-                            cache=cache, max_rooms=max_rooms, keep=keep, frames_settings=frames_settings)
+                            cache=cache, max_rooms=max_rooms, keep=keep, frames_settings=frames_settings, **drawn)
     house, result, records = keep["house"], keep["result"], keep["records"]
     objects = result.object_map.objects
     if len(objects) != len(records.boxes):
@@ -123,7 +125,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[5, 6, 7, 2019])
     ap.add_argument("--masks", choices=["render", "provided"], default="render")
+    ap.add_argument("--min-rooms", type=int, default=3)
     ap.add_argument("--max-rooms", type=int, default=8)
+    ap.add_argument("--style", nargs="*", default=[], metavar="KEY=VALUE", help="as object_map_house.py's --style")
+    ap.add_argument("--two-storey-share", type=float, default=None, help="as object_map_house.py's")
     ap.add_argument("--object-map", nargs="*", default=[], metavar="KEY=VALUE",
                     help="object_map settings (params.yaml object_map keys) other than their defaults")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
@@ -139,7 +144,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             row, misses = house_misses(seed, masks=args.masks, embedder=embedder, object_map=om, work=Path(tmp),
-                                       cache=args.cache, max_rooms=args.max_rooms,
+                                       cache=args.cache, max_rooms=args.max_rooms, min_rooms=args.min_rooms,
+                                       style={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.style)} or None,
+                                       two_storey_share=args.two_storey_share,
                                        frames_settings={k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in args.set)})
             gt_total += row["gt_objects"]
             everything += misses

@@ -9,6 +9,7 @@ import pytest
 from synth_fixtures import two_room_house
 
 from questmaps.config import ObjectMapConfig
+from questmaps.errors import InputError
 from questmaps.objects.odometry import OdometryStats, refine_poses
 from questmaps.synth.render import render_house_frames
 
@@ -63,7 +64,9 @@ def test_object_map_config_splits_fusion_and_odometry_keywords():
     cfg = ObjectMapConfig()
     assert "refine_poses" not in cfg.fuse_kwargs() and not any(k.startswith("icp_") for k in cfg.fuse_kwargs())
     assert set(cfg.odometry_kwargs()) == {"voxel_m", "max_correspondence_m", "max_depth_m", "min_fitness",
-                                          "max_step_m", "max_step_deg", "structure"}
+                                          "max_step_m", "max_step_deg", "structure", "recapture_after"}
+    with pytest.raises(InputError, match="icp_recapture_after"):
+        ObjectMapConfig(icp_recapture_after=-1)
 
 
 def _rotation_error_deg(frames, truth):
@@ -101,3 +104,31 @@ def test_registering_to_the_scan_takes_out_the_drift(frames):
     assert _error(to_scan, frames) < 0.5 * _error(to_model, frames)
     assert np.linalg.norm(to_scan[0].pose[:3, 3] - frames[0].pose[:3, 3]) < 0.02
     assert ObjectMapConfig().register_to_scan and "register_to_scan" not in ObjectMapConfig().fuse_kwargs()
+
+
+def test_a_walk_lost_to_the_scan_is_found_again(frames):
+    """The tracker's pose jumps 36 cm off a third of the way through (the drift grown over a
+    stretch of frames that could not be registered): past the usual passes' 10 cm reach. With the
+    wide search after three unregistered frames the walk finds the scan again; without it the
+    frames stay about 15 cm off to the end."""
+    from questmaps.synth.scan import scan_house
+
+    scan, _ = scan_house(two_room_house(), rng=np.random.default_rng(0), points_target=300_000, threads=1)
+    kw = ObjectMapConfig().odometry_kwargs()
+    assert kw["recapture_after"] >= 1  # on by default
+    jump = np.eye(4)
+    jump[:3, 3] = [0.3, 0.2, 0.0]
+    k0 = len(frames) // 3
+    drifted = frames[:k0] + [dataclasses.replace(f, pose=jump @ f.pose) for f in frames[k0:]]
+    stats = OdometryStats()
+    found = list(refine_poses(drifted, reference=scan, stats=stats, **kw))
+    off = OdometryStats()
+    lost = list(refine_poses(drifted, reference=scan, stats=off, **(kw | {"recapture_after": 0})))
+    tail = slice(len(frames) - k0, None)
+    assert stats.recaptured >= 1 and off.recaptured == 0 and stats.rejected < off.rejected
+    assert _error(found[tail], frames[tail]) < 0.02  # 3 mm
+    assert _error(lost[tail], frames[tail]) > 0.1  # 15 cm
+    assert _error(found[:k0], frames[:k0]) < 0.01  # before the jump: as without the search
+    # against the frames' own model (no scan) nothing changes: the model moved with the drift
+    plain = list(refine_poses(drifted, **kw))
+    assert all(np.allclose(a.pose, b.pose) for a, b in zip(plain, refine_poses(drifted, **(kw | {"recapture_after": 0}))))

@@ -234,7 +234,9 @@ class ObjectMapConfig:
     refine_poses: register each frame against the depth fused so far before lifting its masks
         (``questmaps.objects.odometry``: open3d point-to-plane ICP), to take out the tracker's
         drift. icp_voxel_m, icp_max_correspondence_m, icp_max_depth_m, icp_min_fitness,
-        icp_max_step_m, icp_max_step_deg: its ``refine_poses`` keyword arguments. icp_structure:
+        icp_max_step_m, icp_max_step_deg, icp_recapture_after: its ``refine_poses`` keyword
+        arguments (``recapture_after``: registering to the scan, after this many frames in a row
+        not registered, ICP first searches as far as the pose may then move; 0: off). icp_structure:
         each frame's heading is first lined up with the wall directions seen so far.
     register_to_scan: where the frames come with the building's registered scan (a scene
         folder's points), each frame is registered against that scan instead of against the
@@ -279,6 +281,7 @@ class ObjectMapConfig:
     icp_max_step_m: float = 0.08
     icp_max_step_deg: float = 1.5
     icp_structure: bool = True
+    icp_recapture_after: int = 3
     register_to_scan: bool = True
     thin_backing_m: float = 0.05
 
@@ -319,6 +322,8 @@ class ObjectMapConfig:
         if not self.box_outlier_std >= 0 or self.box_outlier_neighbors < 1:
             raise InputError("object_map.box_outlier_std must be >= 0 and box_outlier_neighbors >= 1, got "
                              f"{self.box_outlier_std} and {self.box_outlier_neighbors}")
+        if self.icp_recapture_after < 0:
+            raise InputError(f"object_map.icp_recapture_after must be >= 0 (0: off), got {self.icp_recapture_after}")
         if self.min_detections_alone < 0:
             raise InputError(f"object_map.min_detections_alone must be >= 0 (0: off), got {self.min_detections_alone}")
         if not -1.0 <= self.phys_bias <= 1.0:

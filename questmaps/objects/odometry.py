@@ -13,6 +13,15 @@ tracker's drift could (``max_step_m``, ``max_step_deg``) is not taken: the frame
 correction of the frame before and stays out of the model. The first frame defines the world, as
 the tracker's does.
 
+Registered against a building's scan (``reference``), a frame that cannot be registered leaves
+its pose to the tracker, whose drift keeps growing; the step allowed grows with each such frame,
+but the usual passes reach only 10 cm. On a long walk (an office floor's 1,500 frames) the drift
+outgrew that reach while a run of frames could not be registered, and from then on none could:
+poses 30-60 cm off for 200 frames. So once ``recapture_after`` frames in a row were not
+registered, a frame the usual passes cannot register is searched again from as far as the step
+allowed reaches (correspondence distances halving from there, each with a robust kernel as wide),
+and what is found there is taken whole.
+
 Before ICP, the frame's heading is first set against the building itself (``structure``; the
 idea of Manhattan-world and structure-aware odometry, without assuming right angles). Yaw drift is
 what ICP against an already drifted model cannot take out, and a degree of it moves a surface
@@ -56,11 +65,13 @@ _MIN_SUPPORT = 0.3  # share of a frame's wall normals on known directions for it
 @dataclass
 class OdometryStats:
     """What ``refine_poses`` did: frames registered, rejected (no fit, or new ground: the
-    correction so far), passed (bad pose or too little depth)."""
+    correction so far), passed (bad pose or too little depth); recaptured: of the registered, those
+    found by the wide search after frames that could not be registered (``recapture_after``)."""
 
     registered: int = 0
     rejected: int = 0
     passed: int = 0
+    recaptured: int = 0
 
 
 def _camera_points(frame: Frame, *, stride: int, max_depth_m: float) -> np.ndarray:
@@ -75,6 +86,43 @@ def _camera_points(frame: Frame, *, stride: int, max_depth_m: float) -> np.ndarr
 
 def _rotation_deg(R: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def _register(src, model, pose: np.ndarray, passes: list, *, pad_m: float, max_correspondence_m: float,
+              min_fitness: float, max_step_m: float, max_step_deg: float,
+              damping: float = _DAMPING) -> tuple[np.ndarray, bool] | None:
+    """(the pose ICP's ``passes`` (distance, estimation) find for ``src`` against ``model`` from
+    ``pose``, kept along the well-posed directions and ``damping`` of it taken; whether it may be
+    taken: enough fitness, a step within ``max_step_m`` / ``max_step_deg``), or None where the
+    model near the frame (its bounds grown by ``pad_m``) or the frame has too few points."""
+    reg = o3d.pipelines.registration
+    world = np.asarray(src.points) @ pose[:3, :3].T + pose[:3, 3]
+    target = model.crop(o3d.geometry.AxisAlignedBoundingBox(world.min(0) - pad_m, world.max(0) + pad_m))
+    if len(target.points) < _MIN_POINTS or len(src.points) < _MIN_POINTS:
+        return None
+    est = pose
+    for dist, estimation in passes:
+        est = reg.registration_icp(src, target, dist, est, estimation,
+                                   reg.ICPConvergenceCriteria(max_iteration=20)).transformation
+    est = _well_posed_step(src, target, pose, est, max_correspondence_m, damping) @ pose
+    after = reg.evaluate_registration(src, target, max_correspondence_m, est)
+    step = est @ np.linalg.inv(pose)
+    taken = (after.fitness >= min_fitness and np.linalg.norm(step[:3, 3]) <= max_step_m
+             and _rotation_deg(step[:3, :3]) <= max_step_deg)
+    return est, bool(taken)
+
+
+def _coarse_passes(reach_m: float, max_correspondence_m: float) -> list[tuple[float, object]]:
+    """ICP passes (correspondence distance, estimation) from ``reach_m`` down to just above the
+    usual coarse pass (twice ``max_correspondence_m``), halving; each pass's robust kernel as
+    wide as its distance (a kernel of the fine pass's width would ignore the residuals of a
+    pose that far off)."""
+    reg = o3d.pipelines.registration
+    out, dist = [], float(reach_m)
+    while dist > 2.0 * max_correspondence_m * 1.001:
+        out.append((dist, reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist))))
+        dist /= 2.0
+    return out
 
 
 def _well_posed_step(src, target, pose: np.ndarray, est: np.ndarray, dist: float,
@@ -186,6 +234,7 @@ def refine_poses(
     max_step_deg: float,
     structure: bool = True,
     reference: np.ndarray | None = None,
+    recapture_after: int = 3,
     stats: OdometryStats | None = None,
 ) -> Iterator[Frame]:
     """The frames again, each with its pose refined against the model fused from those before.
@@ -200,12 +249,19 @@ def refine_poses(
     reference: float (N, 3) world points of the building already registered (the scene folder's
         scan): every frame is registered against it instead of against the frames before, so
         drift cannot accumulate (the model stays the reference; ``structure`` is not needed).
+    recapture_after: registering to ``reference``, once this many frames in a row were not
+        registered, a frame the usual passes cannot register is searched again from as far as
+        the step allowed reaches, correspondence distances halving down to the usual coarse pass,
+        and what that finds is taken whole (0: off). On a long walk the tracker's drift outgrew
+        the usual 10 cm reach while frames could not be registered, and then no later frame
+        could be until the walk happened to drift back. Not after one or two: a frame that fits
+        nothing (clutter, a view past the depth limit) leaves a good pose, and the wide search
+        from it found alignments 8-17 cm off as often as it found the right one.
     Frames with a bad pose or too little depth pass unchanged (counted in ``stats``).
     """
     stats = stats if stats is not None else OdometryStats()
     reg = o3d.pipelines.registration
     point_to_plane = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=max_correspondence_m))
-    criteria = reg.ICPConvergenceCriteria(max_iteration=20)
     normals = o3d.geometry.KDTreeSearchParamHybrid(radius=3.0 * voxel_m, max_nn=20)
     correction = np.eye(4)  # world <- the tracker's world, as far as found
     model: o3d.geometry.PointCloud | None = None
@@ -220,6 +276,7 @@ def refine_poses(
         structure = False
     shape = _Structure()
     since = 0  # frames since the last registered one
+    recapture = fixed and recapture_after > 0
     for frame in frames:
         cam = _camera_points(frame, stride=_STRIDE, max_depth_m=max_depth_m)
         if pose_problem(frame.pose) is not None or len(cam) < _MIN_POINTS:
@@ -233,24 +290,32 @@ def refine_poses(
         if structure:
             pose = shape.correct(pose, np.asarray(src.normals), first=model is None)
         if model is not None:
-            world = np.asarray(src.points) @ pose[:3, :3].T + pose[:3, 3]
-            box = o3d.geometry.AxisAlignedBoundingBox(world.min(0) - _CROP_PAD_M,
-                                                      world.max(0) + _CROP_PAD_M)
-            target = model.crop(box)
-            if len(target.points) >= _MIN_POINTS and len(src.points) >= _MIN_POINTS:
-                est = pose
-                for dist in (2.0 * max_correspondence_m, max_correspondence_m):
-                    est = reg.registration_icp(src, target, dist, est, point_to_plane,
-                                               criteria).transformation
-                est = _well_posed_step(src, target, pose, est, max_correspondence_m, _DAMPING) @ pose
-                after = reg.evaluate_registration(src, target, max_correspondence_m, est)
-                step = est @ np.linalg.inv(pose)
-                # Against the scan the drift since the last registered frame must be allowed for:
-                # it grows with each frame that could not be registered (against the frames' own
-                # model it does not, since the model drifted with them).
-                budget = 1.0 + min(since, _MAX_BUDGET) if fixed else 1.0
-                taken = (after.fitness >= min_fitness and np.linalg.norm(step[:3, 3]) <= budget * max_step_m
-                         and _rotation_deg(step[:3, :3]) <= budget * max_step_deg)
+            # Against the scan the drift since the last registered frame must be allowed for:
+            # it grows with each frame that could not be registered (against the frames' own
+            # model it does not, since the model drifted with them).
+            budget = 1.0 + min(since, _MAX_BUDGET) if fixed else 1.0
+            usual = [(2.0 * max_correspondence_m, point_to_plane), (max_correspondence_m, point_to_plane)]
+            found = _register(src, model, pose, usual, pad_m=_CROP_PAD_M, max_correspondence_m=max_correspondence_m,
+                              min_fitness=min_fitness, max_step_m=budget * max_step_m,
+                              max_step_deg=budget * max_step_deg)
+            if found is None:
+                stats.rejected += 1
+            else:
+                est, taken = found
+                reach = budget * max_step_m / _DAMPING  # the most the usual passes' undamped fit may move
+                coarse = (_coarse_passes(reach, max_correspondence_m)
+                          if not taken and recapture and since >= recapture_after else [])
+                if coarse:
+                    # Lost for a while: search as far as the pose may have drifted by now, and take
+                    # the whole of what is found (a pose found again is not one of the small random
+                    # errors that damping averages out; half of it would fit too little to be taken).
+                    again = _register(src, model, pose, coarse + usual, pad_m=max(_CROP_PAD_M, reach),
+                                      max_correspondence_m=max_correspondence_m, min_fitness=min_fitness,
+                                      max_step_m=reach, max_step_deg=budget * max_step_deg / _DAMPING,
+                                      damping=1.0)
+                    if again is not None and again[1]:
+                        est, taken = again
+                        stats.recaptured += 1
                 since = 0 if taken else since + 1
                 if taken:
                     pose = est
@@ -260,8 +325,6 @@ def refine_poses(
                     stats.rejected += 1
                     yield dataclasses.replace(frame, pose=pose)
                     continue  # a frame that does not fit stays out of the model
-            else:
-                stats.rejected += 1
         else:
             stats.registered += 1
         if not fixed:

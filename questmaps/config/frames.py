@@ -236,7 +236,8 @@ class ObjectMapConfig:
         drift. icp_voxel_m, icp_max_correspondence_m, icp_max_depth_m, icp_min_fitness,
         icp_max_step_m, icp_max_step_deg, icp_recapture_after: its ``refine_poses`` keyword
         arguments (``recapture_after``: registering to the scan, after this many frames in a row
-        not registered, ICP first searches as far as the pose may then move; 0: off). icp_structure:
+        not registered, a frame the usual passes cannot register is searched again from as far
+        as the pose may have moved by then; 0: off). icp_structure:
         each frame's heading is first lined up with the wall directions seen so far.
     register_to_scan: where the frames come with the building's registered scan (a scene
         folder's points), each frame is registered against that scan instead of against the

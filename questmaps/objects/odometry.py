@@ -254,9 +254,9 @@ def refine_poses(
         the step allowed reaches, correspondence distances halving down to the usual coarse pass,
         and what that finds is taken whole (0: off). On a long walk the tracker's drift outgrew
         the usual 10 cm reach while frames could not be registered, and then no later frame
-        could be until the walk happened to drift back. Not after one or two: a frame that fits
-        nothing (clutter, a view past the depth limit) leaves a good pose, and the wide search
-        from it found alignments 8-17 cm off as often as it found the right one.
+        could be until the walk happened to drift back. Not after a single frame: one that fits
+        nothing (clutter, a view past the depth limit) leaves a good pose, and searching from it
+        took alignments 6-18 cm off for 8 of 15 catches on an office floor.
     Frames with a bad pose or too little depth pass unchanged (counted in ``stats``).
     """
     stats = stats if stats is not None else OdometryStats()
@@ -277,6 +277,7 @@ def refine_poses(
     shape = _Structure()
     since = 0  # frames since the last registered one
     recapture = fixed and recapture_after > 0
+    usual = [(2.0 * max_correspondence_m, point_to_plane), (max_correspondence_m, point_to_plane)]
     for frame in frames:
         cam = _camera_points(frame, stride=_STRIDE, max_depth_m=max_depth_m)
         if pose_problem(frame.pose) is not None or len(cam) < _MIN_POINTS:
@@ -294,7 +295,6 @@ def refine_poses(
             # it grows with each frame that could not be registered (against the frames' own
             # model it does not, since the model drifted with them).
             budget = 1.0 + min(since, _MAX_BUDGET) if fixed else 1.0
-            usual = [(2.0 * max_correspondence_m, point_to_plane), (max_correspondence_m, point_to_plane)]
             found = _register(src, model, pose, usual, pad_m=_CROP_PAD_M, max_correspondence_m=max_correspondence_m,
                               min_fitness=min_fitness, max_step_m=budget * max_step_m,
                               max_step_deg=budget * max_step_deg)
